@@ -1,0 +1,332 @@
+"""Loading and validating the configuration: TOML files with includes, --profile and --set overrides.
+
+Each package owns the dataclasses of its own section; this module only reads the files, merges them,
+applies overrides and turns the result into those dataclasses, checking every key on the way. Any
+problem is one ConfigError naming the file (or `--set`), the dotted key and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import tomli_w
+
+from controller.config import ControllerConfig
+from hil.plant_config import PlantConfig
+from hil.profiles import PROFILE_KINDS
+
+REPO_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+DEFAULT_CONFIG = Path("configs/mock.toml")
+OVERRIDE_SOURCE = "--set"
+
+
+class ConfigError(Exception):
+    """A configuration problem: where it is (file and key) and what was expected."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source = source
+        self.key = key
+        self.message = message
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {message}")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """The `[session]` section: what runs and how fast."""
+
+    backend: Literal["mock", "rig"] = "mock"
+    sample_rate_hz: float = field(default=1000.0, metadata={"unit": "Hz", "ge": 50.0, "le": 20000.0})
+    # 0 means the profile's own duration (including its fade-out)
+    duration_s: float = field(default=0.0, metadata={"unit": "s", "ge": 0.0, "le": 86400.0})
+
+
+@dataclass(frozen=True)
+class Config:
+    """The resolved configuration of one command."""
+
+    session: SessionConfig
+    plant: PlantConfig
+    profile: Any  # one of hil.profiles.PROFILE_KINDS, chosen by its `kind`
+    controller: ControllerConfig
+    source: str = ""
+
+    def to_dict(self) -> dict:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+
+SECTIONS: dict[str, Any] = {
+    "session": SessionConfig,
+    "plant": PlantConfig,
+    "profile": PROFILE_KINDS,
+    "controller": ControllerConfig,
+}
+
+
+# --- reading files ------------------------------------------------------------------------------
+
+def _read_toml(path: Path) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(path), "", "file not found") from None
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot be read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), "", f"is not valid TOML ({exc})") from None
+
+
+def _display(path: Path) -> str:
+    """A path as the user would type it: relative to the working directory where possible."""
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def _record_sources(data: dict, source: str, prefix: str, sources: dict[str, str]) -> None:
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        sources[dotted] = source
+        if isinstance(value, dict):
+            _record_sources(value, source, dotted + ".", sources)
+
+
+def _merge(base: dict, top: dict) -> dict:
+    """Deep merge: tables merge key by key, anything else in `top` replaces what `base` had."""
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _load_file(path: Path, sources: dict[str, str], chain: tuple[Path, ...] = ()) -> dict:
+    path = path.resolve()
+    if path in chain:
+        raise ConfigError(str(path), "include", "includes itself (through " +
+                          " -> ".join(p.name for p in chain) + ")")
+    try:
+        data = _read_toml(path)
+    except ConfigError as exc:
+        raise ConfigError(_display(path), exc.key, exc.message) from None
+    includes = data.pop("include", [])
+    if isinstance(includes, str):
+        includes = [includes]
+    if not isinstance(includes, list) or not all(isinstance(i, str) for i in includes):
+        raise ConfigError(str(path), "include", "expected a list of file paths relative to this file")
+    merged: dict = {}
+    for name in includes:
+        merged = _merge(merged, _load_file(path.parent / name, sources, chain + (path,)))
+    _record_sources(data, _display(path), "", sources)
+    return _merge(merged, data)
+
+
+def _resolve_profile(profile: str, config_path: Path) -> Path:
+    """A profile is a file path, or the name of a file in the profiles/ folder beside the config."""
+    candidate = Path(profile)
+    if candidate.suffix == ".toml" and candidate.exists():
+        return candidate
+    for folder in (config_path.parent / "profiles", REPO_CONFIGS / "profiles"):
+        named = folder / f"{profile}.toml"
+        if named.exists():
+            return named
+    known = sorted(p.stem for p in (config_path.parent / "profiles").glob("*.toml"))
+    raise ConfigError("--profile", "", f"no profile named {profile!r}; expected a .toml file or one "
+                                       f"of {known}")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`section.key=value`, the value in TOML syntax (a bare word is taken as a string)."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key or "." not in key:
+        raise ConfigError(OVERRIDE_SOURCE, text, "expected section.key=value, e.g. "
+                                                 "plant.friction.coulomb_n=0")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if not raw or any(c in raw for c in "[]{}\"'=,"):
+            raise ConfigError(OVERRIDE_SOURCE, key, f"value {raw!r} is not valid TOML") from None
+        value = raw
+    return key, value
+
+
+def _apply_override(data: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(OVERRIDE_SOURCE, key, f"{'.'.join(parts[:i + 1])} is a value, not a table")
+        node = child
+    node[parts[-1]] = value
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = (),
+                profile: str | None = None, duration_s: float | None = None) -> Config:
+    """Read, merge, override and validate; raises ConfigError on the first problem."""
+    config_path = Path(path) if path is not None else DEFAULT_CONFIG
+    if path is None and not config_path.exists():
+        config_path = REPO_CONFIGS / "mock.toml"
+    sources: dict[str, str] = {}
+    data = _load_file(config_path, sources)
+    if profile is not None:
+        profile_sources: dict[str, str] = {}
+        profile_data = _load_file(_resolve_profile(profile, config_path), profile_sources)
+        if set(profile_data) != {"profile"}:
+            raise ConfigError(str(_resolve_profile(profile, config_path)), "",
+                              "a profile file holds only a [profile] table")
+        data["profile"] = profile_data["profile"]
+        for key in [k for k in sources if k == "profile" or k.startswith("profile.")]:
+            del sources[key]
+        sources.update(profile_sources)
+    for text in overrides:
+        key, value = parse_override(text)
+        _apply_override(data, key, value)
+        sources[key] = OVERRIDE_SOURCE
+    if duration_s is not None:
+        _apply_override(data, "session.duration_s", duration_s)
+        sources["session.duration_s"] = "--duration"
+    return build_config(data, sources, str(config_path))
+
+
+def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        key = unknown[0]
+        raise ConfigError(_where(key, sources, source), key,
+                          f"unknown section; expected one of {sorted(SECTIONS)}")
+    built = {}
+    for name, kind in SECTIONS.items():
+        built[name] = _build(kind, data.get(name, {}), name, sources, source)
+    return Config(source=source, **built)
+
+
+# --- turning tables into dataclasses ------------------------------------------------------------
+
+def _where(key: str, sources: dict[str, str], default: str) -> str:
+    """The file (or --set) that gave this key, its nearest parent table, or what lies under it."""
+    probe = key
+    while probe:
+        if probe in sources:
+            return sources[probe]
+        probe = probe.rpartition(".")[0]
+    below = [src for k, src in sources.items() if k.startswith(key + ".")]
+    return below[-1] if below else default
+
+
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is list:
+        return f"a list of {_describe(typing.get_args(tp)[0]).removeprefix('a ').removeprefix('an ')}s"
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    return str(tp)
+
+
+def _convert(tp: Any, value: Any, key: str, sources: dict[str, str], default_source: str) -> Any:
+    where = _where(key, sources, default_source)
+
+    def fail() -> typing.NoReturn:
+        raise ConfigError(where, key, f"expected {_describe(tp)}, got {value!r}")
+
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) or isinstance(tp, dict):
+        return _build(tp, value, key, sources, default_source)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            fail()
+        if not math.isfinite(value):
+            raise ConfigError(where, key, f"expected a finite number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            fail()
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            fail()
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            fail()
+        return value
+    if origin is Literal:
+        if value not in typing.get_args(tp) or isinstance(value, bool):
+            fail()
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            fail()
+        (item_tp,) = typing.get_args(tp)
+        return [_convert(item_tp, v, f"{key}[{i}]", sources, default_source) for i, v in enumerate(value)]
+    raise TypeError(f"configuration type {tp!r} of {key} is not supported")
+
+
+def _check_range(meta: typing.Mapping, value: Any, key: str, where: str) -> None:
+    bounds = (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
+              ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<="))
+    for name, ok, symbol in bounds:
+        if name in meta and not ok(value, meta[name]):
+            unit = f" {meta['unit']}" if "unit" in meta else ""
+            wanted = " and ".join(f"{s} {meta[n]:g}{unit}" for n, _, s in bounds if n in meta)
+            raise ConfigError(where, key, f"expected a value {wanted}, got {value!r}")
+
+
+def _build(cls: Any, data: Any, prefix: str, sources: dict[str, str], default_source: str) -> Any:
+    where = _where(prefix, sources, default_source)
+    if not isinstance(data, dict):
+        raise ConfigError(where, prefix, f"expected a table, got {data!r}")
+    if isinstance(cls, dict):  # a tagged union: the `kind` key picks the class
+        kind = data.get("kind")
+        if kind not in cls:
+            raise ConfigError(_where(f"{prefix}.kind", sources, default_source), f"{prefix}.kind",
+                              f"expected one of {sorted(cls)}, got {kind!r}")
+        cls = cls[kind]
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        key = f"{prefix}.{unknown[0]}"
+        raise ConfigError(_where(key, sources, default_source), key,
+                          f"unknown key; expected one of {sorted(fields)}")
+    values = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}"
+        converted = _convert(hints[name], value, key, sources, default_source)
+        _check_range(fields[name].metadata, converted, key, _where(key, sources, default_source))
+        values[name] = converted
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        name, sep, message = str(exc).partition(": ")
+        if sep and name in fields:
+            key = f"{prefix}.{name}"
+            raise ConfigError(_where(key, sources, default_source), key, message) from None
+        raise ConfigError(where, prefix, str(exc)) from None
+
