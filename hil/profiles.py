@@ -49,7 +49,7 @@ class SineProfileConfig:
     kind: Literal["sine"] = "sine"
     times_s: list[float] = field(default_factory=lambda: [0.0, 40.0], metadata={"unit": "s"})
     frequencies_hz: list[float] = field(default_factory=lambda: [0.5, 20.0], metadata={"unit": "Hz"})
-    amplitudes_m: list[float] = field(default_factory=lambda: [0.02, 0.02], metadata={"unit": "m"})
+    amplitudes_m: list[float] = field(default_factory=lambda: [0.005, 0.002], metadata={"unit": "m"})
     interpolation: Literal["linear", "log"] = "log"
     limit_to_vibrator: bool = True
     fade_s: float = field(default=1.0, metadata={"unit": "s", "ge": 0.0})

@@ -1,0 +1,188 @@
+"""The one session writer (and reader) of the HDF5 session file.
+
+Rows are buffered per group and written in whole chunks (chunk size = append size): flushing
+partly filled chunks wastes space and time. Every dataset is created when the file is opened, so
+the layout is complete even if a session stops early. Closing writes whatever is still buffered.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .channels import (
+    EVENT_DTYPE,
+    FORMAT,
+    FORMAT_VERSION,
+    GROUPS,
+    LEVELS,
+    TRUTH_INPUT,
+    Column,
+)
+
+DEFAULT_CHUNK_ROWS = 8192
+
+
+class _GroupBuffer:
+    """Appendable 1-D datasets of one group, filled in whole chunks."""
+
+    def __init__(self, group: h5py.Group, columns: tuple[Column, ...], chunk_rows: int,
+                 compression: str | None):
+        self.columns = {c.name: c for c in columns}
+        self.chunk_rows = chunk_rows
+        self.datasets = {}
+        for c in columns:
+            ds = group.create_dataset(c.name, shape=(0,), maxshape=(None,), dtype=c.dtype,
+                                      chunks=(chunk_rows,), compression=compression)
+            ds.attrs["unit"] = c.unit
+            ds.attrs["description"] = c.description
+            self.datasets[c.name] = ds
+        self.pending: dict[str, list[np.ndarray]] = {name: [] for name in self.columns}
+        self.pending_rows = 0
+        self.rows = 0
+
+    def append(self, values: dict[str, np.ndarray]) -> None:
+        unknown = set(values) - set(self.columns)
+        missing = set(self.columns) - set(values)
+        if unknown or missing:
+            raise ValueError(f"columns do not match the contract: unknown {sorted(unknown)}, "
+                             f"missing {sorted(missing)}")
+        lengths = {len(np.atleast_1d(v)) for v in values.values()}
+        if len(lengths) != 1:
+            raise ValueError(f"columns of one append must have one length, got {sorted(lengths)}")
+        for name, v in values.items():
+            self.pending[name].append(np.atleast_1d(np.asarray(v)))
+        self.pending_rows += lengths.pop()
+        if self.pending_rows >= self.chunk_rows:
+            self._write(whole_chunks_only=True)
+
+    def _write(self, whole_chunks_only: bool) -> None:
+        n = self.pending_rows
+        if whole_chunks_only:
+            n -= n % self.chunk_rows
+        if n == 0:
+            return
+        for name, parts in self.pending.items():
+            block = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            ds = self.datasets[name]
+            ds.resize((self.rows + n,))
+            ds[self.rows:self.rows + n] = block[:n]
+            self.pending[name] = [block[n:]] if n < len(block) else []
+        self.rows += n
+        self.pending_rows -= n
+
+    def flush(self) -> None:
+        self._write(whole_chunks_only=False)
+
+
+class SessionWriter:
+    """Writes one session file per the contract; use as a context manager.
+
+    `truth_states` are the plant states recorded under /truth beside the input's frequency and
+    amplitude (empty for a session on the real rig, which has no /truth group).
+    """
+
+    def __init__(self, path: str | Path, *, mode: str, backend: str, sample_rate_hz: float,
+                 config_toml: str, software_version: str,
+                 truth_states: tuple[Column, ...] | None = None,
+                 chunk_rows: int = DEFAULT_CHUNK_ROWS, compression: str | None = None):
+        if mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
+        if backend not in ("mock", "rig"):
+            raise ValueError(f"backend must be 'mock' or 'rig', got {backend!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(self.path, "w", libver="latest")
+        a = self.file.attrs
+        a["format"] = FORMAT
+        a["format_version"] = FORMAT_VERSION
+        a["created"] = dt.datetime.now(dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+        a["software_version"] = software_version
+        a["mode"] = mode
+        a["backend"] = backend
+        a["sample_rate_hz"] = float(sample_rate_hz)
+        a["config_toml"] = config_toml
+        self.groups: dict[str, _GroupBuffer] = {}
+        for name, columns in GROUPS.items():
+            self.groups[name] = _GroupBuffer(self.file.create_group(name), columns, chunk_rows, compression)
+        if truth_states is not None:
+            self.groups["truth"] = _GroupBuffer(self.file.create_group("truth"),
+                                                TRUTH_INPUT + tuple(truth_states), chunk_rows, compression)
+        self._events = self.file.create_dataset("events", shape=(0,), maxshape=(None,),
+                                                dtype=EVENT_DTYPE, chunks=(256,))
+        self._events.attrs["description"] = "alarms, state changes and faults"
+        self.closed = False
+
+    def append(self, group: str, **columns: np.ndarray) -> None:
+        """Append rows to a group; every column of the group's contract must be given."""
+        if group not in self.groups:
+            raise ValueError(f"no group {group!r} in this session (have {sorted(self.groups)})")
+        self.groups[group].append(columns)
+
+    def event(self, time_s: float, level: str, source: str, message: str) -> None:
+        if level not in LEVELS:
+            raise ValueError(f"event level must be one of {LEVELS}, got {level!r}")
+        n = self._events.shape[0]
+        self._events.resize((n + 1,))
+        self._events[n] = (time_s, level, source, message)
+
+    def flush(self) -> None:
+        for buffer in self.groups.values():
+            buffer.flush()
+        self.file.flush()
+
+    def rows(self, group: str) -> int:
+        g = self.groups[group]
+        return g.rows + g.pending_rows
+
+    def close(self) -> None:
+        """Write what is buffered and close the file."""
+        if self.closed:
+            return
+        self.flush()
+        self.file.close()
+        self.closed = True
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and not self.closed:
+            # keep what was recorded and say why it ends here
+            self.event(self._last_time(), "error", "session", f"aborted: {exc_type.__name__}: {exc}")
+        self.close()
+
+    def _last_time(self) -> float:
+        g = self.groups["signals"]
+        parts = g.pending["time"]
+        if parts and len(parts[-1]):
+            return float(parts[-1][-1])
+        return float(g.datasets["time"][-1]) if g.rows else 0.0
+
+
+def open_session(path: str | Path) -> h5py.File:
+    """Open a session for reading; a file left open by a crashed SWMR writer opens in SWMR mode."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such session file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        try:
+            f = h5py.File(path, "r", libver="latest", swmr=True)
+        except OSError as exc:
+            raise OSError(f"{path}: not a readable HDF5 session file ({exc})") from None
+    if f.attrs.get("format") != FORMAT:
+        f.close()
+        raise ValueError(f"{path}: not a rig session file (format attribute is missing or not {FORMAT!r})")
+    return f
+
+
+def read_group(f: h5py.File, group: str) -> dict[str, np.ndarray]:
+    """All columns of one group as arrays (enum columns as their integer codes)."""
+    if group not in f:
+        raise KeyError(f"{f.filename}: the session has no /{group} group")
+    return {name: ds[()] for name, ds in f[group].items()}

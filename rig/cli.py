@@ -1,0 +1,241 @@
+"""The `rig` command: one entry point, one subcommand per job (DESIGN.md, "The command line")."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from .config import ConfigError, build_config, load_config
+
+console = Console(stderr=False, highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+
+class UsageError(Exception):
+    """A problem with what the user asked for: printed as one line, exit status 2."""
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=None, metavar="FILE",
+                        help="configuration file (default configs/mock.toml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a configuration key, e.g. --set plant.friction.coulomb_n=0 "
+                             "(TOML values; repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rig", description="Rig data acquisition and HIL service.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("sim", help="a lockstep session (plant and damping stepped together, no clock)")
+    _common(p)
+    p.add_argument("--profile", help="profile name in configs/profiles/ or a .toml file")
+    p.add_argument("--duration", type=float, help="session length in s (default: the profile's)")
+    p.add_argument("--damping", default="min", help="min | max | passive | fixed:U (default min)")
+    p.add_argument("--out", required=True, metavar="FILE.h5", help="session file to write")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("invariants", help="invariant points and switching table of the linearised plant")
+    _common(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(func=cmd_invariants)
+
+    p = sub.add_parser("gains", help="first-harmonic gains per stepped-sine step (lock-in)")
+    _common(p)
+    p.add_argument("session", metavar="SESSION.h5")
+    p.add_argument("--out", metavar="FILE.csv", help="write the gains as CSV")
+    p.set_defaults(func=cmd_gains)
+
+    p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
+    _common(p)
+    p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
+    p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, UsageError) as exc:
+        err_console.print(f"rig {args.command}: error: {exc}", markup=False)
+        return 2
+    except (FileNotFoundError, KeyError, ValueError, OSError) as exc:
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        err_console.print(f"rig {args.command}: error: {message}", markup=False)
+        return 1
+    except KeyboardInterrupt:
+        err_console.print(f"rig {args.command}: interrupted", markup=False)
+        return 130
+
+
+# --- rig sim -------------------------------------------------------------------------------------
+
+def _progress_bar() -> Progress:
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f} %"),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=True,
+                    disable=not err_console.is_terminal)
+
+
+def cmd_sim(args) -> int:
+    from controller.baselines import fixed_damping
+
+    from .lockstep import run_lockstep
+
+    config = load_config(args.config, args.overrides, profile=args.profile, duration_s=args.duration)
+    try:
+        damping = fixed_damping(args.damping, config.controller.passive_level)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    with _progress_bar() as bar:
+        task = bar.add_task("simulating", total=1)
+        summary = run_lockstep(config, args.out, damping,
+                               progress=lambda done, total: bar.update(task, completed=done, total=total))
+    table = Table(title=f"lockstep session: {summary.path}", show_header=True)
+    table.add_column("quantity")
+    table.add_column("RMS", justify="right")
+    table.add_column("peak", justify="right")
+    table.add_column("unit")
+    units = {"a_body": "m/s^2", "a_wheel": "m/s^2", "defl_susp": "mm", "defl_tyre": "mm", "x_input": "mm"}
+    for name, unit in units.items():
+        scale = 1000.0 if unit == "mm" else 1.0
+        table.add_row(name, f"{summary.rms[name] * scale:.3f}", f"{summary.peak[name] * scale:.3f}", unit)
+    table.add_row("dynamic tyre load", f"{summary.dynamic_tyre_load_rms_n:.1f}", "", "N")
+    console.print(table)
+    console.print(f"{summary.duration_s:g} s, {summary.samples} samples, damping {damping.mode} "
+                  f"(u = {damping.level:g}); tyre off the ground {100 * summary.lift_off_fraction:.2f} % "
+                  f"of samples, on a bump stop {100 * summary.bump_stop_fraction:.2f} %, "
+                  f"suspension stuck by friction {100 * summary.stuck_fraction:.1f} %")
+    console.print(f"wrote {summary.path}")
+    return 0
+
+
+# --- rig invariants ------------------------------------------------------------------------------
+
+def linear_plant(config):
+    from controller.linear import LinearPlant
+
+    p = config.plant
+    return LinearPlant(M=p.sprung_mass_kg, m=p.unsprung_mass_kg, k_M=p.linear_stiffness_n_m(),
+                       k_m=p.tyre.stiffness_n_m, c_m=p.tyre.damping_ns_m,
+                       c_min=p.damper.linear_min_ns_m(), c_max=p.damper.linear_max_ns_m())
+
+
+def cmd_invariants(args) -> int:
+    from controller.linear import analysis
+
+    config = load_config(args.config, args.overrides)
+    result = analysis(linear_plant(config))
+    if args.json:
+        def finite(x):
+            return None if isinstance(x, float) and math.isinf(x) else x
+        for bands in result["table"].values():
+            for band in bands:
+                band["to_hz"] = finite(band["to_hz"])
+        print(json.dumps(result, indent=2))
+        return 0
+    params = result["parameters"]
+    console.print("linearised plant: " + ", ".join(f"{k} = {v:g}" for k, v in params.items()))
+    nat = result["natural_frequencies_hz"]
+    console.print(f"natural frequencies: body {nat['body']:.3f} Hz, wheel {nat['wheel']:.3f} Hz")
+    points = Table(title="invariant points", show_header=True)
+    points.add_column("criterion")
+    points.add_column("output")
+    points.add_column("points (Hz)")
+    from controller.linear import CRITERION_OUTPUT
+    for crit, pts in result["points_hz"].items():
+        tangent = set(pts) - set(result["crossovers_hz"][crit])
+        shown = ", ".join(f"{p:.3f}" + (" (tangent)" if p in tangent else "") for p in pts) or "none"
+        points.add_row(crit, CRITERION_OUTPUT[crit], shown)
+    console.print(points)
+    table = Table(title="switching table: setting with the lower gain", show_header=True)
+    table.add_column("criterion")
+    table.add_column("band (Hz)")
+    table.add_column("setting")
+    for crit, bands in result["table"].items():
+        for band in bands:
+            hi = "inf" if math.isinf(band["to_hz"]) else f"{band['to_hz']:.3f}"
+            table.add_row(crit, f"{band['from_hz']:.3f} - {hi}", band["setting"])
+    console.print(table)
+    return 0
+
+
+# --- rig gains -----------------------------------------------------------------------------------
+
+def session_config(f, path):
+    """The resolved configuration a session was recorded with, validated like a file."""
+    text = f.attrs.get("config_toml")
+    if not text:
+        raise UsageError(f"{path}: the session carries no config_toml attribute")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{path}: config_toml is not valid TOML ({exc})") from None
+    return build_config(data, {}, f"{path}:config_toml")
+
+
+def cmd_gains(args) -> int:
+    from daq.session import open_session, read_group
+    from hil.profiles import SteppedSineProfileConfig, make_profile
+    from viewer.gains import GAIN_OUTPUTS, Step, stepped_sine_gains, write_gains_csv
+
+    with open_session(args.session) as f:
+        config = session_config(f, args.session)
+        if not isinstance(config.profile, SteppedSineProfileConfig):
+            raise UsageError(f"{args.session}: gains need a stepped-sine session; this one's profile is "
+                             f"{config.profile.kind!r}")
+        fs = float(f.attrs["sample_rate_hz"])
+        signals = read_group(f, "signals")
+    profile = make_profile(config.profile, fs, config.plant.vibrator)
+    t = signals["time"]
+    steps = [Step(s.frequency_hz, s.measure_start_s, s.end_s) for s in profile.steps()
+             if s.end_s <= t[-1] + 1.0 / fs + 1e-9]
+    if not steps:
+        raise UsageError(f"{args.session}: the session ends before the first step is measured")
+    rows = stepped_sine_gains(t, signals, steps, fs)
+    table = Table(title=f"first-harmonic gains: {args.session}", show_header=True)
+    table.add_column("f (Hz)", justify="right")
+    table.add_column("x (mm)", justify="right")
+    for name in GAIN_OUTPUTS:
+        table.add_column(f"{name} gain", justify="right")
+        table.add_column("THD", justify="right")
+    for r in rows:
+        cells = [f"{r.frequency_hz:.3g}", f"{1000 * r.amplitude_m:.3f}"]
+        for name in GAIN_OUTPUTS:
+            cells += [f"{abs(r.gains[name]):.4g}", f"{100 * r.thd[name]:.1f} %"]
+        table.add_row(*cells)
+    console.print(table)
+    if args.out:
+        write_gains_csv(args.out, rows)
+        console.print(f"wrote {args.out}")
+    skipped = len(profile.steps()) - len(steps)
+    if skipped:
+        console.print(f"{skipped} step(s) not measured: the session ended before their window closed")
+    return 0
+
+
+# --- rig bench -----------------------------------------------------------------------------------
+
+def cmd_bench(args) -> int:
+    from bench.runner import run_all
+
+    config = load_config(args.config, args.overrides)
+    results = run_all(config, quick=args.quick, console=console)
+    if args.json_path:
+        Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json_path).write_text(json.dumps(results, indent=2))
+        console.print(f"wrote {args.json_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""Lockstep (offline) sessions: plant and damping stepped together, no wall clock, one session file."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from controller.baselines import FixedDamping
+from daq.channels import CRITERIA, MODES, TRUTH_STATES
+from daq.session import SessionWriter
+from hil import plant_kernel as pk
+from hil.plant import Plant
+from hil.profiles import make_profile
+
+from .config import Config
+
+BLOCK_SAMPLES = 1000
+SIGNAL_COLUMNS = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
+SUMMARY_COLUMNS = SIGNAL_COLUMNS + ("tyre_force_n",)
+
+
+def software_version() -> str:
+    try:
+        return metadata.version("rig-service")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass
+class RunningStats:
+    """Streaming RMS and peak of named columns (constant memory over any session length)."""
+
+    names: tuple[str, ...]
+    n: int = 0
+    sum_sq: dict[str, float] = field(default_factory=dict)
+    sum_: dict[str, float] = field(default_factory=dict)
+    peak: dict[str, float] = field(default_factory=dict)
+
+    def add(self, columns: dict[str, np.ndarray]) -> None:
+        for name in self.names:
+            v = columns[name]
+            self.sum_sq[name] = self.sum_sq.get(name, 0.0) + float(np.dot(v, v))
+            self.sum_[name] = self.sum_.get(name, 0.0) + float(v.sum())
+            self.peak[name] = max(self.peak.get(name, 0.0), float(np.max(np.abs(v))) if len(v) else 0.0)
+        self.n += len(columns[self.names[0]])
+
+    def rms(self, name: str) -> float:
+        return math.sqrt(self.sum_sq[name] / self.n) if self.n else math.nan
+
+    def std(self, name: str) -> float:
+        if not self.n:
+            return math.nan
+        mean = self.sum_[name] / self.n
+        return math.sqrt(max(self.sum_sq[name] / self.n - mean * mean, 0.0))
+
+
+@dataclass(frozen=True)
+class SimSummary:
+    path: Path
+    duration_s: float
+    samples: int
+    rms: dict[str, float]
+    peak: dict[str, float]
+    dynamic_tyre_load_rms_n: float
+    lift_off_fraction: float
+    bump_stop_fraction: float
+    stuck_fraction: float
+
+
+def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
+                 progress: Callable[[int, int], None] | None = None) -> SimSummary:
+    """Run the configured profile through the plant at a fixed damping and write the session."""
+    fs = config.session.sample_rate_hz
+    plant = Plant(config.plant, fs, initial_damping=damping.level)
+    profile = make_profile(config.profile, fs, config.plant.vibrator)
+    duration_s = config.session.duration_s or profile.duration_s
+    n_total = int(round(duration_s * fs))
+    stats = RunningStats(SUMMARY_COLUMNS)
+    lifted = bumped = stuck = 0
+    gap_c = config.plant.bump_stops.compression_gap_m
+    gap_r = config.plant.bump_stops.rebound_gap_m
+    mode_code = MODES.index(damping.mode)
+    criterion_code = CRITERIA.index("none")
+    out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
+    with SessionWriter(out_path, mode="lockstep", backend=config.session.backend, sample_rate_hz=fs,
+                       config_toml=config.to_toml(), software_version=software_version(),
+                       truth_states=TRUTH_STATES) as writer:
+        writer.event(0.0, "info", "lockstep", f"session started: {profile.config.kind} profile, "
+                     f"{duration_s:g} s at {fs:g} Hz, damping {damping.mode} (u = {damping.level:g})")
+        for start in range(0, n_total, BLOCK_SAMPLES):
+            n = min(BLOCK_SAMPLES, n_total - start)
+            block = profile.generate(start, n)
+            command = np.full(n, damping.level)
+            rows = plant.step(block.setpoint_m, command, out[:n])
+            t = (start + np.arange(n)) / fs
+            cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
+            writer.append("signals", time=t, **{name: cols[name] for name in SIGNAL_COLUMNS})
+            writer.append("truth", frequency_hz=block.frequency_hz, amplitude_m=block.amplitude_m,
+                          setpoint_m=block.setpoint_m, **{c.name: cols[c.name] for c in TRUTH_STATES})
+            writer.append("control", time=t, damping=command,
+                          criterion=np.full(n, criterion_code, np.uint8), mode=np.full(n, mode_code, np.uint8))
+            stats.add(cols)
+            lifted += int(np.count_nonzero(cols["tyre_force_n"] <= 0.0))
+            bumped += int(np.count_nonzero((cols["defl_susp"] > gap_c) | (cols["defl_susp"] < -gap_r)))
+            stuck += int(np.count_nonzero(cols["stuck"]))
+            if progress is not None:
+                progress(start + n, n_total)
+        if not np.all(np.isfinite(plant.state)):
+            writer.event(n_total / fs, "fault", "plant", "the plant state is not finite: the integration "
+                         "diverged (try more plant.substeps)")
+            raise FloatingPointError("plant integration diverged; the session file keeps what came before")
+        writer.event(n_total / fs, "info", "lockstep", f"session finished: {n_total} samples")
+    return SimSummary(
+        path=Path(out_path),
+        duration_s=n_total / fs,
+        samples=n_total,
+        rms={name: stats.rms(name) for name in SIGNAL_COLUMNS},
+        peak={name: stats.peak[name] for name in SIGNAL_COLUMNS} if n_total else {},
+        dynamic_tyre_load_rms_n=stats.std("tyre_force_n"),
+        lift_off_fraction=lifted / n_total if n_total else 0.0,
+        bump_stop_fraction=bumped / n_total if n_total else 0.0,
+        stuck_fraction=stuck / n_total if n_total else 0.0,
+    )
