@@ -14,7 +14,7 @@ gravity only shows where it matters: the tyre's contact force, which can never p
           stroke, velocity and acceleration
 
 Integration: classic RK4 with `substeps` steps per sample; the set-point is ramped linearly from the
-previous sample's value to this one's; stick/slip transitions are decided after each substep.
+previous sample's value to this one's; stick/slip transitions are located inside the substep.
 The caller owns `state` (a small float64 array): copy it to replay from any point.
 """
 
@@ -118,6 +118,62 @@ def _derivatives(zb, vb, zw, vw, valve, xv, vv, r, stuck, slip_dir, p, spring, d
     return ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _rk4(zb, vb, zw, vw, valve, xv, vv, a1b, a1w, a1v, tau, h, r_prev, r_slope, u_cmd, inv_tau,
+         stuck, slip_dir, p, spring, damper):
+    """One RK4 step of length h from tau seconds into the sample, given the derivative at its start.
+
+    Returns the new state and the derivative (with forces) at the end of the step, after the
+    vibrator's hard stroke and velocity limits.
+    """
+    r1 = r_prev + r_slope * (tau + 0.5 * h)
+    r2 = r_prev + r_slope * (tau + h)
+    d1u = (u_cmd - valve) * inv_tau
+    a2b, a2w, a2v, _, _, _, _, _ = _derivatives(
+        zb + 0.5 * h * vb, vb + 0.5 * h * a1b, zw + 0.5 * h * vw, vw + 0.5 * h * a1w,
+        valve + 0.5 * h * d1u, xv + 0.5 * h * vv, vv + 0.5 * h * a1v,
+        r1, stuck, slip_dir, p, spring, damper)
+    d2u = (u_cmd - valve - 0.5 * h * d1u) * inv_tau
+    a3b, a3w, a3v, _, _, _, _, _ = _derivatives(
+        zb + 0.5 * h * (vb + 0.5 * h * a1b), vb + 0.5 * h * a2b,
+        zw + 0.5 * h * (vw + 0.5 * h * a1w), vw + 0.5 * h * a2w,
+        valve + 0.5 * h * d2u, xv + 0.5 * h * (vv + 0.5 * h * a1v), vv + 0.5 * h * a2v,
+        r1, stuck, slip_dir, p, spring, damper)
+    d3u = (u_cmd - valve - 0.5 * h * d2u) * inv_tau
+    a4b, a4w, a4v, _, _, _, _, _ = _derivatives(
+        zb + h * (vb + 0.5 * h * a2b), vb + h * a3b,
+        zw + h * (vw + 0.5 * h * a2w), vw + h * a3w,
+        valve + h * d3u, xv + h * (vv + 0.5 * h * a2v), vv + h * a3v,
+        r2, stuck, slip_dir, p, spring, damper)
+    d4u = (u_cmd - valve - h * d3u) * inv_tau
+    # positions from the RK4 velocity stages (v, v + h/2 a1, v + h/2 a2, v + h a3)
+    zb += h * (vb + h * (a1b + a2b + a3b) / 6.0)
+    zw += h * (vw + h * (a1w + a2w + a3w) / 6.0)
+    xv += h * (vv + h * (a1v + a2v + a3v) / 6.0)
+    vb += h * (a1b + 2.0 * a2b + 2.0 * a3b + a4b) / 6.0
+    vw += h * (a1w + 2.0 * a2w + 2.0 * a3w + a4w) / 6.0
+    vv += h * (a1v + 2.0 * a2v + 2.0 * a3v + a4v) / 6.0
+    valve += h * (d1u + 2.0 * d2u + 2.0 * d3u + d4u) / 6.0
+    # vibrator hard limits: the servo's flow (velocity) limit and its stroke
+    vmax = p[P_VIB_VMAX]
+    stroke = p[P_VIB_STROKE]
+    if vv > vmax:
+        vv = vmax
+    elif vv < -vmax:
+        vv = -vmax
+    if xv > stroke:
+        xv = stroke
+        if vv > 0.0:
+            vv = 0.0
+    elif xv < -stroke:
+        xv = -stroke
+        if vv < 0.0:
+            vv = 0.0
+    eb, ew, ev, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
+        zb, vb, zw, vw, valve, xv, vv, r2, stuck, slip_dir, p, spring, damper)
+    return zb, vb, zw, vw, valve, xv, vv, eb, ew, ev, f_spring, f_damper, f_fric, f_tyre, f_stick
+
+
 @njit(cache=True, error_model="numpy")
 def plant_step(state, p, spring, damper, setpoint, command, out):
     """Advance `state` by len(setpoint) samples; row i of `out` is the plant at the end of sample i.
@@ -125,15 +181,18 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
     setpoint[i]: vibrator set-point (m) at the end of sample i; command[i]: damping command in [0, 1]
     held over sample i (NaN counts as 0). `spring` is a (2, n) table, `damper` a (3, n) table
     (velocity, force at min, force at max).
+
+    Stick/slip transitions are located inside a substep: when the relative velocity reverses (or
+    the stick force passes breakaway) the substep is redone up to the interpolated instant, the
+    friction mode is switched there, and the rest of the substep runs in the new mode.
     """
     M = p[P_M]
     mw = p[P_MW]
+    dt = p[P_DT]
     n_sub = int(p[P_SUBSTEPS])
-    h = p[P_DT] / n_sub
+    h = dt / n_sub
     inv_tau = 1.0 / p[P_TAU]
     f_break = p[P_FC] + p[P_FS]
-    stroke = p[P_VIB_STROKE]
-    vmax = p[P_VIB_VMAX]
     zb = state[S_Z_BODY]
     vb = state[S_V_BODY]
     zw = state[S_Z_WHEEL]
@@ -145,85 +204,65 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
     stuck = state[S_STUCK] != 0.0
     slip_dir = state[S_SLIP_DIR]
     # the derivative at the end of one substep is the first RK4 stage of the next
-    a1b, a1w, a1v, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
+    ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
         zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, p, spring, damper)
     for i in range(setpoint.shape[0]):
         r_end = setpoint[i]
+        r_slope = (r_end - r_prev) / dt
         u_cmd = command[i]
         if not u_cmd >= 0.0:  # also catches NaN
             u_cmd = 0.0
         elif u_cmd > 1.0:
             u_cmd = 1.0
         for j in range(n_sub):
-            r1 = r_prev + (r_end - r_prev) * (j + 0.5) / n_sub
-            r2 = r_prev + (r_end - r_prev) * (j + 1.0) / n_sub
-            d1u = (u_cmd - valve) * inv_tau
-            a2b, a2w, a2v, _, _, _, _, _ = _derivatives(
-                zb + 0.5 * h * vb, vb + 0.5 * h * a1b, zw + 0.5 * h * vw, vw + 0.5 * h * a1w,
-                valve + 0.5 * h * d1u, xv + 0.5 * h * vv, vv + 0.5 * h * a1v,
-                r1, stuck, slip_dir, p, spring, damper)
-            d2u = (u_cmd - valve - 0.5 * h * d1u) * inv_tau
-            a3b, a3w, a3v, _, _, _, _, _ = _derivatives(
-                zb + 0.5 * h * (vb + 0.5 * h * a1b), vb + 0.5 * h * a2b,
-                zw + 0.5 * h * (vw + 0.5 * h * a1w), vw + 0.5 * h * a2w,
-                valve + 0.5 * h * d2u, xv + 0.5 * h * (vv + 0.5 * h * a1v), vv + 0.5 * h * a2v,
-                r1, stuck, slip_dir, p, spring, damper)
-            d3u = (u_cmd - valve - 0.5 * h * d2u) * inv_tau
-            a4b, a4w, a4v, _, _, _, _, _ = _derivatives(
-                zb + h * (vb + 0.5 * h * a2b), vb + h * a3b,
-                zw + h * (vw + 0.5 * h * a2w), vw + h * a3w,
-                valve + h * d3u, xv + h * (vv + 0.5 * h * a2v), vv + h * a3v,
-                r2, stuck, slip_dir, p, spring, damper)
-            d4u = (u_cmd - valve - h * d3u) * inv_tau
-            # positions from the RK4 velocity stages (v, v + h/2 a1, v + h/2 a2, v + h a3)
-            zb += h * (vb + h * (a1b + a2b + a3b) / 6.0)
-            zw += h * (vw + h * (a1w + a2w + a3w) / 6.0)
-            xv += h * (vv + h * (a1v + a2v + a3v) / 6.0)
-            vb += h * (a1b + 2.0 * a2b + 2.0 * a3b + a4b) / 6.0
-            vw += h * (a1w + 2.0 * a2w + 2.0 * a3w + a4w) / 6.0
-            vv += h * (a1v + 2.0 * a2v + 2.0 * a3v + a4v) / 6.0
-            valve += h * (d1u + 2.0 * d2u + 2.0 * d3u + d4u) / 6.0
-            # vibrator hard limits: the servo's flow (velocity) limit and its stroke
-            if vv > vmax:
-                vv = vmax
-            elif vv < -vmax:
-                vv = -vmax
-            if xv > stroke:
-                xv = stroke
-                if vv > 0.0:
-                    vv = 0.0
-            elif xv < -stroke:
-                xv = -stroke
-                if vv < 0.0:
-                    vv = 0.0
-            a1b, a1w, a1v, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
-                zb, vb, zw, vw, valve, xv, vv, r2, stuck, slip_dir, p, spring, damper)
-            # stick / slip transitions, decided on the state at the end of the substep
-            changed = False
+            tau = j * h
+            (nzb, nvb, nzw, nvw, nvalve, nxv, nvv, nab, naw, nav,
+             f_spring, f_damper, f_fric, f_tyre, nf_stick) = _rk4(
+                zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h, r_prev, r_slope, u_cmd, inv_tau,
+                stuck, slip_dir, p, spring, damper)
+            # where in the substep does the friction mode change, if it does?
+            theta = -1.0
             if stuck:
-                if abs(f_stick) > f_break:
+                if abs(nf_stick) > f_break:
+                    theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
+            else:
+                v0 = vw - vb
+                v1 = nvw - nvb
+                if v1 * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
+                    theta = v0 / (v0 - v1) if v0 != v1 else 1.0
+            if theta >= 0.0:
+                theta = min(max(theta, 0.0), 1.0)
+                h1 = theta * h
+                if h1 > 0.0:
+                    (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
+                     f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
+                        zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h1, r_prev, r_slope, u_cmd,
+                        inv_tau, stuck, slip_dir, p, spring, damper)
+                if stuck:
                     stuck = False
                     slip_dir = 1.0 if f_stick > 0.0 else -1.0
-                    changed = True
+                elif abs(f_stick) <= f_break:
+                    stuck = True
+                    v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
+                    vb = v_common
+                    vw = v_common
+                else:
+                    slip_dir = -slip_dir
+                r_mid = r_prev + r_slope * (tau + h1)
+                ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
+                    zb, vb, zw, vw, valve, xv, vv, r_mid, stuck, slip_dir, p, spring, damper)
+                h2 = h - h1
+                if h2 > 0.0:
+                    (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
+                     f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
+                        zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau + h1, h2, r_prev, r_slope,
+                        u_cmd, inv_tau, stuck, slip_dir, p, spring, damper)
             else:
-                v_rel = vw - vb
-                if v_rel * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
-                    changed = True
-                    if abs(f_stick) <= f_break:
-                        stuck = True
-                        v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
-                        vb = v_common
-                        vw = v_common
-                    elif v_rel != 0.0:
-                        slip_dir = 1.0 if v_rel > 0.0 else -1.0
-                    else:
-                        slip_dir = 1.0 if f_stick > 0.0 else -1.0
-            if changed:
-                a1b, a1w, a1v, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
-                    zb, vb, zw, vw, valve, xv, vv, r2, stuck, slip_dir, p, spring, damper)
+                zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
+                ab, aw, av, f_stick = nab, naw, nav, nf_stick
         r_prev = r_end
-        out[i, O_A_BODY] = a1b
-        out[i, O_A_WHEEL] = a1w
+        out[i, O_A_BODY] = ab
+        out[i, O_A_WHEEL] = aw
         out[i, O_DEFL_SUSP] = zw - zb
         out[i, O_DEFL_TYRE] = xv - zw
         out[i, O_X_INPUT] = xv
