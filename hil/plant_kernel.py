@@ -223,7 +223,9 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
             # where in the substep does the friction mode change, if it does?
             theta = -1.0
             if stuck:
-                if abs(nf_stick) > f_break:
+                if abs(f_stick) > f_break:
+                    theta = 0.0  # already beyond breakaway at the start (e.g. a state set from outside)
+                elif abs(nf_stick) > f_break:
                     theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
             else:
                 v0 = vw - vb

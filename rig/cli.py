@@ -15,7 +15,8 @@ from rich.table import Table
 
 from .config import ConfigError, build_config, load_config
 
-console = Console(stderr=False, highlight=False)
+# tables keep their columns when the output is a file or a pipe
+console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 err_console = Console(stderr=True, highlight=False)
 
 
