@@ -23,10 +23,12 @@ def _non_decreasing(name: str, values: list[float]) -> None:
                          f"got {values}")
 
 
-def _zero_at_zero(name: str, xs: list[float], ys: list[float], what: str) -> None:
+def _zero_at_zero(x_name: str, name: str, xs: list[float], ys: list[float], what: str) -> None:
+    if not xs[0] <= 0.0 <= xs[-1]:
+        raise ValueError(f"{x_name}: must include zero {what}, got {xs}")
     value = float(np.interp(0.0, xs, ys))
     scale = max(abs(y) for y in ys) or 1.0
-    if not xs[0] <= 0.0 <= xs[-1] or abs(value) > 1e-9 * scale:
+    if abs(value) > 1e-9 * scale:
         raise ValueError(f"{name}: must pass through 0 N at zero {what} (got {value:g} N there)")
 
 
@@ -57,7 +59,7 @@ class SpringConfig:
                              f"{len(self.force_n)} and {len(self.deflection_m)}")
         _strictly_increasing("deflection_m", self.deflection_m)
         _non_decreasing("force_n", self.force_n)
-        _zero_at_zero("force_n", self.deflection_m, self.force_n, "deflection")
+        _zero_at_zero("deflection_m", "force_n", self.deflection_m, self.force_n, "deflection")
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ class DamperConfig:
         _strictly_increasing("velocity_m_s", self.velocity_m_s)
         for name, table in (("force_min_n", self.force_min_n), ("force_max_n", self.force_max_n)):
             _non_decreasing(name, table)
-            _zero_at_zero(name, self.velocity_m_s, table, "velocity")
+            _zero_at_zero("velocity_m_s", name, self.velocity_m_s, table, "velocity")
         if any(abs(lo) > abs(hi) for lo, hi in zip(self.force_min_n, self.force_max_n, strict=True)):
             raise ValueError("force_max_n: must be at least as large as force_min_n at every velocity")
 

@@ -104,10 +104,12 @@ def _record_sources(data: dict, source: str, prefix: str, sources: dict[str, str
 
 
 def _merge(base: dict, top: dict) -> dict:
-    """Deep merge: tables merge key by key, anything else in `top` replaces what `base` had."""
+    """Deep merge: tables merge key by key, anything else in `top` replaces what `base` had.
+    A table of another `kind` (a different profile, say) replaces the one it overrides whole."""
     out = dict(base)
     for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        old = out.get(key)
+        if isinstance(value, dict) and isinstance(old, dict) and value.get("kind", old.get("kind")) == old.get("kind"):
             out[key] = _merge(out[key], value)
         else:
             out[key] = value

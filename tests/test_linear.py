@@ -91,7 +91,9 @@ def test_transfer_function_matches_theory_polynomial():
 @settings(max_examples=200, deadline=None)
 @given(f=st.floats(0.2, 50.0), c=st.floats(500.0, 3500.0), output=st.sampled_from(sorted(CRITERION_OUTPUT.values())))
 def test_gain_lies_between_min_and_max_damping(f, c, output):
-    lp = reference(c_m=50.0)
+    # theory.md: with c_m = 0 every gain is monotone in c (with c_m > 0 not exactly: near the wheel
+    # mode a body-acceleration gain between the extremes can poke out by a fraction of a percent)
+    lp = reference(c_m=0.0)
     g = float(gain(lp, c, f, output))
     lo, hi = sorted([float(gain(lp, 500.0, f, output)), float(gain(lp, 3500.0, f, output))])
     assert lo * (1 - 1e-9) <= g <= hi * (1 + 1e-9)
