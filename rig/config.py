@@ -293,7 +293,7 @@ def _convert(tp: Any, value: Any, key: str, sources: dict[str, str], default_sou
 def _check_range(meta: typing.Mapping, value: Any, key: str, where: str) -> None:
     bounds = (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
               ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<="))
-    for name, ok, symbol in bounds:
+    for name, ok, _ in bounds:
         if name in meta and not ok(value, meta[name]):
             unit = f" {meta['unit']}" if "unit" in meta else ""
             wanted = " and ".join(f"{s} {meta[n]:g}{unit}" for n, _, s in bounds if n in meta)

@@ -43,8 +43,9 @@ def test_small_input_below_breakaway_keeps_the_suspension_stuck():
     assert np.max(np.abs(col(out, "z_body"))) > 0.9e-4  # the body moves with the wheel
 
 
-def _released_with_spring_force(force_n, config=PlantConfig()):
+def _released_with_spring_force(force_n):
     """Start at rest with the suspension pre-deflected so the spring pushes with force_n."""
+    config = PlantConfig()
     k = config.linear_stiffness_n_m()
     plant = Plant(config, FS)
     defl = force_n / k
