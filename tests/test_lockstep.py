@@ -1,0 +1,112 @@
+"""`rig sim` and the demo: a lockstep session file that follows the contract."""
+
+from __future__ import annotations
+
+import datetime as dt
+import shlex
+import tomllib
+
+import numpy as np
+import pytest
+
+from daq.channels import CRITERIA, GROUPS, MODES, TRUTH_INPUT, TRUTH_STATES
+from daq.session import open_session, read_group
+from rig.cli import main
+from rig.config import build_config
+
+from .conftest import REPO
+
+
+def demo_arguments(out):
+    """The arguments `make demo` gives to `rig`, with the output redirected."""
+    makefile = (REPO / "Makefile").read_text()
+    recipe = makefile.split("\ndemo:", 1)[1].split("\n")[1].strip()
+    words = shlex.split(recipe)
+    assert words[0].endswith("/rig")
+    args = words[1:]
+    args[args.index("--out") + 1] = str(out)
+    return args
+
+
+def check_contract(path, duration_s, fs=1000.0):
+    with open_session(path) as f:
+        a = f.attrs
+        assert a["format"] == "rig-session" and a["format_version"] == 1
+        assert a["mode"] == "lockstep" and a["backend"] == "mock"
+        assert a["sample_rate_hz"] == fs
+        assert a["software_version"]
+        created = dt.datetime.fromisoformat(a["created"].replace("Z", "+00:00"))
+        assert created.tzinfo is not None
+        build_config(tomllib.loads(a["config_toml"]), {}, "config_toml")  # the resolved config, valid
+        n = int(round(duration_s * fs))
+        for group in ("signals", "control"):
+            for c in GROUPS[group]:
+                ds = f[f"{group}/{c.name}"]
+                assert ds.shape == (n,), c.name
+                assert ds.attrs["unit"] == c.unit
+        for group in ("estimates", "timing"):
+            assert all(ds.shape == (0,) for ds in f[group].values())  # no identifier, no RT ticks
+        for c in TRUTH_INPUT + TRUTH_STATES:
+            assert f[f"truth/{c.name}"].shape == (n,)
+        sig = read_group(f, "signals")
+        np.testing.assert_allclose(sig["time"], np.arange(n) / fs)
+        for name in ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input"):
+            assert np.all(np.isfinite(sig[name])) and np.std(sig[name]) > 0, name
+        events = f["events"][()]
+        assert events[0]["message"].decode().startswith("session started")
+        assert events[-1]["message"].decode().startswith("session finished")
+        return read_group(f, "control"), read_group(f, "truth"), sig
+
+
+def test_demo_writes_a_session_per_the_contract(tmp_path, capsys):
+    out = tmp_path / "demo" / "session.h5"
+    assert main(demo_arguments(out)) == 0
+    printed = capsys.readouterr().out
+    assert "a_body" in printed and "samples" in printed and str(out) in printed
+    control, truth, sig = check_contract(out, duration_s=41.0)
+    assert np.all(control["damping"] == 0.0)
+    assert np.all(control["mode"] == MODES.index("min"))
+    assert np.all(control["criterion"] == CRITERIA.index("none"))
+    # the default sweep: 0.5 Hz rising to 20 Hz, log in time
+    assert truth["frequency_hz"][0] == pytest.approx(0.5)
+    assert truth["frequency_hz"][40000] == pytest.approx(20.0)
+    assert truth["frequency_hz"][20000] == pytest.approx(np.sqrt(0.5 * 20.0), rel=1e-3)
+    # the plant saw the vibrator's actual motion: the servo follows its set-point with a phase lag
+    # (so they differ) but hardly any loss of amplitude up to 20 Hz
+    assert np.max(np.abs(sig["x_input"] - truth["setpoint_m"])) > 1e-4
+    rms = [np.sqrt(np.mean(v[35000:40000] ** 2)) for v in (sig["x_input"], truth["setpoint_m"])]
+    assert rms[0] == pytest.approx(rms[1], rel=0.02)
+
+
+def test_fixed_damping_and_duration(tmp_path):
+    out = tmp_path / "s.h5"
+    assert main(["sim", "--damping", "fixed:0.5", "--duration", "12", "--out", str(out)]) == 0
+    control, truth, _ = check_contract(out, duration_s=12.0)
+    assert np.all(control["damping"] == 0.5)
+    assert np.all(control["mode"] == MODES.index("fixed"))
+    # the valve follows the command with its lag, starting where the session put it
+    assert truth["damping_actual"][-1] == pytest.approx(0.5)
+
+
+def test_summary_rms_matches_the_file(tmp_path, mock_config):
+    from controller.baselines import fixed_damping
+    from rig.lockstep import run_lockstep
+
+    summary = run_lockstep(mock_config, tmp_path / "s.h5", fixed_damping("max", 0.35))
+    with open_session(tmp_path / "s.h5") as f:
+        for name, rms in summary.rms.items():
+            assert rms == pytest.approx(float(np.sqrt(np.mean(f[f"signals/{name}"][()] ** 2))), rel=1e-9)
+
+
+@pytest.mark.parametrize("damping", ["medium", "fixed:1.5", "fixed:x", "fixed:nan"])
+def test_bad_damping_is_refused(tmp_path, capsys, damping):
+    assert main(["sim", "--damping", damping, "--out", str(tmp_path / "s.h5")]) == 2
+    assert "damping" in capsys.readouterr().err
+    assert not (tmp_path / "s.h5").exists()
+
+
+def test_bad_override_starts_nothing(tmp_path, capsys):
+    assert main(["sim", "--set", "plant.friction.coulomb_n=-1", "--out", str(tmp_path / "s.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "plant.friction.coulomb_n" in err and "--set" in err
+    assert not (tmp_path / "s.h5").exists()
