@@ -68,15 +68,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (ConfigError, UsageError) as exc:
-        err_console.print(f"rig {args.command}: error: {exc}", markup=False)
+        _error(args.command, exc)
         return 2
     except (FileNotFoundError, KeyError, ValueError, OSError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        err_console.print(f"rig {args.command}: error: {message}", markup=False)
+        _error(args.command, message)
         return 1
     except KeyboardInterrupt:
-        err_console.print(f"rig {args.command}: interrupted", markup=False)
+        print(f"rig {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _error(command: str, message) -> None:
+    """One plain line on stderr (never wrapped), so scripts and people can read it."""
+    print(f"rig {command}: error: {message}", file=sys.stderr)
 
 
 # --- rig sim -------------------------------------------------------------------------------------
