@@ -121,6 +121,9 @@ def cmd_sim(args) -> int:
                   f"(u = {damping.level:g}); tyre off the ground {100 * summary.lift_off_fraction:.2f} % "
                   f"of samples, on a bump stop {100 * summary.bump_stop_fraction:.2f} %, "
                   f"suspension stuck by friction {100 * summary.stuck_fraction:.1f} %")
+    if summary.setpoint_beyond_vibrator:
+        console.print(f"[yellow]warning:[/] {summary.setpoint_beyond_vibrator} samples of the profile asked more "
+                      "stroke or speed than the vibrator has; it followed within its limits")
     console.print(f"wrote {summary.path}")
     return 0
 

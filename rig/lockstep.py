@@ -70,6 +70,7 @@ class SimSummary:
     lift_off_fraction: float
     bump_stop_fraction: float
     stuck_fraction: float
+    setpoint_beyond_vibrator: int  # samples whose set-point asks more stroke or speed than the vibrator has
 
 
 def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
@@ -81,7 +82,9 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
     duration_s = config.session.duration_s or profile.duration_s
     n_total = int(round(duration_s * fs))
     stats = RunningStats(SUMMARY_COLUMNS)
-    lifted = bumped = stuck = 0
+    lifted = bumped = stuck = beyond = 0
+    vib = config.plant.vibrator
+    previous_setpoint = 0.0
     gap_c = config.plant.bump_stops.compression_gap_m
     gap_r = config.plant.bump_stops.rebound_gap_m
     mode_code = MODES.index(damping.mode)
@@ -108,12 +111,19 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
             lifted += int(np.count_nonzero(cols["tyre_force_n"] <= 0.0))
             bumped += int(np.count_nonzero((cols["defl_susp"] > gap_c) | (cols["defl_susp"] < -gap_r)))
             stuck += int(np.count_nonzero(cols["stuck"]))
+            speed = np.abs(np.diff(block.setpoint_m, prepend=previous_setpoint)) * fs
+            too_far = np.abs(block.setpoint_m) > vib.stroke_m
+            beyond += int(np.count_nonzero(too_far | (speed > vib.velocity_limit_m_s)))
+            previous_setpoint = float(block.setpoint_m[-1]) if n else previous_setpoint
             if progress is not None:
                 progress(start + n, n_total)
         if not np.all(np.isfinite(plant.state)):
             writer.event(n_total / fs, "fault", "plant", "the plant state is not finite: the integration "
                          "diverged (try more plant.substeps)")
             raise FloatingPointError("plant integration diverged; the session file keeps what came before")
+        if beyond:
+            writer.event(n_total / fs, "warning", "profile", f"{beyond} samples asked more stroke or speed "
+                         "than the vibrator has; it followed within its limits")
         writer.event(n_total / fs, "info", "lockstep", f"session finished: {n_total} samples")
     return SimSummary(
         path=Path(out_path),
@@ -125,4 +135,5 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
         lift_off_fraction=lifted / n_total if n_total else 0.0,
         bump_stop_fraction=bumped / n_total if n_total else 0.0,
         stuck_fraction=stuck / n_total if n_total else 0.0,
+        setpoint_beyond_vibrator=beyond,
     )

@@ -110,3 +110,14 @@ def test_bad_override_starts_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "plant.friction.coulomb_n" in err and "--set" in err
     assert not (tmp_path / "s.h5").exists()
+
+
+def test_a_profile_beyond_the_vibrator_is_reported(tmp_path, capsys):
+    out = tmp_path / "s.h5"
+    assert main(["sim", "--set", "profile.limit_to_vibrator=false", "--set", "profile.amplitudes_m=[0.08,0.08]",
+                 "--duration", "5", "--out", str(out)]) == 0
+    assert "asked more stroke or speed" in capsys.readouterr().out
+    with open_session(out) as f:
+        levels = [e["level"].decode() for e in f["events"][()]]
+        assert "warning" in levels
+        assert np.max(np.abs(f["signals/x_input"][()])) <= 0.05 + 1e-12  # the vibrator's stroke

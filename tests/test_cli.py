@@ -1,0 +1,69 @@
+"""The command line as a user meets it: a real process, exit codes, JSON output, the benchmark."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from rig.cli import main
+
+from .conftest import REPO
+
+
+def run_rig(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True, cwd=REPO,
+                          timeout=120)
+
+
+def test_invariants_json_in_a_real_process():
+    proc = run_rig("invariants", "--json", "--set", "plant.tyre.damping_ns_m=0")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert set(result["parameters"]) == {"M", "m", "k_M", "k_m", "c_m", "c_min", "c_max"}
+    assert result["parameters"]["c_m"] == 0.0
+    assert result["parameters"]["c_min"] == pytest.approx(500.0)
+    assert result["parameters"]["c_max"] == pytest.approx(3500.0)
+    assert result["points_hz"]["safety"] == pytest.approx([1.658, 10.633], rel=1e-3)
+    assert result["points_hz"]["comfort"] == pytest.approx([1.718, 13.385, 14.511], rel=1e-3)
+    assert result["points_hz"]["travel"] == pytest.approx([4.254], rel=1e-3)
+    safety = result["table"]["safety"]
+    assert [b["setting"] for b in safety] == ["max", "min", "max"]
+    assert safety[-1]["to_hz"] is None  # open-ended band
+
+
+def test_invariants_table(capsys):
+    assert main(["invariants"]) == 0
+    out = capsys.readouterr().out
+    assert "switching table" in out and "safety" in out and "1.658" in out
+
+
+def test_bad_config_exits_non_zero_with_one_line():
+    proc = run_rig("invariants", "--set", "plant.tyre.stiffness_n_m=-1")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert "plant.tyre.stiffness_n_m" in lines[0] and "> 0" in lines[0]
+
+
+def test_missing_config_file_exits_non_zero(tmp_path):
+    proc = run_rig("invariants", "--config", str(tmp_path / "none.toml"))
+    assert proc.returncode == 2
+    assert "file not found" in proc.stderr
+
+
+def test_bench_quick_writes_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    plant = result["benchmarks"][0]
+    assert plant["benchmark"] == "plant_lockstep"
+    kinds = {r["kind"] for r in plant["rows"]}
+    assert kinds == {"kernel", "baseline"}
+    for row in plant["rows"]:
+        assert row["realtime_factor"] > 0 and set(row["error"]) == {"a_body", "defl_susp", "defl_tyre"}
+        # every implementation integrates the same model: all agree with the reference
+        assert max(row["error"].values()) < 0.01
+    assert "x real time" in capsys.readouterr().out
