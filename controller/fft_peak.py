@@ -1,0 +1,110 @@
+"""Dominant frequency on a sliding, Hann-windowed DFT with interpolation between bins.
+
+For polyharmonic and random inputs (the paper's conclusion): every `update_every` samples the last
+`window` samples (a ring buffer) are windowed and transformed, only over the bins inside
+[f_min, f_max] (a direct DFT, cheaper than a whole FFT for the few bins that matter); the largest
+bin is refined by Gaussian (log-parabolic) interpolation of its neighbours, nearly unbiased for a
+Hann window. Biased when the window holds fewer than about four cycles (theory.md): at 125 Hz a
+512-sample window is 4.1 s, so below about 1 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dsp import highpass_pole
+
+P_FS, P_FMIN, P_FMAX, P_N, P_EVERY, P_HP, P_KMIN, P_KMAX = range(8)
+N_PARAMS = 8
+S_COUNT, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP = range(5)
+S_BUFFER = 5  # ring buffer (N), then the Hann window (N), then cos and sin tables (N each)
+
+
+def make(fs: float, f_min: float, f_max: float, window: int = 512, update_every: int = 16
+         ) -> tuple[np.ndarray, np.ndarray]:
+    p = np.zeros(N_PARAMS)
+    p[P_FS] = fs
+    p[P_FMIN] = f_min
+    p[P_FMAX] = f_max
+    p[P_N] = window
+    p[P_EVERY] = update_every
+    p[P_HP] = highpass_pole(0.1 * f_min, fs)
+    p[P_KMIN] = max(1, int(math.floor(f_min * window / fs)))
+    p[P_KMAX] = min(window // 2 - 1, int(math.ceil(f_max * window / fs)))
+    s = np.zeros(S_BUFFER + 4 * window)
+    n = np.arange(window)
+    s[S_BUFFER + window:S_BUFFER + 2 * window] = 0.5 - 0.5 * np.cos(2 * np.pi * n / window)
+    s[S_BUFFER + 2 * window:S_BUFFER + 3 * window] = np.cos(2 * np.pi * n / window)
+    s[S_BUFFER + 3 * window:S_BUFFER + 4 * window] = np.sin(2 * np.pi * n / window)
+    s[S_F_OUT] = np.nan
+    return p, s
+
+
+@njit(cache=True, error_model="numpy")
+def _magnitude(s, n, k, start, mean):
+    win = S_BUFFER + n
+    cos_t = S_BUFFER + 2 * n
+    sin_t = S_BUFFER + 3 * n
+    re = 0.0
+    im = 0.0
+    idx = 0
+    for i in range(n):
+        x = (s[S_BUFFER + (start + i) % n] - mean) * s[win + i]
+        re += x * s[cos_t + idx]
+        im -= x * s[sin_t + idx]
+        idx += k
+        if idx >= n:
+            idx -= n
+    return math.sqrt(re * re + im * im)
+
+
+@njit(cache=True, error_model="numpy")
+def step(s, p, x):
+    n = int(p[P_N])
+    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
+    s[S_X_PREV] = x
+    s[S_HP] = hp
+    count = int(s[S_COUNT])
+    s[S_BUFFER + count % n] = hp
+    count += 1
+    s[S_COUNT] = count
+    s[S_COUNTDOWN] -= 1.0
+    if count < n or s[S_COUNTDOWN] > 0.0:
+        return s[S_F_OUT]
+    s[S_COUNTDOWN] = p[P_EVERY]
+    start = count % n  # the oldest sample
+    mean = 0.0
+    for i in range(n):
+        mean += s[S_BUFFER + i]
+    mean /= n
+    kmin = int(p[P_KMIN])
+    kmax = int(p[P_KMAX])
+    best_k = -1
+    best = 0.0
+    below = _magnitude(s, n, kmin - 1, start, mean) if kmin > 1 else 0.0
+    mags_lo = 0.0
+    for k in range(kmin, kmax + 1):
+        m = _magnitude(s, n, k, start, mean)
+        if m > best:
+            best = m
+            best_k = k
+            mags_lo = below
+        below = m
+    if best_k < 0 or best <= 0.0:
+        s[S_F_OUT] = np.nan
+        return s[S_F_OUT]
+    mags_hi = _magnitude(s, n, best_k + 1, start, mean)
+    if mags_lo > 0.0 and mags_hi > 0.0:
+        la = math.log(mags_lo)
+        lb = math.log(best)
+        lc = math.log(mags_hi)
+        denom = la - 2.0 * lb + lc
+        delta = 0.5 * (la - lc) / denom if denom < 0.0 else 0.0
+    else:
+        delta = 0.0
+    f = (best_k + delta) * p[P_FS] / n
+    s[S_F_OUT] = f if p[P_FMIN] * 0.8 <= f <= p[P_FMAX] * 1.2 else np.nan
+    return s[S_F_OUT]

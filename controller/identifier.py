@@ -1,0 +1,121 @@
+"""The identifiers behind one interface: a frequency and amplitude estimate per wheel-acceleration sample.
+
+Each estimator is a numba kernel `step(state, params, x) -> frequency_hz` at its own rate; this
+module decimates for the ones that run slower (boxcar average, output held between updates),
+refuses samples that are not finite (the last good sample is held in their place and that
+estimate is invalid, so no NaN ever reaches an estimator's state), adds the sliding-RMS amplitude
+and the validity gate, and offers the same kernel one sample at a time (for the closed loop and
+real time) or a block at a time (offline). Nothing here allocates per sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from . import amplitude, fft_peak, notch, sine_fit, sogi_fll, zero_crossing
+
+
+@dataclass(frozen=True)
+class Estimator:
+    code: int
+    module: object
+    decimation: int
+    description: str
+
+
+ESTIMATORS: dict[str, Estimator] = {
+    "zero_crossing": Estimator(0, zero_crossing, 1, "the paper's: period between zero crossings of the "
+                                                   "acceleration (high f) and a pseudo-velocity (low f)"),
+    "sogi_fll": Estimator(1, sogi_fll, 1, "second-order generalised integrator, frequency-locked loop"),
+    "notch": Estimator(2, notch, 10, "Regalia's lattice adaptive notch filter (at fs / 10)"),
+    "sine_fit": Estimator(3, sine_fit, 8, "sliding least-squares sine fit (at fs / 8)"),
+    "fft": Estimator(4, fft_peak, 8, "dominant frequency of a sliding Hann DFT, interpolated (at fs / 8)"),
+}
+
+# dispatcher state: decimation counter and sum, last good sample, held estimate, refused samples
+D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED = range(5)
+# common parameters: estimator code, decimation, f_min, f_max, amplitude gate
+C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE = range(5)
+
+
+@njit(cache=True)
+def _core_step(code, s, p, x):
+    if code == 0:
+        return zero_crossing.step(s, p, x)
+    if code == 1:
+        return sogi_fll.step(s, p, x)
+    if code == 2:
+        return notch.step(s, p, x)
+    if code == 3:
+        return sine_fit.step(s, p, x)
+    return fft_peak.step(s, p, x)
+
+
+@njit(cache=True, error_model="numpy")
+def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
+    """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out."""
+    finite = math.isfinite(x)
+    if finite:
+        disp[D_LAST_X] = x
+    else:
+        disp[D_REFUSED] += 1.0
+        x = disp[D_LAST_X]
+    decimation = common[C_DECIMATION]
+    disp[D_SUM] += x
+    disp[D_COUNT] += 1.0
+    if disp[D_COUNT] >= decimation:
+        disp[D_F] = _core_step(int(common[C_CODE]), core_s, core_p, disp[D_SUM] / disp[D_COUNT])
+        disp[D_SUM] = 0.0
+        disp[D_COUNT] = 0.0
+    f = disp[D_F]
+    amp = amplitude.step(amp_s, amp_p, x)
+    valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and amp >= common[C_GATE]
+    return f, amp, valid
+
+
+@njit(cache=True, error_model="numpy")
+def estimate_block(common, core_s, core_p, disp, amp_s, amp_p, xs, f_out, amp_out, valid_out):
+    for i in range(xs.shape[0]):
+        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, xs[i])
+        f_out[i] = f
+        amp_out[i] = a
+        valid_out[i] = v
+
+
+class Identifier:
+    """A named estimator with its amplitude and gate, fed blocks of wheel acceleration."""
+
+    def __init__(self, name: str, sample_rate_hz: float, f_min_hz: float = 0.4, f_max_hz: float = 25.0,
+                 amplitude_window_s: float = 0.5, amplitude_gate_m_s2: float = 0.02):
+        if name not in ESTIMATORS:
+            raise ValueError(f"unknown identifier {name!r}; expected one of {sorted(ESTIMATORS)}")
+        if not 0.0 < f_min_hz < f_max_hz:
+            raise ValueError(f"need 0 < f_min < f_max, got {f_min_hz} and {f_max_hz}")
+        est = ESTIMATORS[name]
+        self.name = name
+        self.sample_rate_hz = float(sample_rate_hz)
+        core_fs = sample_rate_hz / est.decimation
+        if f_max_hz >= 0.45 * core_fs:
+            raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
+        self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
+        self.common = np.array([est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2], dtype=float)
+        self.disp = np.zeros(5)
+        self.disp[D_F] = np.nan
+        self.amp_p, self.amp_s = amplitude.make(sample_rate_hz, amplitude_window_s, f_min_hz)
+
+    @property
+    def refused_samples(self) -> int:
+        return int(self.disp[D_REFUSED])
+
+    def update(self, a_wheel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Estimates for each sample of the block: frequency (Hz), amplitude (m/s^2), valid."""
+        xs = np.ascontiguousarray(a_wheel, dtype=np.float64)
+        f = np.empty(xs.shape[0])
+        a = np.empty(xs.shape[0])
+        v = np.empty(xs.shape[0], dtype=np.bool_)
+        estimate_block(self.common, self.core_s, self.core_p, self.disp, self.amp_s, self.amp_p, xs, f, a, v)
+        return f, a, v

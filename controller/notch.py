@@ -1,0 +1,66 @@
+"""Regalia's lattice adaptive notch filter.
+
+A second-order all-pass in two-multiplier lattice form, with k1 = -cos(w0) (the notch frequency)
+and k2 (the bandwidth); the notch output is y = (x + allpass(x)) / 2, which vanishes at w0. The
+lattice keeps the filter stable for |k1|, |k2| < 1 and decouples frequency from bandwidth, so k1
+alone is adapted, by a normalised gradient step that drives y towards zero with the first lattice
+stage's delayed output as the regressor. The bandwidth follows the estimate (a fixed fraction of
+it), so the notch is as selective at 0.5 Hz as at 20 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dsp import highpass_pole
+
+P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
+N_PARAMS = 7
+S_K1, S_B0, S_B1, S_POWER, S_X_PREV, S_HP = range(6)
+N_STATE = 6
+
+
+def make(fs: float, f_min: float, f_max: float, mu: float = 0.02, relative_bandwidth: float = 0.6,
+         f_start: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    p = np.zeros(N_PARAMS)
+    p[P_FS] = fs
+    p[P_KMIN] = -math.cos(2.0 * math.pi * f_min / fs)
+    p[P_KMAX] = -math.cos(2.0 * math.pi * min(f_max, 0.45 * fs) / fs)
+    p[P_MU] = mu
+    p[P_REL_BW] = relative_bandwidth
+    p[P_POWER] = math.exp(-2.0 * math.pi * 0.5 * f_min / fs)  # regressor power averaging
+    p[P_HP] = highpass_pole(0.1 * f_min, fs)
+    s = np.zeros(N_STATE)
+    s[S_K1] = -math.cos(2.0 * math.pi * (f_start if f_start is not None else math.sqrt(f_min * f_max)) / fs)
+    return p, s
+
+
+@njit(cache=True, error_model="numpy")
+def step(s, p, x):
+    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
+    s[S_X_PREV] = x
+    s[S_HP] = hp
+    k1 = s[S_K1]
+    w0 = math.acos(-k1)
+    half_bw = 0.5 * p[P_REL_BW] * w0
+    t = math.tan(half_bw)
+    k2 = (1.0 - t) / (1.0 + t)
+    b0p = s[S_B0]
+    b1p = s[S_B1]
+    f1 = hp - k2 * b1p
+    f0 = f1 - k1 * b0p
+    b1 = k1 * f0 + b0p
+    b2 = k2 * f1 + b1p
+    y = 0.5 * (hp + b2)
+    power = p[P_POWER] * s[S_POWER] + (1.0 - p[P_POWER]) * b0p * b0p
+    if power > 0.0:
+        k1 = k1 - p[P_MU] * y * b0p / power
+    k1 = min(max(k1, p[P_KMIN]), p[P_KMAX])
+    s[S_K1] = k1
+    s[S_B0] = f0
+    s[S_B1] = b1
+    s[S_POWER] = power
+    return math.acos(-k1) * p[P_FS] / (2.0 * math.pi)

@@ -1,0 +1,133 @@
+"""The paper's identifier: period between zero crossings (Ślaski, section 3.1).
+
+Two channels are watched: the (band-limited) wheel acceleration, trusted at high frequencies, and a
+pseudo-velocity from leaky integration of it, trusted at low frequencies where the acceleration is
+small and its crossings drown in noise. In each channel:
+- a crossing counts only after the signal has been beyond a hysteresis band of the other sign
+  (a fraction of the channel's decaying peak envelope), so noise around zero does not count;
+- its instant is interpolated linearly between the two samples around it (sub-sample);
+- a period is the sum of the last two half periods (robust to a DC offset), and a half period
+  outside the plausible range breaks the chain; a period far from the previous one is held back
+  until the next one confirms it (a glitch is one crossing, a real step repeats);
+- a channel without crossings for 1 / f_min is reset (invalid).
+The channel used switches at `split_hz` with hysteresis: up when the acceleration channel (the first
+to see a rise) says so, down when the velocity channel does; an invalid channel falls back to the other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dsp import highpass_pole, one_pole_alpha
+
+# parameters
+P_FS, P_FMIN, P_FMAX, P_SPLIT, P_SPLIT_HYST, P_HYST, P_HP, P_LP, P_LEAK, P_ENV_DECAY, P_CONSIST = range(11)
+N_PARAMS = 11
+# state: shared filters, then two channels of C_SIZE entries
+S_N, S_X_PREV, S_HP, S_LP1, S_LP2, S_VINT, S_VINT_PREV, S_VHP, S_CHOSEN = range(9)
+C_BASE = 9
+C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV = range(7)
+C_SIZE = 7
+N_STATE = C_BASE + 2 * C_SIZE
+ACCEL, VELOCITY = 0, 1
+
+
+def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hysteresis: float = 0.15,
+         hysteresis: float = 0.2, consistency: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    p = np.zeros(N_PARAMS)
+    p[P_FS] = fs
+    p[P_FMIN] = f_min
+    p[P_FMAX] = f_max
+    p[P_SPLIT] = split_hz
+    p[P_SPLIT_HYST] = split_hysteresis
+    p[P_HYST] = hysteresis
+    p[P_HP] = highpass_pole(0.1 * f_min, fs)     # DC blocker well below the lowest frequency
+    p[P_LP] = one_pole_alpha(2.0 * f_max, fs)     # two of these: band limit above the highest
+    p[P_LEAK] = math.exp(-2.0 * math.pi * 0.25 * f_min / fs)  # leaky integrator corner
+    p[P_ENV_DECAY] = math.exp(-f_min / (2.0 * fs))  # envelope decay with no estimate yet
+    p[P_CONSIST] = consistency
+    s = np.zeros(N_STATE)
+    s[S_CHOSEN] = ACCEL
+    return p, s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _channel(s, base, value, t, p):
+    """Feed one sample to a channel; returns its frequency estimate (Hz) or 0 when it has none."""
+    dt = 1.0 / p[P_FS]
+    # the peak envelope forgets over about one period of the channel's own estimate, so the
+    # hysteresis band follows the signal down after a step (slowest: two periods of f_min)
+    period = s[base + C_PERIOD]
+    decay = math.exp(-dt / period) if period > 0.0 else p[P_ENV_DECAY]
+    env = max(abs(value), s[base + C_ENV] * decay)
+    s[base + C_ENV] = env
+    band = p[P_HYST] * env
+    prev = s[base + C_PREV]
+    armed = s[base + C_ARMED]
+    crossed = (armed < 0.0 and prev < 0.0 <= value) or (armed > 0.0 and prev > 0.0 >= value)
+    if crossed:
+        tc = t - dt + dt * prev / (prev - value)
+        last_t = s[base + C_LAST_T]
+        if last_t > 0.0:
+            half = tc - last_t
+            if 0.5 / p[P_FMAX] <= half <= 0.5 / p[P_FMIN]:
+                last_half = s[base + C_LAST_HALF]
+                if last_half > 0.0:
+                    period = half + last_half
+                    raw = s[base + C_LAST_RAW]
+                    if raw > 0.0 and abs(period - raw) <= p[P_CONSIST] * raw:
+                        s[base + C_PERIOD] = period
+                    s[base + C_LAST_RAW] = period
+                s[base + C_LAST_HALF] = half
+            else:
+                s[base + C_LAST_HALF] = 0.0  # implausible: break the chain
+        s[base + C_LAST_T] = tc
+        armed = 0.0
+    if value < -band:
+        armed = -1.0
+    elif value > band:
+        armed = 1.0
+    s[base + C_ARMED] = armed
+    s[base + C_PREV] = value
+    if s[base + C_LAST_T] > 0.0 and t - s[base + C_LAST_T] > 1.0 / p[P_FMIN]:
+        s[base + C_PERIOD] = 0.0
+        s[base + C_LAST_HALF] = 0.0
+        s[base + C_LAST_RAW] = 0.0
+    period = s[base + C_PERIOD]
+    return 1.0 / period if period > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step(s, p, x):
+    """One sample of wheel acceleration in; the frequency estimate (Hz, NaN if none) out."""
+    n = s[S_N] + 1.0
+    s[S_N] = n
+    t = n / p[P_FS]
+    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
+    s[S_X_PREV] = x
+    s[S_HP] = hp
+    lp1 = s[S_LP1] + p[P_LP] * (hp - s[S_LP1])
+    lp2 = s[S_LP2] + p[P_LP] * (lp1 - s[S_LP2])
+    s[S_LP1] = lp1
+    s[S_LP2] = lp2
+    vint = p[P_LEAK] * s[S_VINT] + lp2 / p[P_FS]
+    vhp = p[P_HP] * (s[S_VHP] + vint - s[S_VINT])
+    s[S_VINT] = vint
+    s[S_VHP] = vhp
+    f_acc = _channel(s, C_BASE, lp2, t, p)
+    f_vel = _channel(s, C_BASE + C_SIZE, vhp, t, p)
+    # the acceleration channel reacts first to a rise in frequency, the velocity channel is the one
+    # to trust at low frequency: switch up on the former, down on the latter, with hysteresis
+    chosen = s[S_CHOSEN]
+    if f_acc > p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST]):
+        chosen = ACCEL
+    elif 0.0 < f_vel < p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST]):
+        chosen = VELOCITY
+    s[S_CHOSEN] = chosen
+    f = f_vel if chosen == VELOCITY else f_acc
+    if f == 0.0:
+        f = f_acc if chosen == VELOCITY else f_vel
+    return f if f > 0.0 else np.nan
