@@ -32,4 +32,5 @@ def fixed_damping(spec: str, passive_level: float) -> FixedDamping:
         except ValueError:
             raise ValueError(f"--damping fixed:U needs a number U in [0, 1], got {text!r}") from None
         return FixedDamping(level, "fixed")
-    raise ValueError(f"--damping must be min, max, passive or fixed:U, got {spec!r}")
+    raise ValueError(f"--damping must be min, max, passive, fixed:U, adaptive, smooth, skyhook or groundhook, "
+                     f"got {spec!r}")

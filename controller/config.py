@@ -3,9 +3,59 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
+
+IdentifierName = Literal["zero_crossing", "sogi_fll", "notch", "sine_fit", "fft"]
+Criterion = Literal["safety", "comfort", "travel"]
+Setting = Literal["min", "max"]
+
+
+def _ascending_positive(name: str, values: list[float]) -> None:
+    if any(v <= 0 for v in values) or any(b <= a for a, b in zip(values, values[1:], strict=False)):
+        raise ValueError(f"{name}: must be positive and strictly increasing, got {values}")
+
+
+@dataclass(frozen=True)
+class SwitchingConfig:
+    """Where the switching points come from. "computed": the linearised plant's min/max crossovers;
+    "config": the lists below (what `rig calibrate` writes), each band's setting alternating from
+    the `*_first` setting below the first point."""
+
+    source: Literal["computed", "config"] = "computed"
+    safety_hz: list[float] = field(default_factory=list, metadata={"unit": "Hz"})
+    comfort_hz: list[float] = field(default_factory=list, metadata={"unit": "Hz"})
+    travel_hz: list[float] = field(default_factory=list, metadata={"unit": "Hz"})
+    safety_first: Setting = "max"
+    comfort_first: Setting = "max"
+    travel_first: Setting = "max"
+
+    def __post_init__(self) -> None:
+        for name in ("safety_hz", "comfort_hz", "travel_hz"):
+            values = getattr(self, name)
+            _ascending_positive(name, values)
+            if len(values) > 8:
+                raise ValueError(f"{name}: at most 8 switching points, got {len(values)}")
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
     # the fixed command u of the "passive" baseline (a conventional damper between min and max)
     passive_level: float = field(default=0.35, metadata={"ge": 0.0, "le": 1.0})
+    identifier: IdentifierName = "zero_crossing"
+    criterion: Criterion = "safety"
+    min_frequency_hz: float = field(default=0.4, metadata={"unit": "Hz", "gt": 0.0, "le": 5.0})
+    max_frequency_hz: float = field(default=25.0, metadata={"unit": "Hz", "gt": 1.0, "le": 60.0})
+    # sliding RMS window of the amplitude estimate, and the gate below which damping falls back to min
+    amplitude_window_s: float = field(default=0.5, metadata={"unit": "s", "gt": 0.0, "le": 10.0})
+    amplitude_gate_m_s2: float = field(default=0.02, metadata={"unit": "m/s^2", "ge": 0.0})
+    gate_hysteresis: float = field(default=0.25, metadata={"ge": 0.0, "le": 2.0})
+    # band switching: +- fraction around each point, and the shortest time between two switches
+    hysteresis: float = field(default=0.03, metadata={"ge": 0.0, "le": 0.5})
+    dwell_s: float = field(default=0.2, metadata={"unit": "s", "ge": 0.0, "le": 10.0})
+    # smooth variant: u ramps across +- this fraction around each point
+    smooth_width: float = field(default=0.15, metadata={"gt": 0.0, "lt": 1.0})
+    switching: SwitchingConfig = field(default_factory=SwitchingConfig)
+
+    def __post_init__(self) -> None:
+        if self.max_frequency_hz <= self.min_frequency_hz:
+            raise ValueError("max_frequency_hz: must be above min_frequency_hz")

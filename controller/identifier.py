@@ -42,7 +42,8 @@ D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED = range(5)
 C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE = range(5)
 
 
-@njit(cache=True)
+# not cached: numba would not notice a change in the estimators' modules (it checks only this file)
+@njit
 def _core_step(code, s, p, x):
     if code == 0:
         return zero_crossing.step(s, p, x)
@@ -55,7 +56,7 @@ def _core_step(code, s, p, x):
     return fft_peak.step(s, p, x)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out."""
     finite = math.isfinite(x)
@@ -77,7 +78,7 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     return f, amp, valid
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def estimate_block(common, core_s, core_p, disp, amp_s, amp_p, xs, f_out, amp_out, valid_out):
     for i in range(xs.shape[0]):
         f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, xs[i])

@@ -10,8 +10,8 @@ small and its crossings drown in noise. In each channel:
   outside the plausible range breaks the chain; a period far from the previous one is held back
   until the next one confirms it (a glitch is one crossing, a real step repeats);
 - a channel without crossings for 1 / f_min is reset (invalid).
-The channel used switches at `split_hz` with hysteresis: up when the acceleration channel (the first
-to see a rise) says so, down when the velocity channel does; an invalid channel falls back to the other.
+The channel used switches at `split_hz` with hysteresis, judged on the velocity channel's estimate;
+an invalid channel falls back to the other.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ from numba import njit
 from .dsp import highpass_pole, one_pole_alpha
 
 # parameters
-P_FS, P_FMIN, P_FMAX, P_SPLIT, P_SPLIT_HYST, P_HYST, P_HP, P_LP, P_LEAK, P_ENV_DECAY, P_CONSIST = range(11)
-N_PARAMS = 11
+P_FS, P_FMIN, P_FMAX, P_SPLIT, P_SPLIT_HYST, P_HYST, P_HP, P_LP, P_LEAK, P_ENV_DECAY, P_CONSIST, P_VLP = range(12)
+N_PARAMS = 12
 # state: shared filters, then two channels of C_SIZE entries
-S_N, S_X_PREV, S_HP, S_LP1, S_LP2, S_VINT, S_VINT_PREV, S_VHP, S_CHOSEN = range(9)
-C_BASE = 9
+S_N, S_X_PREV, S_HP, S_LP1, S_LP2, S_VINT, S_VINT_PREV, S_VHP, S_CHOSEN, S_VLP1, S_VLP2 = range(11)
+C_BASE = 11
 C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV = range(7)
 C_SIZE = 7
 N_STATE = C_BASE + 2 * C_SIZE
@@ -49,6 +49,9 @@ def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hys
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.25 * f_min / fs)  # leaky integrator corner
     p[P_ENV_DECAY] = math.exp(-f_min / (2.0 * fs))  # envelope decay with no estimate yet
     p[P_CONSIST] = consistency
+    # the velocity channel serves the low band: a further low-pass at twice the split keeps the
+    # wheel mode's ringing (excited by friction and damping changes) out of its crossings
+    p[P_VLP] = one_pole_alpha(2.0 * split_hz, fs)
     s = np.zeros(N_STATE)
     s[S_CHOSEN] = ACCEL
     return p, s
@@ -113,20 +116,35 @@ def step(s, p, x):
     lp2 = s[S_LP2] + p[P_LP] * (lp1 - s[S_LP2])
     s[S_LP1] = lp1
     s[S_LP2] = lp2
-    vint = p[P_LEAK] * s[S_VINT] + lp2 / p[P_FS]
-    vhp = p[P_HP] * (s[S_VHP] + vint - s[S_VINT])
+    # the pseudo-velocity forgets its offset (left by any change of frequency or amplitude) within a
+    # fraction of the current period: corner at 0.3 x the estimate, never below 0.25 x f_min
+    f_now = 1.0 / s[C_BASE + C_SIZE + C_PERIOD] if s[C_BASE + C_SIZE + C_PERIOD] > 0.0 else 0.0
+    if f_now > 0.0:
+        leak = math.exp(-2.0 * math.pi * 0.3 * f_now / p[P_FS])
+    else:
+        leak = p[P_LEAK]
+    vint = leak * s[S_VINT] + lp2 / p[P_FS]
+    vhp = leak * (s[S_VHP] + vint - s[S_VINT])
     s[S_VINT] = vint
     s[S_VHP] = vhp
+    vlp1 = s[S_VLP1] + p[P_VLP] * (vhp - s[S_VLP1])
+    vlp2 = s[S_VLP2] + p[P_VLP] * (vlp1 - s[S_VLP2])
+    s[S_VLP1] = vlp1
+    s[S_VLP2] = vlp2
     f_acc = _channel(s, C_BASE, lp2, t, p)
-    f_vel = _channel(s, C_BASE + C_SIZE, vhp, t, p)
-    # the acceleration channel reacts first to a rise in frequency, the velocity channel is the one
-    # to trust at low frequency: switch up on the former, down on the latter, with hysteresis
+    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p)
+    # which channel to trust is decided on the velocity channel's estimate: integration has
+    # suppressed what rings at high frequency (the wheel mode, excited by friction and by damping
+    # changes) so it sees the input's frequency at both ends; the acceleration channel decides
+    # only while the velocity channel has nothing
     chosen = s[S_CHOSEN]
-    if f_acc > p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST]):
-        chosen = ACCEL
-    elif 0.0 < f_vel < p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST]):
-        chosen = VELOCITY
-    s[S_CHOSEN] = chosen
+    f_ref = f_vel if f_vel > 0.0 else f_acc
+    if f_ref > 0.0:
+        if f_ref < p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST]):
+            chosen = VELOCITY
+        elif f_ref > p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST]):
+            chosen = ACCEL
+        s[S_CHOSEN] = chosen
     f = f_vel if chosen == VELOCITY else f_acc
     if f == 0.0:
         f = f_acc if chosen == VELOCITY else f_vel

@@ -15,6 +15,8 @@ from rich.table import Table
 
 from .config import ConfigError, build_config, load_config
 
+IDENTIFIER_NAMES = ("zero_crossing", "sogi_fll", "notch", "sine_fit", "fft")
+
 # tables keep their columns when the output is a file or a pipe
 console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 err_console = Console(stderr=True, highlight=False)
@@ -40,7 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--profile", help="profile name in configs/profiles/ or a .toml file")
     p.add_argument("--duration", type=float, help="session length in s (default: the profile's)")
-    p.add_argument("--damping", default="min", help="min | max | passive | fixed:U (default min)")
+    p.add_argument("--damping", default="min",
+                   help="min | max | passive | fixed:U | adaptive | smooth | skyhook | groundhook (default min)")
+    p.add_argument("--criterion", choices=("safety", "comfort", "travel"),
+                   help="switching criterion of adaptive / smooth (default: the configuration's)")
+    p.add_argument("--identifier", choices=IDENTIFIER_NAMES,
+                   help="frequency identifier (default: the configuration's)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="session file to write")
     p.set_defaults(func=cmd_sim)
 
@@ -93,13 +100,12 @@ def _progress_bar() -> Progress:
 
 
 def cmd_sim(args) -> int:
-    from controller.baselines import fixed_damping
-
-    from .lockstep import run_lockstep
+    from .lockstep import describe, run_lockstep
+    from .strategies import make_damping
 
     config = load_config(args.config, args.overrides, profile=args.profile, duration_s=args.duration)
     try:
-        damping = fixed_damping(args.damping, config.controller.passive_level)
+        damping = make_damping(config, args.damping, args.criterion, args.identifier)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     with _progress_bar() as bar:
@@ -117,8 +123,9 @@ def cmd_sim(args) -> int:
         table.add_row(name, f"{summary.rms[name] * scale:.3f}", f"{summary.peak[name] * scale:.3f}", unit)
     table.add_row("dynamic tyre load", f"{summary.dynamic_tyre_load_rms_n:.1f}", "", "N")
     console.print(table)
-    console.print(f"{summary.duration_s:g} s, {summary.samples} samples, damping {damping.mode} "
-                  f"(u = {damping.level:g}); tyre off the ground {100 * summary.lift_off_fraction:.2f} % "
+    console.print(f"damping {describe(damping)}: mean u = {summary.mean_command:.3f}"
+                  + (f", {summary.switches} switches" if summary.switches else ""))
+    console.print(f"{summary.duration_s:g} s, {summary.samples} samples; tyre off the ground {100 * summary.lift_off_fraction:.2f} % "
                   f"of samples, on a bump stop {100 * summary.bump_stop_fraction:.2f} %, "
                   f"suspension stuck by friction {100 * summary.stuck_fraction:.1f} %")
     if summary.setpoint_beyond_vibrator:
@@ -130,20 +137,13 @@ def cmd_sim(args) -> int:
 
 # --- rig invariants ------------------------------------------------------------------------------
 
-def linear_plant(config):
-    from controller.linear import LinearPlant
-
-    p = config.plant
-    return LinearPlant(M=p.sprung_mass_kg, m=p.unsprung_mass_kg, k_M=p.linear_stiffness_n_m(),
-                       k_m=p.tyre.stiffness_n_m, c_m=p.tyre.damping_ns_m,
-                       c_min=p.damper.linear_min_ns_m(), c_max=p.damper.linear_max_ns_m())
-
-
 def cmd_invariants(args) -> int:
     from controller.linear import analysis
 
+    from .strategies import linearised
+
     config = load_config(args.config, args.overrides)
-    result = analysis(linear_plant(config))
+    result = analysis(linearised(config.plant))
     if args.json:
         def finite(x):
             return None if isinstance(x, float) and math.isinf(x) else x

@@ -17,6 +17,7 @@ from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import make_profile
 
+from .closed_loop import ClosedLoopController
 from .config import Config
 
 BLOCK_SAMPLES = 1000
@@ -71,13 +72,20 @@ class SimSummary:
     bump_stop_fraction: float
     stuck_fraction: float
     setpoint_beyond_vibrator: int  # samples whose set-point asks more stroke or speed than the vibrator has
+    mean_command: float  # time average of u
+    switches: int  # band switches of the policy (closed loops)
 
 
-def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
+def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | ClosedLoopController,
                  progress: Callable[[int, int], None] | None = None) -> SimSummary:
-    """Run the configured profile through the plant at a fixed damping and write the session."""
+    """Run the configured profile through the plant and the damping strategy; write the session.
+
+    `damping` is a fixed command (min, max, passive, fixed:U) or a closed loop (identifier and
+    policy: adaptive, smooth, skyhook, groundhook) stepped with the plant sample by sample.
+    """
     fs = config.session.sample_rate_hz
-    plant = Plant(config.plant, fs, initial_damping=damping.level)
+    fixed = isinstance(damping, FixedDamping)
+    plant = Plant(config.plant, fs, initial_damping=damping.level if fixed else 0.0)
     profile = make_profile(config.profile, fs, config.plant.vibrator)
     duration_s = config.session.duration_s or profile.duration_s
     n_total = int(round(duration_s * fs))
@@ -88,19 +96,27 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
     gap_c = config.plant.bump_stops.compression_gap_m
     gap_r = config.plant.bump_stops.rebound_gap_m
     mode_code = MODES.index(damping.mode)
-    criterion_code = CRITERIA.index("none")
+    uses_criterion = not fixed and damping.mode in ("adaptive", "smooth")
+    criterion_code = CRITERIA.index(damping.criterion if uses_criterion else "none")
+    at_max = 0.0
     out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
     with SessionWriter(out_path, mode="lockstep", backend=config.session.backend, sample_rate_hz=fs,
                        config_toml=config.to_toml(), software_version=software_version(),
                        truth_states=TRUTH_STATES) as writer:
         writer.event(0.0, "info", "lockstep", f"session started: {profile.config.kind} profile, "
-                     f"{duration_s:g} s at {fs:g} Hz, damping {damping.mode} (u = {damping.level:g})")
+                     f"{duration_s:g} s at {fs:g} Hz, damping {describe(damping)}")
         for start in range(0, n_total, BLOCK_SAMPLES):
             n = min(BLOCK_SAMPLES, n_total - start)
             block = profile.generate(start, n)
-            command = np.full(n, damping.level)
-            rows = plant.step(block.setpoint_m, command, out[:n])
             t = (start + np.arange(n)) / fs
+            if fixed:
+                command = np.full(n, damping.level)
+                rows = plant.step(block.setpoint_m, command, out[:n])
+            else:
+                rows = out[:n]
+                command, freq, amp, valid = damping.run(plant, block.setpoint_m, start / fs, rows)
+                writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
+            at_max += float(command.sum())
             cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
             writer.append("signals", time=t, **{name: cols[name] for name in SIGNAL_COLUMNS})
             writer.append("truth", frequency_hz=block.frequency_hz, amplitude_m=block.amplitude_m,
@@ -136,4 +152,16 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping,
         bump_stop_fraction=bumped / n_total if n_total else 0.0,
         stuck_fraction=stuck / n_total if n_total else 0.0,
         setpoint_beyond_vibrator=beyond,
+        mean_command=at_max / n_total if n_total else 0.0,
+        switches=0 if fixed else damping.switches,
     )
+
+
+def describe(damping: FixedDamping | ClosedLoopController) -> str:
+    if isinstance(damping, FixedDamping):
+        return f"{damping.mode} (u = {damping.level:g})"
+    if damping.mode in ("skyhook", "groundhook"):
+        return f"{damping.mode} (two-state, velocities from measured signals)"
+    pts = ", ".join(f"{f:.3f}" for f in damping.points.points_hz)
+    return (f"{damping.mode}, {damping.criterion} criterion, identifier {damping.identifier.name}, "
+            f"{damping.points.source} points [{pts}] Hz ({damping.points.first} below the first)")

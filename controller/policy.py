@@ -1,0 +1,154 @@
+"""Damping decisions: frequency-band switching (the paper), its smooth variant, skyhook and groundhook.
+
+Band switching: the switching points split the frequency axis into bands whose settings alternate
+(min / max) from `first` below the first point. The band changes only when the estimate passes a
+point by more than the hysteresis (+-h %), and the command changes at most once per dwell time, so
+an input sitting on a point does not chatter. Below the amplitude gate (or with no valid estimate)
+the command falls back to minimum damping (paper, 3.2); the gate has its own hysteresis.
+
+Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
+
+Skyhook / groundhook (two-state): from velocities estimated from measured signals only: the body
+velocity by leaky integration of the body acceleration, the relative velocity by a filtered
+derivative of the suspension deflection, the wheel velocity as their sum.
+
+Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp) -> u`, one sample at a time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .dsp import highpass_pole, one_pole_alpha
+
+MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
+MAX_POINTS = 8
+
+# parameters
+(P_MODE, P_N_POINTS, P_FIRST, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
+ P_DERIV_ALPHA) = range(12)
+P_POINTS = 12
+N_PARAMS = P_POINTS + MAX_POINTS
+# state
+(S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
+ S_STARTED) = range(10)
+N_STATE = 10
+
+
+def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
+         hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
+         smooth_width: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+    if mode not in MODES:
+        raise ValueError(f"unknown damping mode {mode!r}; expected one of {sorted(MODES)}")
+    points = sorted(points_hz)
+    if len(points) > MAX_POINTS:
+        raise ValueError(f"at most {MAX_POINTS} switching points, got {len(points)}")
+    if any(f <= 0 for f in points):
+        raise ValueError(f"switching points must be positive frequencies, got {points}")
+    if first_setting not in ("min", "max"):
+        raise ValueError(f"first setting must be 'min' or 'max', got {first_setting!r}")
+    p = np.zeros(N_PARAMS)
+    p[P_MODE] = MODES[mode]
+    p[P_N_POINTS] = len(points)
+    p[P_FIRST] = 1.0 if first_setting == "max" else 0.0
+    p[P_HYST] = hysteresis
+    p[P_DWELL] = dwell_s
+    p[P_GATE] = gate_m_s2
+    p[P_GATE_HYST] = gate_hysteresis
+    p[P_WIDTH] = smooth_width
+    p[P_DT] = 1.0 / sample_rate_hz
+    p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
+    p[P_HP] = highpass_pole(0.1, sample_rate_hz)
+    p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
+    p[P_POINTS:P_POINTS + len(points)] = points
+    s = np.zeros(N_STATE)
+    s[S_LAST_SWITCH] = -1e9
+    return p, s
+
+
+@njit(cache=True, inline="always")
+def _setting(p, band):
+    """0 or 1 for the band (alternating from the first setting)."""
+    first = p[P_FIRST]
+    return first if band % 2 == 0 else 1.0 - first
+
+
+@njit(cache=True, inline="always")
+def _band_without_hysteresis(p, f):
+    n = int(p[P_N_POINTS])
+    b = 0
+    while b < n and f >= p[P_POINTS + b]:
+        b += 1
+    return b
+
+
+@njit(cache=True, inline="always")
+def _smooth_u(p, f):
+    n = int(p[P_N_POINTS])
+    w = p[P_WIDTH]
+    b = _band_without_hysteresis(p, f)
+    u = _setting(p, b)
+    # inside a ramp around a point the command blends the settings on either side
+    for i in range(n):
+        lo = p[P_POINTS + i] * (1.0 - w)
+        hi = p[P_POINTS + i] * (1.0 + w)
+        if lo < f < hi:
+            x = (f - lo) / (hi - lo)
+            u = (1.0 - x) * _setting(p, i) + x * _setting(p, i + 1)
+    return u
+
+
+@njit(cache=True, error_model="numpy")
+def decide(s, p, t, f, amp, valid, a_body, defl_susp):
+    mode = int(p[P_MODE])
+    dt = p[P_DT]
+    # velocity estimates from measured signals (kept current in every mode)
+    vb_int = p[P_LEAK] * s[S_V_BODY] + a_body * dt
+    vb = p[P_HP] * (s[S_V_BODY_HP] + vb_int - s[S_V_BODY])
+    s[S_V_BODY] = vb_int
+    s[S_V_BODY_HP] = vb
+    if s[S_STARTED] == 0.0:
+        s[S_DEFL_PREV] = defl_susp
+        s[S_STARTED] = 1.0
+    rate = (defl_susp - s[S_DEFL_PREV]) / dt
+    s[S_DEFL_PREV] = defl_susp
+    v_rel = s[S_V_REL] + p[P_DERIV_ALPHA] * (rate - s[S_V_REL])  # z_m' - z_M'
+    s[S_V_REL] = v_rel
+    if mode == 2:  # skyhook: damp when the damper force can point against the body's motion
+        u = 1.0 if vb * (-v_rel) > 0.0 else 0.0
+    elif mode == 3:  # groundhook: damp when it can point against the wheel's motion
+        vw = vb + v_rel
+        u = 1.0 if vw * v_rel > 0.0 else 0.0
+    else:
+        gate_open = s[S_GATE_OPEN] != 0.0
+        if not valid or not math.isfinite(f):
+            gate_open = False
+        elif gate_open and amp < p[P_GATE]:
+            gate_open = False
+        elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
+            gate_open = True
+        s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
+        if mode == 1:
+            return _smooth_u(p, f) if gate_open else 0.0
+        if gate_open:
+            n = int(p[P_N_POINTS])
+            band = int(s[S_BAND])
+            h = p[P_HYST]
+            while band < n and f > p[P_POINTS + band] * (1.0 + h):
+                band += 1
+            while band > 0 and f < p[P_POINTS + band - 1] * (1.0 - h):
+                band -= 1
+            s[S_BAND] = band
+            target = _setting(p, band)
+        else:
+            target = 0.0
+        u = s[S_U]
+        if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
+            u = target
+            s[S_LAST_SWITCH] = t
+            s[S_SWITCHES] += 1.0
+    s[S_U] = u
+    return u

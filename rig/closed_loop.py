@@ -1,0 +1,87 @@
+"""The closed loop in lockstep: plant, identifier and policy stepped sample by sample in one numba loop.
+
+The command decided on sample i's measurements is held over sample i + 1 (one sample of latency,
+as in real time). Only measured signals reach the controller: the wheel acceleration for the
+identifier, and for skyhook / groundhook the body acceleration and the suspension deflection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from controller import policy
+from controller.config import ControllerConfig
+from controller.identifier import Identifier, estimate_step
+from controller.linear import crossovers_hz, switching_table
+from hil import plant_kernel as pk
+
+
+# not cached: it calls kernels of other modules, whose changes numba's cache would not see
+@njit(error_model="numpy")
+def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command,
+                    common, core_s, core_p, disp, amp_s, amp_p, pol_s, pol_p,
+                    out, u_out, f_out, amp_out, valid_out):
+    """`command` (length 1) carries the command between calls: the one for the next sample."""
+    for i in range(setpoint.shape[0]):
+        u_out[i] = command[0]
+        pk.plant_step(plant_state, pp, spring, damper, setpoint[i:i + 1], command, out[i:i + 1])
+        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, out[i, pk.O_A_WHEEL])
+        f_out[i] = f
+        amp_out[i] = a
+        valid_out[i] = v
+        t = t0 + i / fs
+        command[0] = policy.decide(pol_s, pol_p, t, f, a, v, out[i, pk.O_A_BODY], out[i, pk.O_DEFL_SUSP])
+
+
+@dataclass(frozen=True)
+class SwitchingPoints:
+    points_hz: list[float]
+    first: str  # "min" or "max": the setting below the first point
+    source: str  # "computed", "config" or "calibrated"
+
+
+def switching_points(controller: ControllerConfig, criterion: str, linear_plant) -> SwitchingPoints:
+    """The points the policy switches at, for a criterion, from where the configuration says."""
+    sw = controller.switching
+    if sw.source == "config":
+        return SwitchingPoints(list(getattr(sw, f"{criterion}_hz")), getattr(sw, f"{criterion}_first"), "config")
+    table = switching_table(linear_plant, criterion)
+    return SwitchingPoints(crossovers_hz(linear_plant, criterion), table[0]["setting"], "computed")
+
+
+class ClosedLoopController:
+    """Identifier and policy for one lockstep run, with the state they carry between blocks."""
+
+    def __init__(self, controller: ControllerConfig, mode: str, criterion: str, identifier: str,
+                 sample_rate_hz: float, points: SwitchingPoints):
+        self.mode = mode
+        self.criterion = criterion
+        self.points = points
+        self.identifier = Identifier(identifier, sample_rate_hz, controller.min_frequency_hz,
+                                     controller.max_frequency_hz, controller.amplitude_window_s,
+                                     controller.amplitude_gate_m_s2)
+        self.pol_p, self.pol_s = policy.make(
+            mode, sample_rate_hz, points.points_hz, points.first, controller.hysteresis, controller.dwell_s,
+            controller.amplitude_gate_m_s2, controller.gate_hysteresis, controller.smooth_width)
+        self.command = np.zeros(1)
+        self.sample_rate_hz = sample_rate_hz
+
+    @property
+    def switches(self) -> int:
+        return int(self.pol_s[policy.S_SWITCHES])
+
+    def run(self, plant, setpoint: np.ndarray, t0: float, out: np.ndarray):
+        n = setpoint.shape[0]
+        u = np.empty(n)
+        f = np.empty(n)
+        a = np.empty(n)
+        v = np.empty(n, dtype=np.bool_)
+        idf = self.identifier
+        run_closed_loop(plant.state, plant.params, plant.spring, plant.damper,
+                        np.ascontiguousarray(setpoint, dtype=np.float64), t0, self.sample_rate_hz, self.command,
+                        idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
+                        self.pol_s, self.pol_p, out, u, f, a, v)
+        return u, f, a, v
