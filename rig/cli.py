@@ -125,7 +125,8 @@ def cmd_sim(args) -> int:
     console.print(table)
     console.print(f"damping {describe(damping)}: mean u = {summary.mean_command:.3f}"
                   + (f", {summary.switches} switches" if summary.switches else ""))
-    console.print(f"{summary.duration_s:g} s, {summary.samples} samples; tyre off the ground {100 * summary.lift_off_fraction:.2f} % "
+    console.print(f"{summary.duration_s:g} s, {summary.samples} samples; tyre off the ground "
+                  f"{100 * summary.lift_off_fraction:.2f} % "
                   f"of samples, on a bump stop {100 * summary.bump_stop_fraction:.2f} %, "
                   f"suspension stuck by friction {100 * summary.stuck_fraction:.1f} %")
     if summary.setpoint_beyond_vibrator:
