@@ -22,7 +22,7 @@ S_V, S_Q, S_W, S_X_PREV, S_HP = range(5)
 N_STATE = 5
 
 
-def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0.6,
+def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0.3,
          f_start: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     p = np.zeros(N_PARAMS)
     p[P_FS] = fs

@@ -10,8 +10,8 @@ small and its crossings drown in noise. In each channel:
   outside the plausible range breaks the chain; a period far from the previous one is held back
   until the next one confirms it (a glitch is one crossing, a real step repeats);
 - a channel without crossings for 1 / f_min is reset (invalid).
-The channel used switches at `split_hz` with hysteresis, judged on the velocity channel's estimate;
-an invalid channel falls back to the other.
+The channel used switches at `split_hz` with hysteresis (see `step` for the rule); an invalid channel
+falls back to the other.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hys
     p[P_HYST] = hysteresis
     p[P_HP] = highpass_pole(0.1 * f_min, fs)     # DC blocker well below the lowest frequency
     p[P_LP] = one_pole_alpha(2.0 * f_max, fs)     # two of these: band limit above the highest
-    p[P_LEAK] = math.exp(-2.0 * math.pi * 0.25 * f_min / fs)  # leaky integrator corner
+    p[P_LEAK] = math.exp(-2.0 * math.pi * f_min / fs)  # leaky integrator and its DC blocker
     p[P_ENV_DECAY] = math.exp(-f_min / (2.0 * fs))  # envelope decay with no estimate yet
     p[P_CONSIST] = consistency
     # the velocity channel serves the low band: a further low-pass at twice the split keeps the
@@ -116,13 +116,9 @@ def step(s, p, x):
     lp2 = s[S_LP2] + p[P_LP] * (lp1 - s[S_LP2])
     s[S_LP1] = lp1
     s[S_LP2] = lp2
-    # the pseudo-velocity forgets its offset (left by any change of frequency or amplitude) within a
-    # fraction of the current period: corner at 0.3 x the estimate, never below 0.25 x f_min
-    f_now = 1.0 / s[C_BASE + C_SIZE + C_PERIOD] if s[C_BASE + C_SIZE + C_PERIOD] > 0.0 else 0.0
-    if f_now > 0.0:
-        leak = math.exp(-2.0 * math.pi * 0.3 * f_now / p[P_FS])
-    else:
-        leak = p[P_LEAK]
+    # the pseudo-velocity: a leaky integral, DC-blocked, both with their corner at f_min, so the
+    # offset any change of frequency or amplitude leaves behind fades within a slow period
+    leak = p[P_LEAK]
     vint = leak * s[S_VINT] + lp2 / p[P_FS]
     vhp = leak * (s[S_VHP] + vint - s[S_VINT])
     s[S_VINT] = vint
@@ -133,18 +129,19 @@ def step(s, p, x):
     s[S_VLP2] = vlp2
     f_acc = _channel(s, C_BASE, lp2, t, p)
     f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p)
-    # which channel to trust is decided on the velocity channel's estimate: integration has
-    # suppressed what rings at high frequency (the wheel mode, excited by friction and by damping
-    # changes) so it sees the input's frequency at both ends; the acceleration channel decides
-    # only while the velocity channel has nothing
+    # which channel to trust: the velocity channel's crossings are immune to what rings at high
+    # frequency (the wheel mode, excited by friction and by damping changes) but noisy for a fast
+    # input; the acceleration channel the other way round. So the velocity channel decides the way
+    # up, and the way down needs both to agree (an invalid channel agrees with anything).
     chosen = s[S_CHOSEN]
-    f_ref = f_vel if f_vel > 0.0 else f_acc
-    if f_ref > 0.0:
-        if f_ref < p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST]):
-            chosen = VELOCITY
-        elif f_ref > p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST]):
+    lo = p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST])
+    hi = p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST])
+    if chosen == VELOCITY:
+        if f_vel > hi or (f_vel == 0.0 and f_acc > hi):
             chosen = ACCEL
-        s[S_CHOSEN] = chosen
+    elif (f_vel == 0.0 or f_vel < lo) and (f_acc == 0.0 or f_acc < p[P_SPLIT]) and f_vel + f_acc > 0.0:
+        chosen = VELOCITY
+    s[S_CHOSEN] = chosen
     f = f_vel if chosen == VELOCITY else f_acc
     if f == 0.0:
         f = f_acc if chosen == VELOCITY else f_vel

@@ -1,0 +1,102 @@
+"""Every identifier: locks onto sines across 0.5-20 Hz, follows steps, gates small amplitudes, refuses bad samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.identifier import ESTIMATORS, Identifier
+
+FS = 1000.0
+NAMES = sorted(ESTIMATORS)
+
+
+def wheel_like(freq_hz, seconds, snr_db=None, amplitude_m=0.005, seed=0):
+    """An acceleration sine of a displacement amplitude, with white noise at an SNR."""
+    t = np.arange(int(seconds * FS)) / FS
+    a = (2 * np.pi * np.asarray(freq_hz)) ** 2 * amplitude_m
+    phase = 2 * np.pi * np.cumsum(np.broadcast_to(freq_hz, t.shape)) / FS
+    x = a * np.sin(phase)
+    if snr_db is not None:
+        sigma = np.sqrt(np.mean(x**2) / 10 ** (snr_db / 10))
+        x = x + np.random.default_rng(seed).normal(0, sigma, t.shape)
+    return x
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("freq", [0.5, 1.0, 1.66, 4.0, 10.6, 14.0, 20.0])
+def test_locks_within_one_percent(name, freq):
+    f, amp, valid = Identifier(name, FS).update(wheel_like(freq, 20.0, snr_db=20))
+    settled = f[12000:]
+    assert np.all(valid[12000:])
+    assert np.nanmedian(settled) == pytest.approx(freq, rel=0.01)
+    assert np.mean(np.abs(settled / freq - 1) < 0.01) > 0.9
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("f0", "f1"), [(2.0, 4.0), (8.0, 5.0)])
+def test_follows_frequency_steps(name, f0, f1):
+    freq = np.where(np.arange(int(30 * FS)) < 15 * FS, f0, f1)
+    f, _, _ = Identifier(name, FS).update(wheel_like(freq, 30.0))
+    assert np.nanmedian(f[10000:15000]) == pytest.approx(f0, rel=0.01)
+    assert np.nanmedian(f[25000:]) == pytest.approx(f1, rel=0.01)
+
+
+@pytest.mark.parametrize(("f0", "f1", "periods"), [
+    # in the acceleration band: within two periods (theory.md measured about 1.6)
+    (2.0, 4.0, 2.0), (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (5.0, 8.0, 2.0),
+    # where the pseudo-velocity is trusted its filters add about a period (a known shortfall)
+    (4.0, 2.0, 3.0), (1.0, 3.0, 3.0), (3.0, 1.0, 3.5),
+])
+def test_zero_crossing_settles_after_a_step(f0, f1, periods):
+    freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
+    f, _, _ = Identifier("zero_crossing", FS).update(wheel_like(freq, 20.0, snr_db=30))
+    after = f[10000:]
+    off = np.nonzero(np.abs(after / f1 - 1) > 0.02)[0]
+    settle_periods = (off[-1] + 1) / FS * f1 if off.size else 0.0
+    assert settle_periods <= periods
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_invalid_below_the_amplitude_gate(name):
+    x = wheel_like(5.0, 10.0, amplitude_m=1e-6)  # 1 um: about 1e-3 m/s^2, far below a 0.02 gate
+    f, amp, valid = Identifier(name, FS, amplitude_gate_m_s2=0.02).update(x)
+    assert not valid.any()
+    assert amp[-1] == pytest.approx((2 * np.pi * 5.0) ** 2 * 1e-6, rel=0.02)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_bad_samples_are_refused_without_poisoning_the_state(name):
+    x = wheel_like(3.0, 20.0)
+    x[5000] = np.nan
+    x[5001:5010] = np.inf
+    x[7000] = -np.inf
+    idf = Identifier(name, FS)
+    f, amp, valid = idf.update(x)
+    assert idf.refused_samples == 11
+    assert not valid[5000] and not valid[5005] and not valid[7000]
+    assert np.all(np.isfinite(amp))
+    assert np.nanmedian(f[15000:]) == pytest.approx(3.0, rel=0.01)
+    assert valid[15000:].all()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_block_size_does_not_change_the_estimates(name):
+    x = wheel_like(6.0, 8.0, snr_db=20)
+    whole = Identifier(name, FS).update(x)[0]
+    idf = Identifier(name, FS)
+    parts = np.concatenate([idf.update(x[i:i + 37])[0] for i in range(0, len(x), 37)])
+    np.testing.assert_array_equal(parts, whole)
+
+
+def test_amplitude_is_rms_times_sqrt2():
+    x = wheel_like(5.0, 5.0, amplitude_m=0.001)
+    _, amp, _ = Identifier("zero_crossing", FS).update(x)
+    assert amp[-1] == pytest.approx((2 * np.pi * 5.0) ** 2 * 0.001, rel=0.01)
+
+
+def test_unknown_identifier_and_bad_range():
+    with pytest.raises(ValueError, match="unknown identifier"):
+        Identifier("kalman", FS)
+    with pytest.raises(ValueError, match="f_min < f_max"):
+        Identifier("sogi_fll", FS, f_min_hz=5.0, f_max_hz=2.0)

@@ -1,0 +1,101 @@
+"""The switching policy: the table's setting in each band, hysteresis, dwell, gate, smooth ramps, baselines."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller import policy
+from controller.linear import LinearPlant, crossovers_hz, switching_table
+
+FS = 1000.0
+LP = LinearPlant(M=365.0, m=41.0, k_M=25_000.0, k_m=290_000.0, c_m=0.0, c_min=500.0, c_max=3500.0)
+
+
+def run(p, s, freqs, amp=1.0, valid=True, a_body=None, defl=None, t0=0.0):
+    freqs = np.asarray(freqs, dtype=float)
+    n = len(freqs)
+    a_body = np.zeros(n) if a_body is None else a_body
+    defl = np.zeros(n) if defl is None else defl
+    amps = np.broadcast_to(amp, (n,))
+    valids = np.broadcast_to(valid, (n,))
+    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i])
+                     for i in range(n)])
+
+
+@pytest.mark.parametrize("criterion", ["safety", "comfort", "travel"])
+def test_picks_the_tables_setting_in_each_band(criterion):
+    points = crossovers_hz(LP, criterion)
+    table = switching_table(LP, criterion)
+    for band in table:
+        lo, hi = band["from_hz"], min(band["to_hz"], 30.0)
+        f_mid = np.sqrt(max(lo, 0.5) * hi)
+        p, s = policy.make("adaptive", FS, points, table[0]["setting"])
+        u = run(p, s, np.full(500, f_mid))
+        assert u[-1] == (1.0 if band["setting"] == "max" else 0.0), (criterion, band)
+
+
+def test_holds_inside_the_hysteresis_and_switches_beyond():
+    p, s = policy.make("adaptive", FS, [1.658, 10.633], "max", hysteresis=0.03, dwell_s=0.0)
+    # start below the point: max; wander within +-3 % of it: still max; beyond: min
+    wobble = 1.658 * (1 + 0.025 * np.sin(np.arange(3000) / 50.0))
+    u = run(p, s, np.concatenate([np.full(500, 1.2), wobble, np.full(500, 1.658 * 1.04)]))
+    assert np.all(u[:3500] == 1.0)
+    assert u[-1] == 0.0
+    # and back down: holds min until 3 % below
+    u2 = run(p, s, np.concatenate([np.full(500, 1.658 * 0.98), np.full(500, 1.658 * 0.96)]), t0=4.0)
+    assert np.all(u2[:500] == 0.0) and u2[-1] == 1.0
+
+
+def test_respects_the_dwell_time():
+    p, s = policy.make("adaptive", FS, [2.0], "max", hysteresis=0.0, dwell_s=0.2)
+    # the estimate flips across the point every 50 ms: the command may change at most every 200 ms
+    freqs = np.where((np.arange(2000) // 50) % 2 == 0, 1.5, 2.5)
+    u = run(p, s, freqs)
+    changes = np.nonzero(np.diff(u))[0]
+    assert len(changes) >= 3
+    assert np.min(np.diff(changes)) >= 199
+
+
+def test_gate_falls_back_to_minimum_with_its_own_hysteresis():
+    p, s = policy.make("adaptive", FS, [1.658, 10.633], "max", gate_m_s2=0.1, gate_hysteresis=0.25, dwell_s=0.0)
+    assert run(p, s, [1.0] * 100, amp=0.5)[-1] == 1.0           # low band, strong input: max
+    assert run(p, s, [1.0] * 100, amp=0.09)[-1] == 0.0          # below the gate: min
+    assert run(p, s, [1.0] * 100, amp=0.11)[-1] == 0.0          # not yet 25 % above it: still min
+    assert run(p, s, [1.0] * 100, amp=0.13)[-1] == 1.0
+    assert run(p, s, [1.0] * 100, amp=0.5, valid=False)[-1] == 0.0  # no valid estimate: min
+
+
+def test_smooth_ramps_across_each_point():
+    p, s = policy.make("smooth", FS, [2.0, 10.0], "max", smooth_width=0.2)
+    assert run(p, s, [1.0])[-1] == 1.0
+    assert run(p, s, [2.0])[-1] == pytest.approx(0.5)
+    assert run(p, s, [2.2])[-1] == pytest.approx(0.25)
+    assert run(p, s, [5.0])[-1] == 0.0
+    assert run(p, s, [10.0 * 1.1])[-1] == pytest.approx(0.75)
+    u = run(p, s, np.geomspace(1.0, 20.0, 2000))
+    assert np.max(np.abs(np.diff(u))) < 0.01  # no jumps on a slow sweep
+
+
+def test_skyhook_and_groundhook_follow_the_velocity_signs():
+    t = np.arange(4000) / FS
+    # body moving as sin, suspension deflection as a quarter-period shifted sine
+    a_body = -(2 * np.pi) ** 2 * 0.01 * np.sin(2 * np.pi * t)  # body velocity ~ 0.0628 cos
+    defl = 0.003 * np.sin(2 * np.pi * t)  # relative velocity ~ 0.0188 cos
+    p, s = policy.make("skyhook", FS, [], "max")
+    u = run(p, s, np.zeros(4000), a_body=a_body, defl=defl)
+    # v_body and v_rel have the same sign: v_body * (v_body - v_wheel) = -v_body v_rel < 0 -> min
+    assert np.mean(u[2000:]) < 0.15  # (the estimated velocities lead or lag a few degrees)
+    p, s = policy.make("groundhook", FS, [], "max")
+    u = run(p, s, np.zeros(4000), a_body=a_body, defl=defl)
+    # v_wheel = v_body + v_rel has their sign too: v_wheel v_rel > 0 -> max
+    assert np.mean(u[2000:]) > 0.85
+
+
+def test_bad_policy_parameters():
+    with pytest.raises(ValueError, match="unknown damping mode"):
+        policy.make("fuzzy", FS, [1.0])
+    with pytest.raises(ValueError, match="positive"):
+        policy.make("adaptive", FS, [-1.0])
+    with pytest.raises(ValueError, match="at most"):
+        policy.make("adaptive", FS, list(np.arange(1.0, 11.0)))
