@@ -2,9 +2,10 @@
 
 Band switching: the switching points split the frequency axis into bands whose settings alternate
 (min / max) from `first` below the first point. The band changes only when the estimate passes a
-point by more than the hysteresis (+-h %), and the command changes at most once per dwell time, so
-an input sitting on a point does not chatter. Below the amplitude gate (or with no valid estimate)
-the command falls back to minimum damping (paper, 3.2); the gate has its own hysteresis.
+point by more than the hysteresis (+-h %, narrowed to a quarter of a narrow neighbouring band), and
+the command changes at most once per dwell time, so an input sitting on a point does not chatter.
+Below the amplitude gate (or with no valid estimate) the command falls back to minimum damping
+(paper, 3.2); the gate has its own hysteresis.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -31,7 +32,8 @@ MAX_POINTS = 8
 (P_MODE, P_N_POINTS, P_FIRST, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
  P_DERIV_ALPHA) = range(12)
 P_POINTS = 12
-N_PARAMS = P_POINTS + MAX_POINTS
+P_POINT_HYST = P_POINTS + MAX_POINTS  # per-point hysteresis (fraction)
+N_PARAMS = P_POINT_HYST + MAX_POINTS
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED) = range(10)
@@ -64,6 +66,15 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
     p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
     p[P_POINTS:P_POINTS + len(points)] = points
+    # hysteresis never wider than a quarter of the band on either side of a point, so a narrow band
+    # (comfort's 13.5-14.3 Hz) can still be entered
+    for i, f in enumerate(points):
+        h = hysteresis
+        if i > 0:
+            h = min(h, 0.25 * math.log(f / points[i - 1]))
+        if i + 1 < len(points):
+            h = min(h, 0.25 * math.log(points[i + 1] / f))
+        p[P_POINT_HYST + i] = h
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
     return p, s
@@ -136,10 +147,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp):
         if gate_open:
             n = int(p[P_N_POINTS])
             band = int(s[S_BAND])
-            h = p[P_HYST]
-            while band < n and f > p[P_POINTS + band] * (1.0 + h):
+            while band < n and f > p[P_POINTS + band] * (1.0 + p[P_POINT_HYST + band]):
                 band += 1
-            while band > 0 and f < p[P_POINTS + band - 1] * (1.0 - h):
+            while band > 0 and f < p[P_POINTS + band - 1] * (1.0 - p[P_POINT_HYST + band - 1]):
                 band -= 1
             s[S_BAND] = band
             target = _setting(p, band)

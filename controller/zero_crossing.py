@@ -32,6 +32,9 @@ C_BASE = 11
 C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV = range(7)
 C_SIZE = 7
 N_STATE = C_BASE + 2 * C_SIZE
+TRACK = 2.5  # tracking low-pass corner, times the channel's estimate ...
+TRACK_BELOW_HZ = 6.0  # ... while the estimate is below this
+
 ACCEL, VELOCITY = 0, 1
 
 
@@ -112,8 +115,16 @@ def step(s, p, x):
     hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
     s[S_X_PREV] = x
     s[S_HP] = hp
-    lp1 = s[S_LP1] + p[P_LP] * (hp - s[S_LP1])
-    lp2 = s[S_LP2] + p[P_LP] * (lp1 - s[S_LP2])
+    # tracking low-pass at TRACK x each channel's own estimate: the wheel mode rings (friction at each
+    # reversal, damping changes) well above a low or mid input frequency and would add crossings;
+    # a real rise in frequency still crosses zero through it and opens the filter behind it
+    period_acc = s[C_BASE + C_PERIOD]
+    if period_acc > 1.0 / TRACK_BELOW_HZ:
+        alpha_acc = 1.0 - math.exp(-2.0 * math.pi * TRACK / period_acc / p[P_FS])
+    else:  # above TRACK_BELOW_HZ the wheel mode is too close for a low-pass to help
+        alpha_acc = p[P_LP]
+    lp1 = s[S_LP1] + alpha_acc * (hp - s[S_LP1])
+    lp2 = s[S_LP2] + alpha_acc * (lp1 - s[S_LP2])
     s[S_LP1] = lp1
     s[S_LP2] = lp2
     # the pseudo-velocity: a leaky integral, DC-blocked, both with their corner at f_min, so the
@@ -123,8 +134,11 @@ def step(s, p, x):
     vhp = leak * (s[S_VHP] + vint - s[S_VINT])
     s[S_VINT] = vint
     s[S_VHP] = vhp
-    vlp1 = s[S_VLP1] + p[P_VLP] * (vhp - s[S_VLP1])
-    vlp2 = s[S_VLP2] + p[P_VLP] * (vlp1 - s[S_VLP2])
+    period_vel = s[C_BASE + C_SIZE + C_PERIOD]
+    alpha_vel = 1.0 - math.exp(-2.0 * math.pi * TRACK / period_vel / p[P_FS]) if period_vel > 0.0 else p[P_VLP]
+    alpha_vel = min(alpha_vel, p[P_VLP])
+    vlp1 = s[S_VLP1] + alpha_vel * (vhp - s[S_VLP1])
+    vlp2 = s[S_VLP2] + alpha_vel * (vlp1 - s[S_VLP2])
     s[S_VLP1] = vlp1
     s[S_VLP2] = vlp2
     f_acc = _channel(s, C_BASE, lp2, t, p)

@@ -116,6 +116,30 @@ class ChirpProfileConfig:
             raise ValueError("stop_hz: must differ from start_hz (use kind = \"sine\" for a constant one)")
 
 
+@dataclass(frozen=True)
+class MultisineProfileConfig:
+    """Polyharmonic input: a sum of sines (frequencies, amplitudes, phases in degrees)."""
+
+    kind: Literal["multisine"] = "multisine"
+    frequencies_hz: list[float] = field(default_factory=lambda: [1.2, 4.0, 11.0], metadata={"unit": "Hz"})
+    amplitudes_m: list[float] = field(default_factory=lambda: [0.004, 0.0015, 0.0005], metadata={"unit": "m"})
+    phases_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 120.0], metadata={"unit": "deg"})
+    duration_s: float = field(default=60.0, metadata={"unit": "s", "gt": 0.0})
+    fade_s: float = field(default=1.0, metadata={"unit": "s", "ge": 0.0})
+
+    def __post_init__(self) -> None:
+        n = len(self.frequencies_hz)
+        if n == 0:
+            raise ValueError("frequencies_hz: needs at least one frequency")
+        for name in ("amplitudes_m", "phases_deg"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{name}: needs one value per frequency ({n}), got {len(getattr(self, name))}")
+        if any(not 0.0 < f <= 200.0 for f in self.frequencies_hz):
+            raise ValueError(f"frequencies_hz: each must be in (0, 200] Hz, got {self.frequencies_hz}")
+        if any(not 0.0 <= a <= 0.5 for a in self.amplitudes_m):
+            raise ValueError(f"amplitudes_m: each must be in [0, 0.5] m, got {self.amplitudes_m}")
+
+
 ROAD_CLASSES = "ABCDEFGH"
 
 
@@ -143,7 +167,8 @@ class RoadProfileConfig:
         return 16e-6 * 4.0 ** ROAD_CLASSES.index(self.road_class)
 
 
-ProfileConfig = SineProfileConfig | SteppedSineProfileConfig | ChirpProfileConfig | RoadProfileConfig
+ProfileConfig = (SineProfileConfig | SteppedSineProfileConfig | ChirpProfileConfig | RoadProfileConfig
+                 | MultisineProfileConfig)
 
 # The `kind` key of a [profile] section picks its config class.
 PROFILE_KINDS: dict[str, type] = {
@@ -151,6 +176,7 @@ PROFILE_KINDS: dict[str, type] = {
     "stepped_sine": SteppedSineProfileConfig,
     "chirp": ChirpProfileConfig,
     "road": RoadProfileConfig,
+    "multisine": MultisineProfileConfig,
 }
 
 
@@ -311,11 +337,24 @@ class RoadProfile(Profile):
         return self._x[k], np.full(t.shape, np.nan), np.full(t.shape, self.rms_m * math.sqrt(2.0))
 
 
+class MultisineProfile(Profile):
+    """Truth: the frequency of the largest component (the dominant one) and the sum of amplitudes."""
+
+    def _at(self, t):
+        c = self.config
+        x = np.zeros_like(t)
+        for f, a, ph in zip(c.frequencies_hz, c.amplitudes_m, c.phases_deg, strict=True):
+            x += a * np.sin(2.0 * np.pi * f * t + np.radians(ph))
+        dominant = c.frequencies_hz[int(np.argmax(c.amplitudes_m))]
+        return x, np.full(t.shape, dominant), np.full(t.shape, float(sum(c.amplitudes_m)))
+
+
 def make_profile(config: ProfileConfig, sample_rate_hz: float, vibrator: VibratorConfig) -> Profile:
     classes = {
         SineProfileConfig: SineProfile,
         SteppedSineProfileConfig: SteppedSineProfile,
         ChirpProfileConfig: ChirpProfile,
         RoadProfileConfig: RoadProfile,
+        MultisineProfileConfig: MultisineProfile,
     }
     return classes[type(config)](config, sample_rate_hz, vibrator)

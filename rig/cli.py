@@ -62,12 +62,55 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.csv", help="write the gains as CSV")
     p.set_defaults(func=cmd_gains)
 
+    p = sub.add_parser("identify", help="run an identifier offline over a recorded a_wheel")
+    _common(p)
+    p.add_argument("session", metavar="SESSION.h5")
+    p.add_argument("--identifier", choices=IDENTIFIER_NAMES, help="default: the configuration's")
+    p.add_argument("--out", required=True, metavar="FILE.h5", help="session file with the /estimates")
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser("calibrate", help="measure the min/max crossovers per criterion from stepped sines")
+    _common(p)
+    p.add_argument("--out", required=True, metavar="FILE.toml", help="configuration with the measured points")
+    p.add_argument("--frequencies", type=_frequency_list, metavar="F1,F2,...",
+                   help="stepped-sine frequencies (default: a log grid, denser near the computed points)")
+    p.add_argument("--settle", type=float, default=8.0, metavar="S", help="settling time per step (s)")
+    p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("study", help="stepped-sine study of min, max, adaptive and more (the paper's figs 8, 9)")
+    _common(p)
+    p.add_argument("--criterion", choices=("safety", "comfort", "travel"), help="default: the configuration's")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--frequencies", type=_frequency_list, metavar="F1,F2,...",
+                   help="stepped-sine frequencies (default: a log grid, denser near the points)")
+    p.add_argument("--settle", type=float, default=8.0, metavar="S", help="settling time per step (s)")
+    p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+    p.add_argument("--random-duration", type=float, default=60.0, metavar="S",
+                   help="length of each polyharmonic and road run (s)")
+    p.set_defaults(func=cmd_study)
+
     p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
     p.set_defaults(func=cmd_bench)
     return parser
+
+
+def _frequency_list(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated frequencies in Hz, got {text!r}") from None
+    if not values or any(not 0 < v <= 200 for v in values) or sorted(values) != values:
+        raise argparse.ArgumentTypeError(f"expected increasing frequencies in (0, 200] Hz, got {text!r}")
+    return values
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise UsageError(f"{name} must be > 0 s, got {value}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,6 +273,78 @@ def cmd_gains(args) -> int:
     skipped = len(profile.steps()) - len(steps)
     if skipped:
         console.print(f"{skipped} step(s) not measured: the session ended before their window closed")
+    return 0
+
+
+# --- rig identify, calibrate, study ------------------------------------------------------------
+
+def cmd_identify(args) -> int:
+    from .identify import identify
+
+    config = load_config(args.config, args.overrides)
+    name = args.identifier or config.controller.identifier
+    with _progress_bar() as bar:
+        task = bar.add_task(f"identify ({name})", total=1)
+        summary = identify(args.session, args.out, name, config,
+                           progress=lambda done, total: bar.update(task, completed=done, total=total))
+    console.print(f"{name}: {summary.samples} samples, valid {100 * summary.valid_fraction:.1f} %, "
+                  f"refused (not finite) {summary.refused_samples}")
+    if not math.isnan(summary.median_error):
+        console.print(f"against /truth: median |error| {100 * summary.median_error:.3f} %, within 2 %: "
+                      f"{100 * summary.within_2_percent:.1f} % of valid samples")
+    console.print(f"wrote {args.out}")
+    return 0
+
+
+def _step_progress(message: str) -> None:
+    err_console.print(f"  {message} ...", markup=False, highlight=False)
+
+
+def cmd_calibrate(args) -> int:
+    from .study import calibrate, calibration_toml, stepped_config
+
+    if args.settle < 0:
+        raise UsageError(f"--settle must be >= 0 s, got {args.settle}")
+    _positive("--measure", args.measure)
+    config = load_config(args.config, args.overrides, profile="stepped")
+    out = Path(args.out)
+    sessions = out.with_name(out.stem + "-sessions")
+    result = calibrate(config, sessions, args.frequencies, args.settle, args.measure, _step_progress)
+    amplitude = stepped_config(config, result.frequencies_hz, args.settle, args.measure).profile.amplitude_m
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(calibration_toml(config, result, amplitude))
+    table = Table(title="measured switching points (crossovers of min and max damping)")
+    table.add_column("criterion")
+    table.add_column("points (Hz)")
+    table.add_column("below the first")
+    for criterion, pts in result.points.items():
+        table.add_row(criterion, ", ".join(f"{p:.3f}" for p in pts.points_hz) or "none", pts.first)
+    console.print(table)
+    console.print(f"wrote {out} (sessions in {sessions})")
+    return 0
+
+
+def cmd_study(args) -> int:
+    from .study import run_study, write_study
+
+    _positive("--measure", args.measure)
+    _positive("--random-duration", args.random_duration)
+    config = load_config(args.config, args.overrides, profile="stepped")
+    criterion = args.criterion or config.controller.criterion
+    out = Path(args.out)
+    result = run_study(config, criterion, out, args.frequencies, args.settle, args.measure, args.random_duration,
+                       _step_progress)
+    write_study(result, criterion, out)
+    target = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}[criterion]
+    table = Table(title=f"worst gain ratio to min(min, max) over {len(result.frequencies_hz)} steps")
+    table.add_column("strategy")
+    for name in ("defl_tyre", "a_body", "defl_susp"):
+        table.add_column(name + (" *" if name == target else ""), justify="right")
+    for name, worst in result.worst_ratio.items():
+        table.add_row(name, *(f"{worst[o]:.3f}" for o in ("defl_tyre", "a_body", "defl_susp")))
+    console.print(table)
+    console.print(f"* the {criterion} criterion's output. Wrote {out}/gains.csv, gains.png, summary.md and the "
+                  "session files")
     return 0
 
 

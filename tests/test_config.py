@@ -22,7 +22,7 @@ def test_shipped_configs_load(name):
 @pytest.mark.parametrize("profile", sorted(p.stem for p in (CONFIGS / "profiles").glob("*.toml")))
 def test_every_profile_loads(profile):
     config = load_config(CONFIGS / "mock.toml", profile=profile)
-    assert config.profile.kind in ("sine", "stepped_sine", "chirp", "road")
+    assert config.profile.kind in ("sine", "stepped_sine", "chirp", "road", "multisine")
 
 
 def test_stable_keys_exist_and_override():
