@@ -163,8 +163,9 @@ class SessionWriter:
         return float(g.datasets["time"][-1]) if g.rows else 0.0
 
 
-def open_session(path: str | Path) -> h5py.File:
-    """Open a session for reading; a file left open by a crashed SWMR writer opens in SWMR mode."""
+def open_session(path: str | Path, require_format: bool = True) -> h5py.File:
+    """Open a session for reading; a file left open by a crashed SWMR writer opens in SWMR mode.
+    With require_format=False any HDF5 file is accepted (tools that need only a few datasets)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such session file")
@@ -175,7 +176,7 @@ def open_session(path: str | Path) -> h5py.File:
             f = h5py.File(path, "r", libver="latest", swmr=True)
         except OSError as exc:
             raise OSError(f"{path}: not a readable HDF5 session file ({exc})") from None
-    if f.attrs.get("format") != FORMAT:
+    if require_format and f.attrs.get("format") != FORMAT:
         f.close()
         raise ValueError(f"{path}: not a rig session file (format attribute is missing or not {FORMAT!r})")
     return f

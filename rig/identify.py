@@ -35,7 +35,7 @@ class IdentifySummary:
 def identify(source: str | Path, out: str | Path, identifier: str, config: Config,
              progress=None) -> IdentifySummary:
     source = Path(source)
-    with open_session(source) as f:
+    with open_session(source, require_format=False) as f:
         for name in ("signals/time", "signals/a_wheel"):
             if name not in f:
                 raise KeyError(f"{source}: has no /{name}")

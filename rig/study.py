@@ -67,9 +67,10 @@ def session_gains(path: Path, config: Config) -> list[StepGain]:
 def crossovers_from_gains(freqs: list[float], g_min: list[float], g_max: list[float]) -> tuple[list[float], str]:
     """Where max and min damping trade places (log-log interpolation) and the setting below the first.
     Steps where the two are within EQUAL_TOLERANCE express no preference and are skipped."""
-    r = np.log(np.asarray(g_max) / np.asarray(g_min))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.log(np.asarray(g_max) / np.asarray(g_min))  # NaN where both are zero (held by friction)
     lf = np.log(np.asarray(freqs))
-    decided = [i for i in range(len(r)) if abs(r[i]) > EQUAL_TOLERANCE]
+    decided = [i for i in range(len(r)) if np.isfinite(r[i]) and abs(r[i]) > EQUAL_TOLERANCE]
     points = []
     for a, b in zip(decided[:-1], decided[1:], strict=True):
         if r[a] * r[b] < 0:

@@ -1,0 +1,92 @@
+"""`rig identify`, `rig calibrate` and a short `rig study`, as a user runs them."""
+
+from __future__ import annotations
+
+import tomllib
+
+import h5py
+import numpy as np
+import pytest
+
+from daq.session import open_session, read_group
+from rig.cli import main
+from rig.config import load_config
+
+
+def test_identify_recovers_a_known_frequency_schedule(tmp_path, capsys):
+    # a minimal input: only what identify needs
+    fs = 1000.0
+    t = np.arange(int(30 * fs)) / fs
+    freq = np.where(t < 10, 2.0, np.where(t < 20, 7.0, 12.0))
+    a = 2.0 * np.sin(2 * np.pi * np.cumsum(freq) / fs)
+    src = tmp_path / "in.h5"
+    with h5py.File(src, "w") as f:
+        f.attrs["sample_rate_hz"] = fs
+        f["signals/time"] = t
+        f["signals/a_wheel"] = a
+    out = tmp_path / "est.h5"
+    assert main(["identify", str(src), "--identifier", "sine_fit", "--out", str(out)]) == 0
+    assert "sine_fit" in capsys.readouterr().out
+    with open_session(out) as f:
+        est = read_group(f, "estimates")
+        assert f.attrs["identifier"] == "sine_fit"
+        assert f["estimates/frequency_hz"].attrs["unit"] == "Hz"
+    assert len(est["time"]) == len(t)
+    for lo, hi, expected in ((6, 10, 2.0), (16, 20, 7.0), (26, 30, 12.0)):
+        window = (est["time"] >= lo) & (est["time"] < hi)
+        assert np.median(est["frequency_hz"][window]) == pytest.approx(expected, rel=0.01)
+        assert est["valid"][window].all()
+
+
+def test_identify_against_truth_of_a_lockstep_session(tmp_path, capsys):
+    session = tmp_path / "sweep.h5"
+    assert main(["sim", "--out", str(session)]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(session), "--out", str(tmp_path / "e.h5")]) == 0
+    out = capsys.readouterr().out
+    assert "against /truth" in out
+
+
+def test_identify_refuses_a_file_without_a_wheel_signal(tmp_path, capsys):
+    src = tmp_path / "bad.h5"
+    with h5py.File(src, "w") as f:
+        f.attrs["sample_rate_hz"] = 1000.0
+        f["signals/time"] = np.zeros(3)
+    assert main(["identify", str(src), "--out", str(tmp_path / "o.h5")]) == 1
+    assert "a_wheel" in capsys.readouterr().err
+
+
+def test_calibrate_measures_the_safety_points(tmp_path, capsys):
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "--out", str(out)]) == 0  # the default grid, denser near the computed points
+    capsys.readouterr()
+    data = tomllib.loads(out.read_text())
+    sw = data["controller"]["switching"]
+    assert sw["source"] == "config"
+    assert sw["safety_first"] == "max"
+    low, high = sw["safety_hz"]
+    assert low == pytest.approx(1.7, rel=0.05)      # friction moves it a little above the linear 1.658
+    assert high == pytest.approx(10.62, rel=0.03)
+    # the file is a configuration the policy reads as it is
+    config = load_config(out)
+    assert config.controller.switching.safety_hz == [low, high]
+    assert (tmp_path / "cal-sessions" / "min.h5").exists() and (tmp_path / "cal-sessions" / "max.h5").exists()
+
+
+def test_short_study_puts_adaptive_on_the_lower_envelope(tmp_path, capsys):
+    out = tmp_path / "study"
+    assert main(["study", "--criterion", "safety", "--out", str(out), "--frequencies", "1.0,1.3,2.5,5.0,13.0,17.0",
+                 "--settle", "6", "--measure", "2", "--random-duration", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "adaptive" in printed
+    for name in ("min", "max", "adaptive", "adaptive-computed", "smooth", "skyhook"):
+        assert (out / f"{name}.h5").exists(), name
+    assert (out / "gains.png").stat().st_size > 10_000
+    summary = (out / "summary.md").read_text()
+    assert "ISO 8608 class C" in summary and "multisine" in summary
+    rows = np.genfromtxt(out / "gains.csv", delimiter=",", names=True)
+    lower = np.minimum(rows["min_defl_tyre"], rows["max_defl_tyre"])
+    assert np.all(rows["adaptive_defl_tyre"] <= 1.05 * lower)
+    # and it is not simply one of the two: it takes max at the ends and min in between
+    assert rows["adaptive_defl_tyre"][3] == pytest.approx(rows["min_defl_tyre"][3], rel=0.01)
+    assert rows["adaptive_defl_tyre"][-1] == pytest.approx(rows["max_defl_tyre"][-1], rel=0.01)
