@@ -8,7 +8,7 @@ import time
 
 from rich.table import Table
 
-from . import plant_lockstep
+from . import identifiers, plant_lockstep
 
 
 def machine() -> dict:
@@ -42,5 +42,40 @@ def run_all(config, quick: bool, console) -> dict:
                   f"time, {plant['speedup_vs_baseline']:.0f} x faster than {plant['baseline_compared']}"
                   f"{'' if plant['baseline_equally_accurate'] else ' (no baseline was as accurate)'}; "
                   f"{verdict} the targets (>= 2000 x real time, >= 50 x solve_ivp)")
+    console.print("identifiers ...")
+    ident = identifiers.run(config, quick=quick)
+    results["benchmarks"].append(ident)
+    for table in _identifier_tables(ident):
+        console.print(table)
+    best = min(r["rmse_over_crlb"][20] for r in ident["rows"])
+    zc = next(r for r in ident["rows"] if r["identifier"] == "zero_crossing")
+    zc_loop = ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"]
+    console.print(f"best RMSE / CRLB at 20 dB: {best:.2f} (target <= 1.5); zero crossing settles in "
+                  f"{max(zc['settle_periods'].values()):.2f} periods at worst (target <= 2); closed loop with it "
+                  f"{zc_loop:.0f} x real time (target >= 1000)")
     results["elapsed_s"] = time.perf_counter() - started
     return results
+
+
+def _identifier_tables(result: dict) -> list[Table]:
+    t = Table(title="identifiers, fs = 1 kHz (RMSE / CRLB of a 0.5 s window; settling in periods, 2 % band)")
+    cols = ["identifier", "0 dB", "10 dB", "20 dB", "30 dB", "bias 20 dB", "settle 2>4", "4>2", "10>13", "13>10",
+            "lock loss", "harm. bias", "2-tone err", "false sw. hyst/none", "us/sample", "plant sweep err"]
+    for c in cols:
+        t.add_column(c, justify="left" if c == "identifier" else "right")
+    sweep = result["plant_sweep_median_error"]
+    for r in result["rows"]:
+        q = r["rmse_over_crlb"]
+        st = r["settle_periods"]
+        fs = r["false_switches_20s"]
+        t.add_row(r["identifier"], *(f"{q[k]:.2f}" for k in (0, 10, 20, 30)), f"{100 * r['bias_20db']:+.3f} %",
+                  *(f"{v:.1f}" for v in st.values()), f"{100 * r['lock_loss_after_amplitude_step']:.1f} %",
+                  f"{100 * r['harmonics_30pct_bias']:+.2f} %", f"{100 * r['two_tone_dominant_error']:+.2f} %",
+                  f"{fs['with_hysteresis']} / {fs['without']}", f"{r['us_per_sample']:.2f}",
+                  f"{100 * sweep[r['identifier']]:.1f} %")
+    loop = Table(title="closed loop in lockstep: plant + identifier + policy, default sweep")
+    for c in ("run", "simulated s", "wall s", "x real time"):
+        loop.add_column(c, justify="left" if c == "run" else "right")
+    for name, r in result["closed_loop"].items():
+        loop.add_row(name, f"{r['simulated_s']:g}", f"{r['wall_s']:.3f}", f"{r['realtime_factor']:.0f}")
+    return [t, loop]

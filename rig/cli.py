@@ -18,7 +18,7 @@ from .config import ConfigError, build_config, load_config
 IDENTIFIER_NAMES = ("zero_crossing", "sogi_fll", "notch", "sine_fit", "fft")
 
 # tables keep their columns when the output is a file or a pipe
-console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
+console = Console(highlight=False, width=None if sys.stdout.isatty() else 180)
 err_console = Console(stderr=True, highlight=False)
 
 

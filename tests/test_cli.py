@@ -66,4 +66,11 @@ def test_bench_quick_writes_json(tmp_path, capsys):
         assert row["realtime_factor"] > 0 and set(row["error"]) == {"a_body", "defl_susp", "defl_tyre"}
         # every implementation integrates the same model: all agree with the reference
         assert max(row["error"].values()) < 0.01
+    ident = result["benchmarks"][1]
+    assert ident["benchmark"] == "identifiers"
+    assert {r["identifier"] for r in ident["rows"]} == {"zero_crossing", "sogi_fll", "notch", "sine_fit", "fft"}
+    for r in ident["rows"]:
+        assert r["false_switches_20s"]["with_hysteresis"] <= r["false_switches_20s"]["without"]
+        assert r["us_per_sample"] > 0
+    assert ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"] > 0
     assert "x real time" in capsys.readouterr().out
