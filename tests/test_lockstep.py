@@ -44,8 +44,9 @@ def check_contract(path, duration_s, fs=1000.0):
                 ds = f[f"{group}/{c.name}"]
                 assert ds.shape == (n,), c.name
                 assert ds.attrs["unit"] == c.unit
-        for group in ("estimates", "timing"):
-            assert all(ds.shape == (0,) for ds in f[group].values())  # no identifier, no RT ticks
+        assert all(ds.shape == (0,) for ds in f["timing"].values())  # no real-time ticks in lockstep
+        for c in GROUPS["estimates"]:
+            assert f[f"estimates/{c.name}"].shape in ((0,), (n,))  # empty without an identifier
         for c in TRUTH_INPUT + TRUTH_STATES:
             assert f[f"truth/{c.name}"].shape == (n,)
         sig = read_group(f, "signals")
@@ -64,9 +65,19 @@ def test_demo_writes_a_session_per_the_contract(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "a_body" in printed and "samples" in printed and str(out) in printed
     control, truth, sig = check_contract(out, duration_s=41.0)
-    assert np.all(control["damping"] == 0.0)
-    assert np.all(control["mode"] == MODES.index("min"))
-    assert np.all(control["criterion"] == CRITERIA.index("none"))
+    # the demo runs the paper's method: adaptive damping, safety criterion, zero-crossing identifier
+    assert np.all(control["mode"] == MODES.index("adaptive"))
+    assert np.all(control["criterion"] == CRITERIA.index("safety"))
+    with open_session(out) as f:
+        est = read_group(f, "estimates")
+    settled = est["valid"] & (np.arange(len(est["valid"])) > 5000) & (truth["frequency_hz"] < 19.0)
+    err = np.abs(est["frequency_hz"][settled] / truth["frequency_hz"][settled] - 1)
+    assert np.median(err) < 0.05
+    # max damping below the first safety point, min between, max above the second
+    f_true = truth["frequency_hz"]
+    assert np.mean(control["damping"][(f_true > 0.8) & (f_true < 1.5)]) > 0.9
+    assert np.mean(control["damping"][(f_true > 2.5) & (f_true < 9.0)]) < 0.1
+    assert np.mean(control["damping"][(f_true > 12.0) & (f_true < 19.0)]) > 0.9
     # the default sweep: 0.5 Hz rising to 20 Hz, log in time
     assert truth["frequency_hz"][0] == pytest.approx(0.5)
     assert truth["frequency_hz"][40000] == pytest.approx(20.0)
