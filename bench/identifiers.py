@@ -1,8 +1,9 @@
 """Benchmark: every identifier on the same signals, against the Cramér–Rao bound and each other.
 
-Signals at fs = 1 kHz: stationary sines in white noise (0 / 10 / 20 / 30 dB SNR), frequency steps up
-and down, an amplitude step to -20 dB, 2nd and 3rd harmonics of 30 %, a two-tone input, and the
-simulated plant's own wheel acceleration on the default sweep. Per estimator: RMSE / CRLB on the
+Signals at fs = 1 kHz: stationary sines in white noise (0 / 10 / 20 / 30 dB SNR), a log chirp
+0.5 -> 20 Hz in 60 s, frequency steps up and down, an amplitude step to -20 dB, 2nd and 3rd harmonics
+of 30 %, a two-tone input, and the simulated plant's own wheel acceleration on the default sweep
+(a random road has no single frequency to compare with, so it is not scored here). Per estimator: RMSE / CRLB on the
 stationary segments (CRLB of a 0.5 s window, theory.md), bias, settling in periods after steps,
 lock losses, false switches in 20 s with the input on an invariant point (with and without
 hysteresis and dwell), and the cost in us per sample. Then the closed loop (plant + identifier +
@@ -90,6 +91,11 @@ def estimator_row(name: str, quick: bool) -> dict:
     lock_loss = float(np.mean(~(np.abs(est / 5.0 - 1) <= 0.05)))
     harm = _run(name, _sine(4.0, seconds, harmonics=((2, 0.3), (3, 0.3)), snr_db=30))[int(seconds * FS / 2):]
     two_tone = _run(name, _sine(3.0, seconds, snr_db=30) + 0.3 * _sine(11.0, seconds))[int(seconds * FS / 2):]
+    # log chirp 0.5 -> 20 Hz in 60 s: median |error| once past the first 5 s
+    n = int(60 * FS)
+    chirp_f = 0.5 * (20.0 / 0.5) ** (np.arange(n) / n)
+    est = _run(name, _sine(chirp_f, 60.0, amplitude=1.0, snr_db=30))
+    chirp_err = float(np.nanmedian(np.abs(est[int(5 * FS):] / chirp_f[int(5 * FS):] - 1)))
     x = _sine(5.0, 200.0)
     idf = Identifier(name, FS)
     idf.update(x[:2000])
@@ -104,6 +110,7 @@ def estimator_row(name: str, quick: bool) -> dict:
         "lock_loss_after_amplitude_step": lock_loss,
         "harmonics_30pct_bias": float(np.nanmedian(harm) / 4.0 - 1),
         "two_tone_dominant_error": float(np.nanmedian(two_tone) / 3.0 - 1),
+        "chirp_median_error": chirp_err,
         "false_switches_20s": {"with_hysteresis": _false_switches(name, 10.617, 0.03, 0.2),
                                "without": _false_switches(name, 10.617, 0.0, 0.0)},
         "us_per_sample": us,

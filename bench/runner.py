@@ -60,7 +60,8 @@ def run_all(config, quick: bool, console) -> dict:
 def _identifier_tables(result: dict) -> list[Table]:
     t = Table(title="identifiers, fs = 1 kHz (RMSE / CRLB of a 0.5 s window; settling in periods, 2 % band)")
     cols = ["identifier", "0 dB", "10 dB", "20 dB", "30 dB", "bias 20 dB", "settle 2>4", "4>2", "10>13", "13>10",
-            "lock loss", "harm. bias", "2-tone err", "false sw. hyst/none", "us/sample", "plant sweep err"]
+            "lock loss", "harm. bias", "2-tone err", "chirp err", "false sw. hyst/none", "us/sample",
+            "plant sweep err"]
     for c in cols:
         t.add_column(c, justify="left" if c == "identifier" else "right")
     sweep = result["plant_sweep_median_error"]
@@ -71,6 +72,7 @@ def _identifier_tables(result: dict) -> list[Table]:
         t.add_row(r["identifier"], *(f"{q[k]:.2f}" for k in (0, 10, 20, 30)), f"{100 * r['bias_20db']:+.3f} %",
                   *(f"{v:.1f}" for v in st.values()), f"{100 * r['lock_loss_after_amplitude_step']:.1f} %",
                   f"{100 * r['harmonics_30pct_bias']:+.2f} %", f"{100 * r['two_tone_dominant_error']:+.2f} %",
+                  f"{100 * r['chirp_median_error']:.2f} %",
                   f"{fs['with_hysteresis']} / {fs['without']}", f"{r['us_per_sample']:.2f}",
                   f"{100 * sweep[r['identifier']]:.1f} %")
     loop = Table(title="closed loop in lockstep: plant + identifier + policy, default sweep")
