@@ -147,9 +147,9 @@ def closed_loop_speed(config, quick: bool) -> dict:
     from rig.lockstep import run_lockstep
     from rig.strategies import make_damping
 
-    duration = 41.0 if quick else 200.0
+    profile = make_profile(config.profile, FS, config.plant.vibrator)
+    duration = profile.duration_s  # the whole configured input, nothing of silence after it
     cfg = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=duration))
-    profile = make_profile(cfg.profile, FS, cfg.plant.vibrator)
     setpoint = profile.generate(0, int(duration * FS)).setpoint_m
     rows = {}
     for identifier in ESTIMATORS:

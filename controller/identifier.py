@@ -36,8 +36,10 @@ ESTIMATORS: dict[str, Estimator] = {
     "fft": Estimator(4, fft_peak, 8, "dominant frequency of a sliding Hann DFT, interpolated (at fs / 8)"),
 }
 
-# dispatcher state: decimation counter and sum, last good sample, held estimate, refused samples
-D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED = range(5)
+# dispatcher state: decimation counter and sum, last good sample, held estimate, refused samples,
+# samples since the last flush of subnormal numbers
+D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH = range(6)
+FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate
 C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE = range(5)
 
@@ -56,9 +58,23 @@ def _core_step(code, s, p, x):
     return fft_peak.step(s, p, x)
 
 
+@njit(cache=True)
+def flush_subnormal(state):
+    """Zero what has decayed below 1e-200: filters ringing down to exact silence would otherwise
+    underflow into subnormal numbers, a hundred times slower per operation on x86."""
+    for i in range(state.shape[0]):
+        if -1e-200 < state[i] < 1e-200:
+            state[i] = 0.0
+
+
 @njit(error_model="numpy")
 def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out."""
+    disp[D_SINCE_FLUSH] += 1.0
+    if disp[D_SINCE_FLUSH] >= FLUSH_EVERY:  # amortised: a few operations per sample
+        disp[D_SINCE_FLUSH] = 0.0
+        flush_subnormal(core_s)
+        flush_subnormal(amp_s)
     finite = math.isfinite(x)
     if finite:
         disp[D_LAST_X] = x
@@ -104,7 +120,7 @@ class Identifier:
             raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
         self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
         self.common = np.array([est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2], dtype=float)
-        self.disp = np.zeros(5)
+        self.disp = np.zeros(6)
         self.disp[D_F] = np.nan
         self.amp_p, self.amp_s = amplitude.make(sample_rate_hz, amplitude_window_s, f_min_hz)
 

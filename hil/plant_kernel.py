@@ -46,6 +46,11 @@ N_OUT = len(OUTPUTS)
  O_V_WHEEL, O_V_INPUT, O_DAMPING, O_SPRING_F, O_DAMPER_F, O_FRICTION_F, O_TYRE_F, O_STUCK) = range(N_OUT)
 
 
+@njit(cache=True, inline="always")
+def _flush(x):
+    return 0.0 if -1e-200 < x < 1e-200 else x
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _interp(x, xs, ys):
     """Piecewise-linear table lookup, extrapolating the end segments."""
@@ -263,6 +268,15 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
                 zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
                 ab, aw, av, f_stick = nab, naw, nav, nf_stick
         r_prev = r_end
+        # motion decaying towards exact rest would underflow into subnormal numbers, which cost
+        # x86 cores a hundred times more per operation: anything below 1e-200 is rest
+        zb = _flush(zb)
+        vb = _flush(vb)
+        zw = _flush(zw)
+        vw = _flush(vw)
+        xv = _flush(xv)
+        vv = _flush(vv)
+        valve = _flush(valve)
         out[i, O_A_BODY] = ab
         out[i, O_A_WHEEL] = aw
         out[i, O_DEFL_SUSP] = zw - zb

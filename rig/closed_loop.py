@@ -14,7 +14,7 @@ from numba import njit
 
 from controller import policy
 from controller.config import ControllerConfig
-from controller.identifier import Identifier, estimate_step
+from controller.identifier import FLUSH_EVERY, Identifier, estimate_step, flush_subnormal
 from controller.linear import crossovers_hz, switching_table
 from hil import plant_kernel as pk
 
@@ -33,6 +33,8 @@ def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command,
         amp_out[i] = a
         valid_out[i] = v
         t = t0 + i / fs
+        if i % FLUSH_EVERY == 0:
+            flush_subnormal(pol_s)
         command[0] = policy.decide(pol_s, pol_p, t, f, a, v, out[i, pk.O_A_BODY], out[i, pk.O_DEFL_SUSP])
 
 
