@@ -134,11 +134,8 @@ def step(s, p, x):
     vhp = leak * (s[S_VHP] + vint - s[S_VINT])
     s[S_VINT] = vint
     s[S_VHP] = vhp
-    period_vel = s[C_BASE + C_SIZE + C_PERIOD]
-    alpha_vel = 1.0 - math.exp(-2.0 * math.pi * TRACK / period_vel / p[P_FS]) if period_vel > 0.0 else p[P_VLP]
-    alpha_vel = min(alpha_vel, p[P_VLP])
-    vlp1 = s[S_VLP1] + alpha_vel * (vhp - s[S_VLP1])
-    vlp2 = s[S_VLP2] + alpha_vel * (vlp1 - s[S_VLP2])
+    vlp1 = s[S_VLP1] + p[P_VLP] * (vhp - s[S_VLP1])
+    vlp2 = s[S_VLP2] + p[P_VLP] * (vlp1 - s[S_VLP2])
     s[S_VLP1] = vlp1
     s[S_VLP2] = vlp2
     f_acc = _channel(s, C_BASE, lp2, t, p)

@@ -47,7 +47,7 @@ def test_follows_frequency_steps(name, f0, f1):
     (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (8.0, 12.0, 2.0), (18.0, 9.0, 2.0),
     # below 6 Hz the tracking low-pass (against the wheel mode's ringing) and, below the split, the
     # pseudo-velocity's filters cost two to three periods more: a known shortfall of the 2-period target
-    (5.0, 8.0, 3.0), (2.0, 4.0, 3.0), (4.0, 2.0, 5.0), (1.0, 3.0, 5.0), (3.0, 1.0, 5.5),
+    (5.0, 8.0, 2.5), (2.0, 4.0, 3.0), (4.0, 2.0, 3.5), (1.0, 3.0, 3.5), (3.0, 1.0, 4.0), (1.0, 1.5, 3.5),
 ])
 def test_zero_crossing_settles_after_a_step(f0, f1, periods):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
