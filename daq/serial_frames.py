@@ -1,0 +1,171 @@
+"""The sensor board's serial protocol: frame layout, encoder, and a streaming decoder that never raises.
+
+Frame (little-endian, 42 bytes):
+
+    offset  size  field
+    0       2     sync word 0xA5 0x5A
+    2       1     protocol version (1)
+    3       1     type: 0x01 samples, 0x20 acknowledgement
+    4       4     sequence number, u32, +1 per frame (wraps)
+    8       8     board timestamp, u64, microseconds since the board started streaming
+    16      24    six channels, i32 raw counts: a_body, a_wheel, defl_susp, defl_tyre, x_input, spare
+    40      2     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over bytes 2..39
+
+Host-to-board commands use the same framing with a 4-byte argument (see docs/protocols.md):
+0x10 start streaming, 0x11 stop, 0x12 set rate (argument: rate in Hz). The board answers each with
+an acknowledgement frame (type 0x20, the command code in the first channel, 0 / error in the second).
+
+The decoder keeps what it has not parsed yet, resynchronises on the sync word after garbage, and
+counts what it rejects: bytes skipped, frames whose CRC failed, sequence gaps (frames missed).
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SYNC = b"\xa5\x5a"
+VERSION = 1
+TYPE_SAMPLES = 0x01
+TYPE_ACK = 0x20
+CMD_START = 0x10
+CMD_STOP = 0x11
+CMD_SET_RATE = 0x12
+
+CHANNELS = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input", "spare")
+_BODY = struct.Struct("<BBIQ6i")  # version, type, sequence, timestamp, channels
+FRAME_SIZE = 2 + _BODY.size + 2
+_COMMAND = struct.Struct("<BBI")  # version, command, argument
+COMMAND_SIZE = 2 + _COMMAND.size + 2
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (C speed through binascii)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def encode_frame(sequence: int, timestamp_us: int, counts, frame_type: int = TYPE_SAMPLES) -> bytes:
+    body = _BODY.pack(VERSION, frame_type, sequence & 0xFFFFFFFF, timestamp_us, *(int(c) for c in counts))
+    return SYNC + body + struct.pack("<H", crc16(body))
+
+
+def encode_frames(first_sequence: int, timestamps_us: np.ndarray, counts: np.ndarray) -> bytes:
+    """Many sample frames at once (counts: n x 6 int32)."""
+    return b"".join(encode_frame(first_sequence + i, int(t), row)
+                    for i, (t, row) in enumerate(zip(timestamps_us, counts, strict=True)))
+
+
+def encode_command(command: int, argument: int = 0) -> bytes:
+    body = _COMMAND.pack(VERSION, command, argument)
+    return SYNC + body + struct.pack("<H", crc16(body))
+
+
+def decode_command(frame: bytes) -> tuple[int, int] | None:
+    """(command, argument) of a complete command frame, or None if it is not a valid one."""
+    if len(frame) != COMMAND_SIZE or frame[:2] != SYNC:
+        return None
+    body = frame[2:-2]
+    if struct.unpack("<H", frame[-2:])[0] != crc16(body):
+        return None
+    version, command, argument = _COMMAND.unpack(body)
+    return (command, argument) if version == VERSION else None
+
+
+@dataclass
+class DecoderCounters:
+    frames: int = 0
+    bad_crc: int = 0
+    bad_header: int = 0
+    bytes_skipped: int = 0
+    sequence_gaps: int = 0   # gaps seen
+    frames_missed: int = 0   # frames those gaps add up to
+    acks: int = 0
+
+
+@dataclass
+class DecodedBlock:
+    sequence: np.ndarray      # u32
+    timestamp_us: np.ndarray  # u64
+    counts: np.ndarray        # n x 6 int32
+    acks: list[tuple[int, int]] = field(default_factory=list)
+
+
+class FrameDecoder:
+    """Feed it bytes as they come; it returns the complete, valid frames and keeps the rest."""
+
+    def __init__(self) -> None:
+        self.buffer = bytearray()
+        self.counters = DecoderCounters()
+        self.last_sequence: int | None = None
+
+    def feed(self, data: bytes) -> DecodedBlock:
+        buf = self.buffer
+        buf += data
+        seqs: list[int] = []
+        stamps: list[int] = []
+        rows: list[tuple] = []
+        acks: list[tuple[int, int]] = []
+        c = self.counters
+        pos = 0
+        n = len(buf)
+        while True:
+            start = buf.find(SYNC, pos)
+            if start < 0:
+                # keep a trailing first sync byte: the second may come with the next read
+                keep = max(pos, n - 1) if n and buf[-1] == SYNC[0] else n
+                c.bytes_skipped += keep - pos
+                pos = keep
+                break
+            c.bytes_skipped += start - pos
+            if n - start < FRAME_SIZE:
+                pos = start
+                break
+            body = bytes(buf[start + 2:start + FRAME_SIZE - 2])
+            (crc,) = struct.unpack_from("<H", buf, start + FRAME_SIZE - 2)
+            if crc != crc16(body):
+                c.bad_crc += 1
+                c.bytes_skipped += 1
+                pos = start + 1  # resynchronise from the next byte
+                continue
+            version, ftype, seq, stamp, *counts = _BODY.unpack(body)
+            if version != VERSION or ftype not in (TYPE_SAMPLES, TYPE_ACK):
+                c.bad_header += 1
+                c.bytes_skipped += 1
+                pos = start + 1
+                continue
+            pos = start + FRAME_SIZE
+            if ftype == TYPE_ACK:
+                c.acks += 1
+                acks.append((counts[0], counts[1]))
+                continue
+            if self.last_sequence is not None:
+                gap = (seq - self.last_sequence - 1) & 0xFFFFFFFF
+                if gap and gap < 0x80000000:  # a jump forwards: frames were lost
+                    c.sequence_gaps += 1
+                    c.frames_missed += gap
+            self.last_sequence = seq
+            c.frames += 1
+            seqs.append(seq)
+            stamps.append(stamp)
+            rows.append(counts)
+        del buf[:pos]
+        return DecodedBlock(np.array(seqs, dtype=np.uint32), np.array(stamps, dtype=np.uint64),
+                            np.array(rows, dtype=np.int32).reshape(-1, len(CHANNELS)), acks)
+
+
+@dataclass(frozen=True)
+class ChannelScaling:
+    """Physical value = (counts - offset) * scale, per channel, SI units."""
+
+    scale: tuple[float, ...]
+    offset: tuple[float, ...]
+
+    def to_si(self, counts: np.ndarray) -> np.ndarray:
+        return (counts.astype(np.float64) - np.asarray(self.offset)) * np.asarray(self.scale)
+
+    def to_counts(self, values: np.ndarray) -> np.ndarray:
+        raw = np.round(np.asarray(values) / np.asarray(self.scale) + np.asarray(self.offset))
+        return np.clip(raw, -(2**31), 2**31 - 1).astype(np.int32)

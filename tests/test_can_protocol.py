@@ -1,0 +1,76 @@
+"""CAN codec: DBC round trips, rolling counters and CRC-8 checked on every frame, bad bytes counted."""
+
+from __future__ import annotations
+
+import cantools
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from daq.can_protocol import (
+    DAMPER_CMD,
+    DAMPER_STATUS,
+    VIB_SETPOINT,
+    VIB_STATUS,
+    CanCodec,
+    MessageChecker,
+    crc8,
+)
+
+CODEC = CanCodec()
+
+
+def test_crc8_check_value():
+    # SAE J1850 check value for "123456789"
+    assert crc8(b"123456789") == 0x4B
+
+
+@pytest.mark.parametrize(("name", "values"), [
+    (DAMPER_CMD, {"level": 0.731, "mode": 1}),
+    (DAMPER_STATUS, {"level_actual": 0.25, "valve_current": 1.2, "faults": 5, "mode_actual": 0}),
+    (VIB_SETPOINT, {"displacement": -0.012345, "enable": 1}),
+    (VIB_STATUS, {"displacement_actual": 0.0499, "interlock": 1, "enabled": 0, "faults": 2}),
+])
+def test_round_trip_with_counter_and_crc(name, values):
+    checker = MessageChecker(CODEC)
+    for k in range(20):
+        data = CODEC.encode(name, values, k)
+        got_name, got = checker.check(CODEC.frame_id(name), data)
+        assert got_name == name
+        for key, v in values.items():
+            assert got[key] == pytest.approx(v, abs=1e-6)
+        assert got["counter"] == k & 0x0F
+    assert checker.counters.frames == 20 and checker.counters.counter_jumps == 0
+
+
+def test_out_of_range_value_is_refused_at_encode():
+    with pytest.raises(cantools.database.EncodeError):
+        CODEC.encode(DAMPER_CMD, {"level": 1.5, "mode": 1}, 0)
+
+
+def test_lost_frames_show_as_counter_jumps():
+    checker = MessageChecker(CODEC)
+    for k in (0, 1, 2, 5, 6, 6):
+        checker.check(CODEC.frame_id(DAMPER_STATUS), CODEC.encode(DAMPER_STATUS, {
+            "level_actual": 0.0, "valve_current": 0.0, "faults": 0, "mode_actual": 0}, k))
+    assert checker.counters.counter_jumps == 2  # 2 -> 5 and 6 -> 6
+
+
+@settings(max_examples=300, deadline=None)
+@given(frame_id=st.sampled_from([0x100, 0x101, 0x200, 0x201, 0x7FF]), data=st.binary(max_size=12))
+def test_random_frames_never_raise(frame_id, data):
+    checker = MessageChecker(CODEC)
+    result = checker.check(frame_id, data)
+    c = checker.counters
+    assert (result is not None) == (c.frames == 1)
+    assert c.frames + c.unknown_id + c.bad_length + c.bad_crc + c.undecodable == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(byte=st.integers(0, 7), bit=st.integers(0, 7))
+def test_any_single_bit_error_is_caught(byte, bit):
+    data = bytearray(CODEC.encode(VIB_SETPOINT, {"displacement": 0.01, "enable": 1}, 7))
+    data[byte] ^= 1 << bit
+    checker = MessageChecker(CODEC)
+    assert checker.check(CODEC.frame_id(VIB_SETPOINT), bytes(data)) is None
+    assert checker.counters.bad_crc == 1
