@@ -76,9 +76,11 @@ TRUTH_STATES = (
     Column("stuck", "1", "suspension held by static friction (1) or slipping (0)"),
 )
 
+# fixed-length strings: SWMR cannot append variable-length data (longer messages are cut)
+EVENT_MESSAGE_BYTES = 240
 EVENT_DTYPE = np.dtype([
     ("time", np.float64),
-    ("level", h5py.string_dtype()),
-    ("source", h5py.string_dtype()),
-    ("message", h5py.string_dtype()),
+    ("level", "S8"),
+    ("source", "S24"),
+    ("message", f"S{EVENT_MESSAGE_BYTES}"),
 ])

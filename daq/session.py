@@ -3,11 +3,18 @@
 Rows are buffered per group and written in whole chunks (chunk size = append size): flushing
 partly filled chunks wastes space and time. Every dataset is created when the file is opened, so
 the layout is complete even if a session stops early. Closing writes whatever is still buffered.
+
+Real-time sessions are written in SWMR mode (switched on once every dataset exists) and flushed at
+least every `flush_interval_s` (pending rows included), so a crash loses at most that much and the
+file still opens (with `open_session`, which falls back to SWMR reading; `recover` makes a copy
+that opens normally). Leave real-time files uncompressed: a partly filled compressed chunk that is
+flushed is rewritten elsewhere and the file grows several times the data (platform notes).
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import time
 from pathlib import Path
 
 import h5py
@@ -15,6 +22,7 @@ import numpy as np
 
 from .channels import (
     EVENT_DTYPE,
+    EVENT_MESSAGE_BYTES,
     FORMAT,
     FORMAT_VERSION,
     GROUPS,
@@ -88,7 +96,8 @@ class SessionWriter:
     def __init__(self, path: str | Path, *, mode: str, backend: str, sample_rate_hz: float,
                  config_toml: str, software_version: str,
                  truth_states: tuple[Column, ...] | None = None,
-                 chunk_rows: int = DEFAULT_CHUNK_ROWS, compression: str | None = None):
+                 chunk_rows: int = DEFAULT_CHUNK_ROWS, compression: str | None = None,
+                 flush_interval_s: float = 1.0):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
         if backend not in ("mock", "rig"):
@@ -115,6 +124,11 @@ class SessionWriter:
                                                 dtype=EVENT_DTYPE, chunks=(256,))
         self._events.attrs["description"] = "alarms, state changes and faults"
         self.closed = False
+        self.mode = mode
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        if mode == "realtime":
+            self.file.swmr_mode = True  # every dataset exists: readers may follow from now on
 
     def append(self, group: str, **columns: np.ndarray) -> None:
         """Append rows to a group; every column of the group's contract must be given."""
@@ -127,12 +141,23 @@ class SessionWriter:
             raise ValueError(f"event level must be one of {LEVELS}, got {level!r}")
         n = self._events.shape[0]
         self._events.resize((n + 1,))
-        self._events[n] = (time_s, level, source, message)
+        self._events[n] = (time_s, level.encode(), source.encode()[:24],
+                           message.encode()[:EVENT_MESSAGE_BYTES])
 
     def flush(self) -> None:
+        """Write every pending row and make it durable."""
         for buffer in self.groups.values():
             buffer.flush()
         self.file.flush()
+        self._last_flush = time.monotonic()
+
+    def flush_if_due(self, now: float | None = None) -> bool:
+        """Flush when `flush_interval_s` has passed since the last flush (call it often)."""
+        now = time.monotonic() if now is None else now
+        if now - self._last_flush >= self.flush_interval_s:
+            self.flush()
+            return True
+        return False
 
     def rows(self, group: str) -> int:
         g = self.groups[group]
@@ -187,3 +212,27 @@ def read_group(f: h5py.File, group: str) -> dict[str, np.ndarray]:
     if group not in f:
         raise KeyError(f"{f.filename}: the session has no /{group} group")
     return {name: ds[()] for name, ds in f[group].items()}
+
+
+def recover(source: str | Path, destination: str | Path) -> dict[str, int]:
+    """Copy a session (also one left open by a crashed SWMR writer) into a file that opens
+    normally; returns the rows of each copied dataset."""
+    source = Path(source)
+    destination = Path(destination)
+    if destination.resolve() == source.resolve():
+        raise ValueError("recover writes a copy: give another output path")
+    rows: dict[str, int] = {}
+    with open_session(source) as src, h5py.File(destination, "w") as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        dst.attrs["recovered_from"] = str(source)
+
+        def copy(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                src.copy(obj, dst, name=name)
+                rows[name] = obj.shape[0] if obj.shape else 1
+            elif isinstance(obj, h5py.Group) and name not in dst:
+                dst.create_group(name)
+
+        src.visititems(copy)
+    return rows

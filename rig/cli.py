@@ -90,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of each polyharmonic and road run (s)")
     p.set_defaults(func=cmd_study)
 
+    p = sub.add_parser("recover", help="a clean, normally openable copy of a session left by a crash")
+    _common(p)
+    p.add_argument("session", metavar="SESSION.h5")
+    p.add_argument("--out", metavar="FILE.h5", help="default: SESSION.recovered.h5 beside it")
+    p.set_defaults(func=cmd_recover)
+
     p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
@@ -345,6 +351,17 @@ def cmd_study(args) -> int:
     console.print(table)
     console.print(f"* the {criterion} criterion's output. Wrote {out}/gains.csv, gains.png, summary.md and the "
                   "session files")
+    return 0
+
+
+def cmd_recover(args) -> int:
+    from daq.session import recover
+
+    src = Path(args.session)
+    out = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.h5")
+    rows = recover(src, out)
+    signals = rows.get("signals/time", 0)
+    console.print(f"recovered {len(rows)} datasets, {signals} samples of /signals; wrote {out}")
     return 0
 
 
