@@ -18,6 +18,8 @@ from typing import Any, Literal
 import tomli_w
 
 from controller.config import ControllerConfig
+from daq.config import DaqConfig
+from hil.emulator import EmulatorConfig
 from hil.plant_config import PlantConfig
 from hil.profiles import PROFILE_KINDS
 
@@ -55,6 +57,8 @@ class Config:
     plant: PlantConfig
     profile: Any  # one of hil.profiles.PROFILE_KINDS, chosen by its `kind`
     controller: ControllerConfig
+    daq: DaqConfig = DaqConfig()
+    emulator: EmulatorConfig = EmulatorConfig()
     source: str = ""
 
     def to_dict(self) -> dict:
@@ -69,6 +73,8 @@ SECTIONS: dict[str, Any] = {
     "plant": PlantConfig,
     "profile": PROFILE_KINDS,
     "controller": ControllerConfig,
+    "daq": DaqConfig,
+    "emulator": EmulatorConfig,
 }
 
 

@@ -1,0 +1,252 @@
+"""Drivers of the rig's devices: the sensor board (serial) and the damper / vibrator (CAN).
+
+In the spirit of python-can's BusABC: `Device` owns opening, closing, the context manager and the
+health counters; each device overrides a small hook. Which device sits behind a driver is pure
+configuration (a serial URL, a python-can interface and channel), so the mock hardware's emulator
+and the real rig are driven by the same code.
+
+Drivers never raise into the caller on bad bytes: they count them (bad CRCs, resynchronisations,
+sequence gaps, counter jumps) and go on. Opening a port or a bus that is not there raises one
+DeviceError that says which and why.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .can_protocol import (
+    DAMPER_CMD,
+    DAMPER_STATUS,
+    VIB_SETPOINT,
+    VIB_STATUS,
+    CanCodec,
+    MessageChecker,
+)
+from .config import CanConfig, SerialConfig
+from .serial_frames import (
+    CMD_SET_RATE,
+    CMD_START,
+    CMD_STOP,
+    ChannelScaling,
+    FrameDecoder,
+    encode_command,
+)
+
+
+class DeviceError(Exception):
+    """A device could not be opened or stopped answering."""
+
+
+class Device:
+    """Base of the drivers: lifecycle and context manager; subclasses implement `_open` / `_close`."""
+
+    name = "device"
+
+    def __init__(self) -> None:
+        self.is_open = False
+
+    def open(self) -> Device:
+        if not self.is_open:
+            self._open()
+            self.is_open = True
+        return self
+
+    def close(self) -> None:
+        if self.is_open:
+            self.is_open = False
+            self._close()
+
+    def health(self) -> dict:
+        raise NotImplementedError
+
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def _close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class SampleBlock:
+    """Samples decoded from the board: board time (s), sequence numbers, SI values (n x 6)."""
+
+    board_time_s: np.ndarray
+    sequence: np.ndarray
+    values: np.ndarray
+    received_monotonic: float
+
+
+class SerialBoard(Device):
+    """The sensor board through pyserial's serial_for_url: read with timeout 0, select and large reads."""
+
+    name = "sensor board"
+
+    def __init__(self, config: SerialConfig, url: str | None = None):
+        super().__init__()
+        self.config = config
+        self.url = url or config.url
+        if self.url == "auto":
+            raise DeviceError("serial url is 'auto' but no emulator gave its port: set daq.serial.url")
+        self.scaling = ChannelScaling(tuple(config.scale), tuple(config.offset))
+        self.decoder = FrameDecoder()
+        self.port = None
+        self.bytes_read = 0
+        self.acks: list[tuple[int, int]] = []
+
+    def _open(self) -> None:
+        import serial
+
+        try:
+            self.port = serial.serial_for_url(self.url, baudrate=self.config.baudrate, timeout=0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise DeviceError(f"cannot open the sensor board at {self.url}: {exc}") from None
+
+    def _close(self) -> None:
+        if self.port is not None:
+            try:
+                self.port.close()
+            finally:
+                self.port = None
+
+    def send_command(self, command: int, argument: int = 0) -> None:
+        self.port.write(encode_command(command, argument))
+
+    def start(self, rate_hz: float | None = None) -> None:
+        self.send_command(CMD_SET_RATE, int(round(rate_hz or self.config.sample_rate_hz)))
+        self.send_command(CMD_START)
+
+    def stop(self) -> None:
+        self.send_command(CMD_STOP)
+
+    def read(self, timeout_s: float = 0.0) -> SampleBlock:
+        """Whatever has arrived (waiting up to timeout_s for the first byte), decoded and scaled."""
+        import serial
+
+        data = b""
+        try:
+            fileno = self.port.fileno()
+        except (AttributeError, OSError, serial.SerialException):
+            fileno = None  # e.g. loop:// has no descriptor: poll instead
+        try:
+            if fileno is not None:
+                ready, _, _ = select.select([fileno], [], [], timeout_s)
+                if ready:
+                    data = self.port.read(1 << 16)
+            else:
+                data = self.port.read(1 << 16)
+                if not data and timeout_s > 0:
+                    time.sleep(min(timeout_s, 0.001))
+                    data = self.port.read(1 << 16)
+        except serial.SerialException as exc:
+            raise DeviceError(f"the sensor board at {self.url} went away: {exc}") from None
+        now = time.monotonic()
+        self.bytes_read += len(data)
+        block = self.decoder.feed(data)
+        self.acks.extend(block.acks)
+        return SampleBlock(block.timestamp_us.astype(np.float64) * 1e-6, block.sequence,
+                           self.scaling.to_si(block.counts), now)
+
+    def health(self) -> dict:
+        return {"bytes_read": self.bytes_read, **asdict(self.decoder.counters)}
+
+
+@dataclass
+class DeviceStatus:
+    values: dict
+    received_monotonic: float
+
+
+class CanDevices(Device):
+    """Damper ECU and vibrator controller on one python-can bus, built from the configuration."""
+
+    name = "CAN bus"
+
+    def __init__(self, config: CanConfig, port: int | None = None):
+        super().__init__()
+        self.config = config
+        self.port = port if port is not None else config.port
+        self.codec = CanCodec()
+        self.checker = MessageChecker(self.codec)
+        self.bus = None
+        self.counters = {DAMPER_CMD: 0, VIB_SETPOINT: 0}
+        self.status: dict[str, DeviceStatus] = {}
+        self.sent = 0
+
+    def _bus_kwargs(self) -> dict:
+        cfg = self.config
+        if cfg.interface == "socketcand":
+            if self.port == 0:
+                raise DeviceError("CAN socketcand port is 0 but no emulator gave its port: set daq.can.port")
+            return {"interface": "socketcand", "channel": cfg.channel, "host": cfg.host, "port": self.port}
+        return {"interface": cfg.interface, "channel": cfg.channel, "bitrate": cfg.bitrate}
+
+    def _open(self) -> None:
+        import logging
+
+        import can
+
+        # python-can's socketcand client logs a warning for every TCP read that ends mid-message,
+        # which is normal on a stream; real problems reach us as exceptions or as counted frames
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+        kwargs = self._bus_kwargs()
+        try:
+            self.bus = can.Bus(**kwargs)
+        except Exception as exc:  # noqa: BLE001 - python-can raises many kinds; one clear error
+            where = ", ".join(f"{k}={v}" for k, v in kwargs.items())
+            raise DeviceError(f"cannot open the CAN bus ({where}): {exc}") from None
+
+    def _close(self) -> None:
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            finally:
+                self.bus = None
+
+    def _send(self, name: str, values: dict) -> None:
+        import can
+
+        data = self.codec.encode(name, values, self.counters[name])
+        self.counters[name] = (self.counters[name] + 1) & 0x0F
+        self.bus.send(can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False))
+        self.sent += 1
+
+    def send_damper(self, level: float, mode: int) -> None:
+        self._send(DAMPER_CMD, {"level": min(max(level, 0.0), 1.0), "mode": mode})
+
+    def send_vibrator(self, displacement_m: float, enable: bool) -> None:
+        self._send(VIB_SETPOINT, {"displacement": displacement_m, "enable": int(enable)})
+
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Take every frame that has arrived; returns how many were valid."""
+        valid = 0
+        wait = timeout_s
+        while True:
+            msg = self.bus.recv(timeout=wait)
+            if msg is None:
+                return valid
+            wait = 0.0
+            result = self.checker.check(msg.arbitration_id, bytes(msg.data))
+            if result is not None:
+                name, values = result
+                if name in (DAMPER_STATUS, VIB_STATUS):
+                    self.status[name] = DeviceStatus(values, time.monotonic())
+                    valid += 1
+
+    def status_age_s(self, name: str, now: float | None = None) -> float:
+        s = self.status.get(name)
+        if s is None:
+            return float("inf")
+        return (time.monotonic() if now is None else now) - s.received_monotonic
+
+    def health(self) -> dict:
+        return {"sent": self.sent, **asdict(self.checker.counters)}

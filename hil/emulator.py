@@ -1,0 +1,317 @@
+"""The mock hardware: a process that integrates the plant against the wall clock and speaks the rig's
+wire protocols — sensor frames on a pseudo-terminal, CAN through a socketcand server on 127.0.0.1.
+
+The service opens the pty's slave path with its ordinary serial driver and the CAN server with
+python-can's `socketcand` interface, so the drivers, codecs and timing paths under test are the real
+ones. The loop runs at the sample rate on absolute deadlines (no drift); when it wakes late it steps
+the plant through every sample it owes (the physical world does not wait) and counts the lateness.
+
+Fault injection, from tests through `EmulatorProcess.inject(...)`: drop / corrupt a fraction of the
+serial frames, stall the stream, stop answering on CAN, set damper fault flags, raise the vibrator
+interlock, add sensor noise and offsets.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+import tty
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from daq.can_protocol import DAMPER_STATUS, VIB_STATUS, CanCodec
+from daq.config import DaqConfig
+from daq.serial_frames import (
+    CMD_SET_RATE,
+    CMD_START,
+    CMD_STOP,
+    COMMAND_SIZE,
+    SYNC,
+    TYPE_ACK,
+    ChannelScaling,
+    decode_command,
+    encode_frame,
+)
+
+from . import plant_kernel as pk
+from .device_models import DamperEcu, VibratorController
+from .plant import Plant
+from .plant_config import PlantConfig
+from .socketcand_server import SocketcandServer
+
+SIGNAL_COLUMNS = (pk.O_A_BODY, pk.O_A_WHEEL, pk.O_DEFL_SUSP, pk.O_DEFL_TYRE, pk.O_X_INPUT)
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """The `[emulator]` section: how the mock devices behave."""
+
+    damper_safe_level: float = field(default=0.5, metadata={"ge": 0.0, "le": 1.0})
+    damper_timeout_s: float = field(default=0.1, metadata={"unit": "s", "gt": 0.0})
+    vibrator_timeout_s: float = field(default=0.1, metadata={"unit": "s", "gt": 0.0})
+    vibrator_ramp_s: float = field(default=1.0, metadata={"unit": "s", "gt": 0.0})
+    status_period_s: float = field(default=0.01, metadata={"unit": "s", "gt": 0.0})
+    # sensor noise (standard deviation, SI) and offset per channel, added before quantisation
+    noise_std: list[float] = field(default_factory=lambda: [0.0] * 6)
+    offset: list[float] = field(default_factory=lambda: [0.0] * 6)
+    seed: int = field(default=0, metadata={"ge": 0})
+
+    def __post_init__(self) -> None:
+        for name in ("noise_std", "offset"):
+            if len(getattr(self, name)) != 6:
+                raise ValueError(f"{name}: needs six values (a_body, a_wheel, defl_susp, defl_tyre, x_input, spare)")
+        if any(v < 0 for v in self.noise_std):
+            raise ValueError("noise_std: must be >= 0")
+
+
+@dataclass
+class Faults:
+    drop_fraction: float = 0.0
+    corrupt_fraction: float = 0.0
+    stall: bool = False
+    can_silent: bool = False
+    damper_faults: int = 0
+    interlock: bool = False
+    noise_std: list | None = None
+    offset: list | None = None
+
+
+class Emulator:
+    """Everything of the mock hardware in one object; `run()` is its real-time loop."""
+
+    def __init__(self, plant_config: PlantConfig, emulator: EmulatorConfig, daq: DaqConfig, sample_rate_hz: float,
+                 control=None):
+        self.fs = float(sample_rate_hz)
+        self.dt = 1.0 / self.fs
+        self.plant = Plant(plant_config, self.fs, initial_damping=emulator.damper_safe_level)
+        self.cfg = emulator
+        self.codec = CanCodec()
+        self.damper = DamperEcu(self.codec, emulator.damper_safe_level, emulator.damper_timeout_s)
+        self.vibrator = VibratorController(self.codec, plant_config.vibrator.stroke_m, emulator.vibrator_timeout_s,
+                                           emulator.vibrator_ramp_s)
+        self.scaling = ChannelScaling(tuple(daq.serial.scale), tuple(daq.serial.offset))
+        self.master, slave = os.openpty()
+        tty.setraw(slave)  # raw at once: in cooked mode no frame survives (platform notes)
+        self.slave_path = os.ttyname(slave)
+        self._slave = slave  # kept open so the pty lives while the service (re)opens it
+        os.set_blocking(self.master, False)
+        self.server = SocketcandServer("127.0.0.1", daq.can.port, daq.can.channel)
+        self.control = control
+        self.faults = Faults(noise_std=list(emulator.noise_std), offset=list(emulator.offset))
+        self.rng = np.random.default_rng(emulator.seed)
+        self.streaming = False
+        self.sequence = 0
+        self.sample = 0
+        self.command_buffer = bytearray()
+        self.counters = {"frames_sent": 0, "frames_dropped": 0, "frames_corrupted": 0, "pty_full": 0,
+                         "late_wakeups": 0, "samples_caught_up": 0}
+        self.out = np.empty((1, pk.N_OUT))
+        self.running = True
+        # compile the plant kernel now, not on the first tick of the real-time loop
+        rest = self.plant.state.copy()
+        self.plant.step(np.zeros(1), np.zeros(1), self.out)
+        self.plant.state = rest
+
+    @property
+    def endpoints(self) -> dict:
+        return {"serial_path": self.slave_path, "can_port": self.server.port, "pid": os.getpid()}
+
+    # --- one sample of the world -----------------------------------------------------------------
+    def _host_commands(self) -> None:
+        try:
+            data = os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            return
+        self.command_buffer += data
+        while True:
+            start = self.command_buffer.find(SYNC)
+            if start < 0 or len(self.command_buffer) - start < COMMAND_SIZE:
+                if start < 0:
+                    self.command_buffer.clear()
+                return
+            frame = bytes(self.command_buffer[start:start + COMMAND_SIZE])
+            decoded = decode_command(frame)
+            if decoded is None:
+                del self.command_buffer[:start + 1]
+                continue
+            del self.command_buffer[:start + COMMAND_SIZE]
+            command, argument = decoded
+            result = 0
+            if command == CMD_START:
+                self.streaming = True
+            elif command == CMD_STOP:
+                self.streaming = False
+            elif command == CMD_SET_RATE:
+                result = 0 if abs(argument - self.fs) < 0.5 else 1  # the emulated board runs at the plant's rate
+            else:
+                result = 2
+            self._write(encode_frame(0, 0, [command, result, 0, 0, 0, 0], frame_type=TYPE_ACK))
+
+    def _write(self, frame: bytes) -> bool:
+        try:
+            os.write(self.master, frame)
+            return True
+        except BlockingIOError:  # the reader is not keeping up: like a UART overrun, the frame is lost
+            self.counters["pty_full"] += 1
+            return False
+
+    def _control(self) -> None:
+        if self.control is None:
+            return
+        while self.control.poll():
+            msg = self.control.recv()
+            if msg.get("stop"):
+                self.running = False
+            for key, value in msg.items():
+                if hasattr(self.faults, key):
+                    setattr(self.faults, key, value)
+            self.damper.injected_faults = int(self.faults.damper_faults)
+            self.vibrator.interlock = bool(self.faults.interlock)
+            self.server.silent = bool(self.faults.can_silent)
+
+    def step_sample(self, now_s: float) -> None:
+        for can_id, data in self.server.poll():
+            self.damper.on_frame(can_id, data, now_s)
+            self.vibrator.on_frame(can_id, data, now_s)
+        u = self.damper.applied_level(now_s)
+        r = self.vibrator.setpoint(now_s, self.dt)
+        row = self.plant.step(np.array([r]), np.array([u]), self.out)[0]
+        self.sample += 1
+        if self.streaming and not self.faults.stall:
+            values = np.zeros(6)
+            values[:5] = row[list(SIGNAL_COLUMNS)]
+            noise = self.faults.noise_std
+            if any(noise):
+                values += self.rng.normal(0.0, 1.0, 6) * np.asarray(noise)
+            values += np.asarray(self.faults.offset)
+            frame = encode_frame(self.sequence, int(round(self.sample * self.dt * 1e6)),
+                                 self.scaling.to_counts(values[None, :])[0])
+            self.sequence = (self.sequence + 1) & 0xFFFFFFFF  # a dropped frame leaves a sequence gap
+            if self.faults.drop_fraction and self.rng.random() < self.faults.drop_fraction:
+                self.counters["frames_dropped"] += 1
+            else:
+                if self.faults.corrupt_fraction and self.rng.random() < self.faults.corrupt_fraction:
+                    b = bytearray(frame)
+                    b[int(self.rng.integers(2, len(b)))] ^= 1 << int(self.rng.integers(0, 8))
+                    frame = bytes(b)
+                    self.counters["frames_corrupted"] += 1
+                if self._write(frame):
+                    self.counters["frames_sent"] += 1
+        every = max(1, int(round(self.cfg.status_period_s * self.fs)))
+        if self.sample % every == 0:
+            state = self.plant.state
+            self.server.send(self.codec.frame_id(DAMPER_STATUS),
+                             self.damper.status_frame(now_s, float(state[pk.S_VALVE])))
+            self.server.send(self.codec.frame_id(VIB_STATUS),
+                             self.vibrator.status_frame(now_s, float(state[pk.S_X_VIB])))
+
+    # --- the loop ------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> None:
+        start = time.monotonic()
+        k = 0
+        while self.running:
+            deadline = start + (k + 1) * self.dt
+            now = time.monotonic()
+            if deadline > now:
+                time.sleep(deadline - now)
+            else:
+                self.counters["late_wakeups"] += 1
+            self._control()
+            self._host_commands()
+            # step every sample that is due: the world's time follows the wall clock
+            due = int((time.monotonic() - start) * self.fs)
+            steps = max(1, due - k)
+            if steps > 1:
+                self.counters["samples_caught_up"] += steps - 1
+            for _ in range(steps):
+                k += 1
+                self.step_sample(k * self.dt)
+            if duration_s is not None and k * self.dt >= duration_s:
+                break
+
+    def close(self) -> None:
+        self.server.close()
+        for fd in (self.master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def _main(config_toml: str, ready, control) -> None:
+    """Process entry: build from the resolved configuration, report the endpoints, run until told."""
+    import tomllib
+
+    from .profiles import PROFILE_KINDS  # noqa: F401 - the config classes this process may rebuild
+
+    data = tomllib.loads(config_toml)
+    plant = _dataclass_from(PlantConfig, data.get("plant", {}))
+    emulator = _dataclass_from(EmulatorConfig, data.get("emulator", {}))
+    daq = _dataclass_from(DaqConfig, data.get("daq", {}))
+    rate = float(data.get("session", {}).get("sample_rate_hz", 1000.0))
+    emu = Emulator(plant, emulator, daq, rate, control)
+    ready.send(emu.endpoints)
+    try:
+        emu.run()
+    finally:
+        try:
+            ready.send({"counters": emu.counters})
+        except (BrokenPipeError, OSError):
+            pass
+        emu.close()
+
+
+def _dataclass_from(cls, data: dict):
+    """Rebuild an already validated configuration section (it comes from the resolved TOML)."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in data:
+            tp = hints[f.name]
+            values[f.name] = _dataclass_from(tp, data[f.name]) if dataclasses.is_dataclass(tp) else data[f.name]
+    return cls(**values)
+
+
+class EmulatorProcess:
+    """Starts the emulator in its own process (spawn) and talks to it; stop() ends it."""
+
+    def __init__(self, config_toml: str, start_timeout_s: float = 60.0):
+        ctx = mp.get_context("spawn")
+        self._ready_parent, ready_child = ctx.Pipe()
+        self._control_parent, control_child = ctx.Pipe()
+        self.process = ctx.Process(target=_main, args=(config_toml, ready_child, control_child),
+                                   name="rig-emulator", daemon=True)
+        self.process.start()
+        if not self._ready_parent.poll(start_timeout_s):
+            self.process.kill()
+            raise RuntimeError("the emulator did not start in time")
+        self.endpoints = self._ready_parent.recv()
+        self.final_counters: dict | None = None
+
+    def inject(self, **faults) -> None:
+        self._control_parent.send(faults)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.process.is_alive():
+            try:
+                self._control_parent.send({"stop": True})
+            except (BrokenPipeError, OSError):
+                pass
+            if self._ready_parent.poll(timeout_s):
+                msg = self._ready_parent.recv()
+                self.final_counters = msg.get("counters")
+            self.process.join(timeout_s)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(5)
+
+    def __enter__(self) -> EmulatorProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
