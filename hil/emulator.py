@@ -17,12 +17,14 @@ import multiprocessing as mp
 import os
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS, CanCodec
 from daq.config import DaqConfig
+from daq.ring import RingProducer
 from daq.serial_frames import (
     CMD_SET_RATE,
     CMD_START,
@@ -42,6 +44,10 @@ from .plant_config import PlantConfig
 from .socketcand_server import SocketcandServer
 
 SIGNAL_COLUMNS = (pk.O_A_BODY, pk.O_A_WHEEL, pk.O_DEFL_SUSP, pk.O_DEFL_TYRE, pk.O_X_INPUT)
+# the plant's truth, published per sample on a shared-memory ring: the board's sequence number and
+# time, the set-point the vibrator followed, the damper command applied, then every plant output
+TRUTH_COLUMNS = ("sequence", "time_s", "setpoint_m", "damper_command") + pk.OUTPUTS
+TRUTH_BLOCK_ROWS = 100
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,7 @@ class EmulatorConfig:
 class Faults:
     drop_fraction: float = 0.0
     corrupt_fraction: float = 0.0
+    delay_s: float = 0.0  # every frame leaves this much later (a slow link, a busy board)
     stall: bool = False
     can_silent: bool = False
     damper_faults: int = 0
@@ -109,6 +116,9 @@ class Emulator:
                          "late_wakeups": 0, "samples_caught_up": 0}
         self.out = np.empty((1, pk.N_OUT))
         self.running = True
+        self.delayed: deque[tuple[float, bytes]] = deque()
+        self.truth = RingProducer(64, TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS))
+        self.truth_block = np.zeros((TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS)))
         # compile the plant kernel now, not on the first tick of the real-time loop
         rest = self.plant.state.copy()
         self.plant.step(np.zeros(1), np.zeros(1), self.out)
@@ -116,7 +126,8 @@ class Emulator:
 
     @property
     def endpoints(self) -> dict:
-        return {"serial_path": self.slave_path, "can_port": self.server.port, "pid": os.getpid()}
+        return {"serial_path": self.slave_path, "can_port": self.server.port, "pid": os.getpid(),
+                "truth_ring": self.truth.name, "truth_columns": TRUTH_COLUMNS}
 
     # --- one sample of the world -----------------------------------------------------------------
     def _host_commands(self) -> None:
@@ -179,6 +190,11 @@ class Emulator:
         r = self.vibrator.setpoint(now_s, self.dt)
         row = self.plant.step(np.array([r]), np.array([u]), self.out)[0]
         self.sample += 1
+        i = (self.sample - 1) % TRUTH_BLOCK_ROWS
+        self.truth_block[i, :4] = (self.sequence, now_s, r, u)
+        self.truth_block[i, 4:] = row
+        if i == TRUTH_BLOCK_ROWS - 1:
+            self.truth.push(self.truth_block)
         if self.streaming and not self.faults.stall:
             values = np.zeros(6)
             values[:5] = row[list(SIGNAL_COLUMNS)]
@@ -197,8 +213,13 @@ class Emulator:
                     b[int(self.rng.integers(2, len(b)))] ^= 1 << int(self.rng.integers(0, 8))
                     frame = bytes(b)
                     self.counters["frames_corrupted"] += 1
-                if self._write(frame):
+                if self.faults.delay_s > 0 or self.delayed:
+                    self.delayed.append((now_s + self.faults.delay_s, frame))
+                elif self._write(frame):
                     self.counters["frames_sent"] += 1
+        while self.delayed and self.delayed[0][0] <= now_s:
+            if self._write(self.delayed.popleft()[1]):
+                self.counters["frames_sent"] += 1
         every = max(1, int(round(self.cfg.status_period_s * self.fs)))
         if self.sample % every == 0:
             state = self.plant.state
@@ -233,6 +254,7 @@ class Emulator:
 
     def close(self) -> None:
         self.server.close()
+        self.truth.close()
         for fd in (self.master, self._slave):
             try:
                 os.close(fd)

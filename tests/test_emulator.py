@@ -143,3 +143,31 @@ def test_opening_what_is_not_there_gives_one_clear_error():
         SerialBoard(config.daq.serial, url="/dev/does-not-exist").open()
     with pytest.raises(DeviceError, match="CAN bus"):
         CanDevices(config.daq.can, port=1).open()  # nothing listens on port 1
+
+
+def test_delayed_frames_arrive_later_and_truth_is_published(rig):
+    from daq.ring import RingConsumer
+
+    emu, board, can = rig
+    truth = RingConsumer(emu.endpoints["truth_ring"])
+    try:
+        run_for(board, can, 0.3)
+        emu.inject(delay_s=0.2)
+        time.sleep(0.05)
+        board.read(0.0)
+        t0 = time.monotonic()
+        first = None
+        while time.monotonic() - t0 < 1.0 and first is None:
+            if len(board.read(0.005).sequence) == 0:
+                continue
+            first = time.monotonic() - t0
+        emu.inject(delay_s=0.0)
+        assert first is not None and first > 0.1  # nothing came for about the delay
+        blocks = truth.pop()
+        assert blocks, "no truth blocks"
+        cols = emu.endpoints["truth_columns"]
+        rows = np.vstack(blocks)
+        assert np.all(np.diff(rows[:, cols.index("time_s")]) > 0)
+        assert np.all(np.isfinite(rows[:, cols.index("a_wheel")]))
+    finally:
+        truth.close()
