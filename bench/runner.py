@@ -8,7 +8,7 @@ import time
 
 from rich.table import Table
 
-from . import identifiers, plant_lockstep
+from . import daq_bench, identifiers, plant_lockstep
 
 
 def machine() -> dict:
@@ -53,8 +53,35 @@ def run_all(config, quick: bool, console) -> dict:
     console.print(f"best RMSE / CRLB at 20 dB: {best:.2f} (target <= 1.5); zero crossing settles in "
                   f"{max(zc['settle_periods'].values()):.2f} periods at worst (target <= 2); closed loop with it "
                   f"{zc_loop:.0f} x real time (target >= 1000)")
+    console.print("DAQ paths ...")
+    daq = daq_bench.run(config, quick=quick)
+    results["benchmarks"].append(daq)
+    console.print(_daq_table(daq))
     results["elapsed_s"] = time.perf_counter() - started
     return results
+
+
+def _daq_table(r: dict) -> Table:
+    t = Table(title="DAQ paths, each beside its baseline (same run)")
+    for c in ("path", "ours", "baseline", "ratio"):
+        t.add_column(c, justify="left" if c == "path" else "right")
+    d = r["decode"]
+    t.add_row("frame decoding, frames/s (large reads vs frame by frame)", f"{d['frames_per_s_large_reads']:,.0f}",
+              f"{d['frames_per_s_frame_by_frame']:,.0f}", f"{d['ratio']:.1f} x")
+    for rd in r["reader"]:
+        t.add_row(f"serial driver on a pty at {rd['rate_hz']:g} Hz: CPU share, frames/s",
+                  f"{100 * rd['cpu_share']:.1f} %, {rd['frames_per_s']:,.0f}", "", "")
+    lg = r["logger"]
+    ours, base = lg["whole_chunks"], lg["per_block_appends"]
+    t.add_row("logger 16 ch x 10 kHz, SWMR: CPU s per s of data (whole chunks vs per-block appends)",
+              f"{ours['cpu_s_per_s_of_data']:.3f} ({ours['rows_kept']}/{ours['rows_sent']} rows)",
+              f"{base['cpu_s_per_s_of_data']:.3f} ({base['rows_kept']}/{base['rows_sent']} rows)",
+              f"{lg['cpu_ratio']:.0f} x")
+    rg = r["ring"]
+    t.add_row("ring vs multiprocessing.Queue, 16 floats at 1 kHz: latency p50 / p99 (us)",
+              f"{rg['ring']['p50_us']:.0f} / {rg['ring']['p99_us']:.0f}",
+              f"{rg['queue']['p50_us']:.0f} / {rg['queue']['p99_us']:.0f}", f"{rg['p99_ratio']:.1f} x (p99)")
+    return t
 
 
 def _identifier_tables(result: dict) -> list[Table]:

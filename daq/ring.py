@@ -7,7 +7,7 @@ consumer detects a block the producer overwrote while it was being copied and co
 instead of returning torn data.
 
 Python 3.11's SharedMemory registers every attaching process with the resource tracker, which then
-warns and may unlink the segment when that process exits: consumers unregister themselves.
+warns and may unlink the segment when that process exits: consumers attach without registering.
 """
 
 from __future__ import annotations
@@ -88,16 +88,23 @@ class RingProducer:
         self.close()
 
 
+def _attach(name: str) -> shared_memory.SharedMemory:
+    """Attach without registering with the resource tracker: the producer owns the segment, and on
+    Python < 3.13 a registered attacher would unlink it (or confuse the tracker it shares with the
+    producer when spawned from it) on exit."""
+    register = resource_tracker.register
+    resource_tracker.register = lambda *args, **kwargs: None
+    try:
+        return shared_memory.SharedMemory(name=name, create=False)
+    finally:
+        resource_tracker.register = register
+
+
 class RingConsumer:
     """Attaches to a ring by name and reads the blocks it has not seen yet."""
 
     def __init__(self, name: str, start_at_oldest: bool = False):
-        self.shm = shared_memory.SharedMemory(name=name, create=False)
-        # the producer owns the segment: this process must not unlink it on exit (Python < 3.13)
-        try:
-            resource_tracker.unregister(self.shm._name, "shared_memory")  # noqa: SLF001
-        except Exception:  # noqa: BLE001 - not registered on this platform/version: nothing to undo
-            pass
+        self.shm = _attach(name)
         header = np.ndarray((HEADER,), dtype=np.int64, buffer=self.shm.buf)
         if header[H_MAGIC] != MAGIC:
             self.shm.close()

@@ -163,9 +163,13 @@ class ChannelScaling:
     scale: tuple[float, ...]
     offset: tuple[float, ...]
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_scale", np.asarray(self.scale, dtype=np.float64))
+        object.__setattr__(self, "_offset", np.asarray(self.offset, dtype=np.float64))
+
     def to_si(self, counts: np.ndarray) -> np.ndarray:
-        return (counts.astype(np.float64) - np.asarray(self.offset)) * np.asarray(self.scale)
+        return (counts - self._offset) * self._scale
 
     def to_counts(self, values: np.ndarray) -> np.ndarray:
-        raw = np.round(np.asarray(values) / np.asarray(self.scale) + np.asarray(self.offset))
+        raw = np.round(np.asarray(values) / self._scale + self._offset)
         return np.clip(raw, -(2**31), 2**31 - 1).astype(np.int32)

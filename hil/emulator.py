@@ -48,6 +48,7 @@ SIGNAL_COLUMNS = (pk.O_A_BODY, pk.O_A_WHEEL, pk.O_DEFL_SUSP, pk.O_DEFL_TYRE, pk.
 # time, the set-point the vibrator followed, the damper command applied, then every plant output
 TRUTH_COLUMNS = ("sequence", "time_s", "setpoint_m", "damper_command") + pk.OUTPUTS
 TRUTH_BLOCK_ROWS = 100
+PTY_BACKLOG = 1 << 16  # bytes kept for a reader that is behind
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,7 @@ class Emulator:
         self.out = np.empty((1, pk.N_OUT))
         self.running = True
         self.delayed: deque[tuple[float, bytes]] = deque()
+        self.pty_pending = bytearray()
         self.truth = RingProducer(64, TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS))
         self.truth_block = np.zeros((TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS)))
         # compile the plant kernel now, not on the first tick of the real-time loop
@@ -161,12 +163,20 @@ class Emulator:
             self._write(encode_frame(0, 0, [command, result, 0, 0, 0, 0], frame_type=TYPE_ACK))
 
     def _write(self, frame: bytes) -> bool:
-        try:
-            os.write(self.master, frame)
-            return True
-        except BlockingIOError:  # the reader is not keeping up: like a UART overrun, the frame is lost
+        """Queue a frame for the pty and write what it takes; a frame is never cut by the emulator
+        itself. When the reader falls behind by more than PTY_BACKLOG, whole frames are dropped
+        (like a UART overrun, but countable) and show up as sequence gaps."""
+        accepted = len(self.pty_pending) <= PTY_BACKLOG
+        if accepted:
+            self.pty_pending += frame
+        else:
             self.counters["pty_full"] += 1
-            return False
+        if self.pty_pending:
+            try:
+                del self.pty_pending[:os.write(self.master, self.pty_pending)]
+            except BlockingIOError:
+                pass
+        return accepted
 
     def _control(self) -> None:
         if self.control is None:

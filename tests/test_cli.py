@@ -73,4 +73,9 @@ def test_bench_quick_writes_json(tmp_path, capsys):
         assert r["false_switches_20s"]["with_hysteresis"] <= r["false_switches_20s"]["without"]
         assert r["us_per_sample"] > 0
     assert ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"] > 0
+    daq = result["benchmarks"][2]
+    assert daq["benchmark"] == "daq"
+    assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
+    assert daq["ring"]["ring"]["lost"] == 0 and daq["ring"]["ring"]["messages"] > 0
+    assert all(r["frames_per_s"] > 0 for r in daq["reader"])
     assert "x real time" in capsys.readouterr().out
