@@ -108,41 +108,44 @@ def reader_cpu(rate_hz: float, seconds: float) -> dict:
 
 
 def _logger_run(path: Path, rate_hz: int, channels: int, seconds: float, whole_chunks: bool) -> dict:
+    """`whole_chunks`: the session writer's own buffer (daq.session), chunk = one second, flushed
+    every second; otherwise the baseline: every 10-row block resized into the file as it comes."""
+    from daq.channels import Column
+    from daq.session import _GroupBuffer
+
     block = 10  # rows per arrival: a 1 kHz tick at 10 kHz sampling
     n_blocks = int(rate_hz * seconds / block)
-    rng = np.random.default_rng(0)
-    data = rng.normal(size=(block, channels)).astype(np.float32)
-    chunk = rate_hz  # one second per chunk
+    data = np.random.default_rng(0).normal(size=(block, channels)).astype(np.float32)
+    columns = tuple(Column(f"c{i}", "1", "bench channel", np.float32) for i in range(channels))
     cpu0 = time.process_time()
     with h5py.File(path, "w", libver="latest") as f:
-        dsets = [f.create_dataset(f"c{i}", shape=(0,), maxshape=(None,), dtype=np.float32, chunks=(chunk,))
-                 for i in range(channels)]
+        if whole_chunks:
+            buffer = _GroupBuffer(f.create_group("signals"), columns, rate_hz, None)
+        else:
+            dsets = [f.create_dataset(f"signals/c{i}", shape=(0,), maxshape=(None,), dtype=np.float32,
+                                      chunks=(rate_hz,)) for i in range(channels)]
         f.swmr_mode = True
-        pending = []
         rows = 0
         last_flush = time.monotonic()
         for _ in range(n_blocks):
             if whole_chunks:
-                pending.append(data)
-                if sum(len(p) for p in pending) >= chunk:
-                    arr = np.concatenate(pending)
-                    for i, ds in enumerate(dsets):
-                        ds.resize((rows + len(arr),))
-                        ds[rows:] = arr[:, i]
-                    rows += len(arr)
-                    pending = []
+                buffer.append({c.name: data[:, i] for i, c in enumerate(columns)})
             else:
                 for i, ds in enumerate(dsets):
                     ds.resize((rows + block,))
                     ds[rows:] = data[:, i]
                 rows += block
             if time.monotonic() - last_flush >= 1.0:
+                if whole_chunks:
+                    buffer.flush()
                 f.flush()
                 last_flush = time.monotonic()
+        if whole_chunks:
+            buffer.flush()
         f.flush()
     cpu = time.process_time() - cpu0
     with h5py.File(path, "r") as f:
-        kept = int(f["c0"].shape[0])
+        kept = int(f["signals/c0"].shape[0])
     return {"cpu_s_per_s_of_data": cpu / seconds, "rows_kept": kept, "rows_sent": n_blocks * block}
 
 

@@ -85,3 +85,39 @@ def test_across_processes_every_block_is_whole_and_in_order():
     assert torn == 0
     assert seen == sorted(seen) and len(set(seen)) == len(seen)
     assert len(seen) + lost == n
+
+
+def _stopped_consumer(name, queue, attached, resumed):
+    cons = RingConsumer(name)
+    attached.set()
+    resumed.wait(30)  # the test keeps this process frozen (SIGSTOP) meanwhile
+    blocks = cons.pop()
+    queue.put(([int(b[0, 0]) for b in blocks], cons.lost))
+    cons.close()
+
+
+@pytest.mark.timeout(60)
+def test_a_frozen_consumer_never_holds_the_producer_back():
+    import os
+    import signal
+
+    ctx = mp.get_context("spawn")
+    queue, attached, resumed = ctx.Queue(), ctx.Event(), ctx.Event()
+    with RingProducer(16, 4, 4) as prod:
+        proc = ctx.Process(target=_stopped_consumer, args=(prod.name, queue, attached, resumed))
+        proc.start()
+        try:
+            assert attached.wait(30)
+            os.kill(proc.pid, signal.SIGSTOP)
+            for k in range(10000):  # would block forever if the producer waited for anyone
+                prod.push(np.full((4, 4), float(k)))
+            assert prod.written == 10000
+            os.kill(proc.pid, signal.SIGCONT)
+            resumed.set()
+            seen, lost = queue.get(timeout=30)
+        finally:
+            proc.join(10)
+            if proc.is_alive():
+                proc.kill()
+    assert seen == list(range(10000 - 16, 10000))
+    assert lost == 10000 - 16
