@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test bench lint clean clean-cache
 
 setup: $(STAMP)
 
@@ -27,5 +27,9 @@ bench: setup
 lint: setup
 	$(BIN)/ruff check .
 
-clean:
+clean: clean-cache
 	rm -rf $(VENV) demo .pytest_cache
+
+# numba's on-disk cache does not notice changes in modules a cached kernel calls into
+clean-cache:
+	find . -path ./.venv -prune -o \( -name '*.nbi' -o -name '*.nbc' \) -print -exec rm -f {} +

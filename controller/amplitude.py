@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import dc_block, highpass_pole
 
 P_N, P_HP = range(2)
 S_COUNT, S_SUM, S_X_PREV, S_HP = range(4)
@@ -30,9 +30,7 @@ def make(fs: float, window_s: float, f_min: float) -> tuple[np.ndarray, np.ndarr
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     n = int(p[P_N])
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     count = int(s[S_COUNT])
     i = count % n
     sq = hp * hp

@@ -1,4 +1,8 @@
-"""Small numba building blocks shared by the estimators: one-pole filters and coefficients."""
+"""Small numba building blocks shared by the estimators: one-pole coefficients, the DC blocker.
+
+The estimators' kernels are cached by numba, whose cache only watches the file of the cached
+function: after changing this file, run `make clean-cache` (a fresh checkout has no cache).
+"""
 
 from __future__ import annotations
 
@@ -13,14 +17,12 @@ def one_pole_alpha(corner_hz: float, sample_rate_hz: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def lowpass(y, x, alpha):
-    return y + alpha * (x - y)
-
-
-@njit(cache=True, inline="always")
-def highpass(x, x_prev, y_prev, pole):
-    """First-order DC blocker y[n] = pole (y[n-1] + x[n] - x[n-1])."""
-    return pole * (y_prev + x - x_prev)
+def dc_block(state, i_x_prev, i_y, pole, x):
+    """First-order DC blocker y[n] = pole (y[n-1] + x[n] - x[n-1]), its memory kept in `state`."""
+    y = pole * (state[i_y] + x - state[i_x_prev])
+    state[i_x_prev] = x
+    state[i_y] = y
+    return y
 
 
 def highpass_pole(corner_hz: float, sample_rate_hz: float) -> float:

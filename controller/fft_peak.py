@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import dc_block, highpass_pole
 
 P_FS, P_FMIN, P_FMAX, P_N, P_EVERY, P_HP, P_KMIN, P_KMAX = range(8)
 N_PARAMS = 8
@@ -64,9 +64,7 @@ def _magnitude(s, n, k, start, mean):
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     n = int(p[P_N])
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     count = int(s[S_COUNT])
     s[S_BUFFER + count % n] = hp
     count += 1

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import dc_block, highpass_pole
 
 P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
 N_PARAMS = 7
@@ -40,9 +40,7 @@ def make(fs: float, f_min: float, f_max: float, mu: float = 0.02, relative_bandw
 
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     k1 = s[S_K1]
     w0 = math.acos(-k1)
     half_bw = 0.5 * p[P_REL_BW] * w0

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import dc_block, highpass_pole
 
 P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = range(9)
 N_PARAMS = 9
@@ -130,9 +130,7 @@ def _acquire(s, p, n):
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     nmax = int(p[P_NMAX])
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     count = int(s[S_N])
     s[S_BUFFER + count % nmax] = hp
     count += 1

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import dc_block, highpass_pole
 
 P_FS, P_WMIN, P_WMAX, P_K, P_GAMMA, P_HP = range(6)
 N_PARAMS = 6
@@ -39,9 +39,7 @@ def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     dt = 1.0 / p[P_FS]
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     v = s[S_V]
     q = s[S_Q]
     w = s[S_W]

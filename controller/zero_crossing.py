@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole, one_pole_alpha
+from .dsp import dc_block, highpass_pole, one_pole_alpha
 
 # parameters
 P_FS, P_FMIN, P_FMAX, P_SPLIT, P_SPLIT_HYST, P_HYST, P_HP, P_LP, P_LEAK, P_ENV_DECAY, P_CONSIST, P_VLP = range(12)
@@ -112,9 +112,7 @@ def step(s, p, x):
     n = s[S_N] + 1.0
     s[S_N] = n
     t = n / p[P_FS]
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     # tracking low-pass at TRACK x each channel's own estimate: the wheel mode rings (friction at each
     # reversal, damping changes) well above a low or mid input frequency and would add crossings;
     # a real rise in frequency still crosses zero through it and opens the filter behind it

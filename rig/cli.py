@@ -34,6 +34,13 @@ def _common(parser: argparse.ArgumentParser) -> None:
                              "(TOML values; repeatable)")
 
 
+def _stepped_sine_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frequencies", type=_frequency_list, metavar="F1,F2,...",
+                        help="stepped-sine frequencies (default: a log grid, denser near the computed points)")
+    parser.add_argument("--settle", type=float, default=8.0, metavar="S", help="settling time per step (s)")
+    parser.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rig", description="Rig data acquisition and HIL service.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -72,20 +79,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="measure the min/max crossovers per criterion from stepped sines")
     _common(p)
     p.add_argument("--out", required=True, metavar="FILE.toml", help="configuration with the measured points")
-    p.add_argument("--frequencies", type=_frequency_list, metavar="F1,F2,...",
-                   help="stepped-sine frequencies (default: a log grid, denser near the computed points)")
-    p.add_argument("--settle", type=float, default=8.0, metavar="S", help="settling time per step (s)")
-    p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+    _stepped_sine_options(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("study", help="stepped-sine study of min, max, adaptive and more (the paper's figs 8, 9)")
     _common(p)
     p.add_argument("--criterion", choices=("safety", "comfort", "travel"), help="default: the configuration's")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--frequencies", type=_frequency_list, metavar="F1,F2,...",
-                   help="stepped-sine frequencies (default: a log grid, denser near the points)")
-    p.add_argument("--settle", type=float, default=8.0, metavar="S", help="settling time per step (s)")
-    p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+    _stepped_sine_options(p)
     p.add_argument("--random-duration", type=float, default=60.0, metavar="S",
                    help="length of each polyharmonic and road run (s)")
     p.set_defaults(func=cmd_study)
