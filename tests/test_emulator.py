@@ -171,3 +171,30 @@ def test_delayed_frames_arrive_later_and_truth_is_published(rig):
         assert np.all(np.isfinite(rows[:, cols.index("a_wheel")]))
     finally:
         truth.close()
+
+
+def test_the_mock_backend_is_chosen_by_configuration_and_cleans_up():
+    from rig.backends import make_backend
+
+    config = load_config(CONFIGS / "mock.toml")
+    backend = make_backend(config)
+    with backend:
+        backend.start()
+        got = 0
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.5:
+            got += len(backend.read(0.005).sequence)
+            backend.command(0.3, 0.0, True)
+        health = backend.health()
+        assert got > 300
+        assert health["serial"]["bad_crc"] == 0 and health["damper_status_age_s"] < 0.1
+        backend.safe()
+    assert not backend.emulator.process.is_alive()
+
+
+def test_the_rig_backend_says_which_port_is_missing():
+    from rig.backends import make_backend
+
+    config = load_config(CONFIGS / "rig.toml", ["daq.serial.url=/dev/ttyRIG-NOT-HERE"])
+    with pytest.raises(DeviceError, match="ttyRIG-NOT-HERE"):
+        make_backend(config).open()
