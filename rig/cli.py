@@ -45,6 +45,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rig", description="Rig data acquisition and HIL service.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    p = sub.add_parser("run", help="a real-time session (mock hardware by default)")
+    _common(p)
+    p.add_argument("--profile", help="profile name in configs/profiles/ or a .toml file")
+    p.add_argument("--duration", type=float, help="session length in s (default: the profile's)")
+    p.add_argument("--damping", help="strategy (default: the configuration's run.damping, adaptive)")
+    p.add_argument("--out", default="session", metavar="DIR", help="session directory (default ./session)")
+    p.add_argument("--viewer", choices=("none", "rrd", "serve"), default="none",
+                   help="live view: only the ring consumer exists yet (the Rerun dashboard comes with the viewer)")
+    p.set_defaults(func=cmd_run)
+
     p = sub.add_parser("sim", help="a lockstep session (plant and damping stepped together, no clock)")
     _common(p)
     p.add_argument("--profile", help="profile name in configs/profiles/ or a .toml file")
@@ -139,6 +149,39 @@ def main(argv: list[str] | None = None) -> int:
 def _error(command: str, message) -> None:
     """One plain line on stderr (never wrapped), so scripts and people can read it."""
     print(f"rig {command}: error: {message}", file=sys.stderr)
+
+
+# --- rig run -------------------------------------------------------------------------------------
+
+def cmd_run(args) -> int:
+    from .supervisor import run_session
+
+    overrides = list(args.overrides)
+    if args.damping:
+        overrides.append(f'run.damping="{args.damping}"')
+    config = load_config(args.config, overrides, profile=args.profile, duration_s=args.duration)
+    if args.viewer != "none":
+        raise UsageError(f"--viewer {args.viewer} needs the Rerun dashboard, which is not built yet; use --viewer none")
+    result = run_session(config, Path(args.out), err_console)
+    status = result.status
+    table = Table(title=f"real-time session: {result.state}", show_header=False)
+    c = status.get("counters", {})
+    tm = status.get("timing", {})
+    rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
+            ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
+                                                                            f"{c.get('skipped_ticks')}"),
+            ("bad frames / frames missed", f"{c.get('bad_frames')} / {c.get('frames_missed')}"),
+            ("lost ring blocks (logger)", str(c.get("lost_ring_blocks")))]
+    if tm.get("latency_p99_s") is not None:
+        rows.append(("latency p99, frame to command", f"{1000 * tm['latency_p99_s']:.3f} ms"))
+    if result.fault:
+        rows.append(("fault", result.fault))
+    for k, v in rows:
+        table.add_row(k, v)
+    console.print(table)
+    if result.fault:
+        _error("run", f"session stopped on a fault: {result.fault}")
+    return result.exit_code
 
 
 # --- rig sim -------------------------------------------------------------------------------------

@@ -50,6 +50,52 @@ class SessionConfig:
 
 
 @dataclass(frozen=True)
+class LimitConfig:
+    """A limit detector: `signal` outside [low, high] for `persistence_s` triggers `action`."""
+
+    signal: Literal["a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input"] = "defl_susp"
+    low: float = -0.05
+    high: float = 0.05
+    persistence_s: float = field(default=0.05, metadata={"unit": "s", "ge": 0.0})
+    action: Literal["indicate", "hold", "tapered_stop"] = "tapered_stop"
+
+    def __post_init__(self) -> None:
+        if not self.low < self.high:
+            raise ValueError(f"high: must be above low ({self.low})")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The `[run]` section: the real-time session (`rig run`)."""
+
+    # the damping strategy of `rig run`: min | max | passive | fixed:U | adaptive | smooth | skyhook | groundhook
+    damping: str = "adaptive"
+    arm_s: float = field(default=1.0, metadata={"unit": "s", "gt": 0.0, "le": 30.0})
+    # at rest while arming: at most this much noise (std) on the accelerations, this offset to tare
+    rest_noise_max_m_s2: float = field(default=0.5, metadata={"unit": "m/s^2", "gt": 0.0})
+    rest_offset_max: float = field(default=0.05, metadata={"gt": 0.0})
+    taper_s: float = field(default=2.0, metadata={"unit": "s", "gt": 0.0, "le": 60.0})
+    stale_data_s: float = field(default=0.05, metadata={"unit": "s", "gt": 0.0})
+    max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
+    overrun_warning_interval_s: float = field(default=5.0, metadata={"unit": "s", "gt": 0.0})
+    realtime_priority: int = field(default=0, metadata={"ge": 0, "le": 99})  # 0: normal scheduling
+    cpu: int = field(default=-1, metadata={"ge": -1})  # -1: any CPU
+    limits: list[LimitConfig] = field(default_factory=lambda: [
+        LimitConfig("defl_susp", -0.055, 0.045, 0.05, "tapered_stop"),
+        LimitConfig("a_body", -30.0, 30.0, 0.1, "indicate"),
+    ])
+
+    def __post_init__(self) -> None:
+        from controller.baselines import fixed_damping
+
+        if self.damping not in ("adaptive", "smooth", "skyhook", "groundhook"):
+            try:
+                fixed_damping(self.damping, 0.0)
+            except ValueError as exc:
+                raise ValueError(f"damping: {exc}") from None
+
+
+@dataclass(frozen=True)
 class Config:
     """The resolved configuration of one command."""
 
@@ -59,6 +105,7 @@ class Config:
     controller: ControllerConfig
     daq: DaqConfig = DaqConfig()
     emulator: EmulatorConfig = EmulatorConfig()
+    run: RunConfig = RunConfig()
     source: str = ""
 
     def to_dict(self) -> dict:
@@ -75,6 +122,7 @@ SECTIONS: dict[str, Any] = {
     "controller": ControllerConfig,
     "daq": DaqConfig,
     "emulator": EmulatorConfig,
+    "run": RunConfig,
 }
 
 

@@ -1,0 +1,105 @@
+"""The logger role: consumes the real-time process's rings (and the emulator's truth) into the session
+file, in SWMR mode, flushed every second. A slow disk makes it lose ring blocks (counted in the
+status and in /events), never delays a command."""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+
+import numpy as np
+
+from daq.channels import TRUTH_STATES
+from daq.ring import RingConsumer
+from daq.session import SessionWriter
+
+from . import rt_shared as rs
+from .lockstep import software_version
+
+
+def _rows(blocks: list[np.ndarray]) -> np.ndarray:
+    if not blocks:
+        return np.empty((0, 0))
+    rows = np.vstack(blocks)
+    return rows[np.isfinite(rows[:, 0])]  # unused rows of a block carry time NaN
+
+
+def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
+         truth_ring: str | None, truth_columns: tuple | None, status, events, done_event) -> None:
+    consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
+    truth = RingConsumer(truth_ring) if truth_ring else None
+    truth_inputs: list[np.ndarray] = []
+    truth_states: list[np.ndarray] = []
+    rows_written = 0
+    lost_reported = 0
+    first_sequence = None  # truth rows before the session's first sample are not the session's
+    writer = SessionWriter(out_path, mode="realtime", backend=backend, sample_rate_hz=sample_rate_hz,
+                           config_toml=config_toml, software_version=software_version(),
+                           truth_states=TRUTH_STATES if truth else None, chunk_rows=4096)
+    try:
+        finishing = False
+        while True:
+            if done_event.is_set():
+                finishing = True  # one more pass drains what is left
+            while True:
+                try:
+                    t, level, source, message = events.get_nowait()
+                except queue.Empty:
+                    break
+                writer.event(float(t), level, source, message)
+            sig = _rows(consumers["signals"].pop())
+            if sig.size:
+                cols = rs.SIGNAL_RING
+                writer.append("signals", **{name: sig[:, cols.index(name)] for name in
+                                            ("time", "a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")})
+                rows_written += len(sig)
+                if first_sequence is None:
+                    first_sequence = sig[0, cols.index("sequence")]
+                if truth:
+                    truth_inputs.append(sig[:, [cols.index("truth_frequency_hz"), cols.index("truth_amplitude_m"),
+                                                cols.index("setpoint_m")]])
+            est = _rows(consumers["estimates"].pop())
+            if est.size:
+                writer.append("estimates", time=est[:, 0], frequency_hz=est[:, 1], amplitude=est[:, 2],
+                              valid=est[:, 3] > 0.5)
+            ctl = _rows(consumers["control"].pop())
+            if ctl.size:
+                writer.append("control", time=ctl[:, 0], damping=ctl[:, 1], criterion=ctl[:, 2].astype(np.uint8),
+                              mode=ctl[:, 3].astype(np.uint8))
+            tim = _rows(consumers["timing"].pop())
+            if tim.size:
+                writer.append("timing", time=tim[:, 0], latency_s=tim[:, 1], overrun=tim[:, 2] > 0.5)
+            if truth:
+                seq_col = truth_columns.index("sequence")
+                for b in truth.pop():
+                    if first_sequence is not None:
+                        truth_states.append(b[b[:, seq_col] >= first_sequence])
+                # plant states and inputs are one row per sample each: write them in step
+                n_in = sum(len(x) for x in truth_inputs)
+                n_st = sum(len(x) for x in truth_states) if truth_states else 0
+                n = min(n_in, n_st)
+                if n:
+                    inputs = np.vstack(truth_inputs)
+                    states = np.vstack(truth_states)
+                    writer.append("truth", frequency_hz=inputs[:n, 0], amplitude_m=inputs[:n, 1],
+                                  setpoint_m=inputs[:n, 2],
+                                  **{c.name: states[:n, truth_columns.index(c.name)] for c in TRUTH_STATES})
+                    truth_inputs = [inputs[n:]]
+                    truth_states = [states[n:]]
+            lost = sum(c.lost for c in consumers.values())
+            if lost > lost_reported:
+                writer.event(math.nan, "warning", "logger", f"lost {lost - lost_reported} ring blocks (disk too slow)")
+                lost_reported = lost
+            status[rs.S_LOGGER_LOST] = lost
+            status[rs.S_LOGGER_ROWS] = rows_written
+            writer.flush_if_due()
+            if finishing:
+                break
+            time.sleep(0.02)
+    finally:
+        writer.close()
+        for c in consumers.values():
+            c.close()
+        if truth:
+            truth.close()

@@ -1,0 +1,386 @@
+"""The real-time process: read -> identify -> decide -> write, on absolute deadlines.
+
+One tick per sample period. Each tick reads what the board sent, runs the identifier and the policy
+on every new sample (the same numba kernels as lockstep), and writes the damper command and the
+vibrator set-point (from the same profile code as lockstep). Timing per stage, lateness and overruns
+are measured on every tick; a tick that ends after the next deadline is an overrun, and the missed
+ticks are skipped and counted, never caught up silently. Nothing here touches the disk, the viewer
+or the network beyond the devices: samples, estimates, commands and timing go to shared-memory rings.
+
+Lifecycle: armed (devices checked and tared, no command sent) -> running -> stopping (the input
+tapers to zero, then the damper goes to its safe level and the vibrator is disabled) -> closed;
+any fault goes to the safe state at once and ends the process with EXIT_FAULT.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+import tomllib
+
+import numpy as np
+
+from controller import policy
+from controller.baselines import FixedDamping
+from controller.identifier import estimate_step
+from daq.backend import RigBackend
+from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
+from daq.channels import CRITERIA, MODES
+from daq.ring import RingProducer
+from hil.profiles import make_profile
+
+from . import rt_shared as rs
+from .clock import sleep_until, try_realtime
+from .config import build_config
+from .strategies import make_damping
+
+SIGNAL_NAMES = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
+
+
+class Fault(Exception):
+    """A condition that ends the session in the safe state."""
+
+
+class RingBlock:
+    """Rows collected for one ring, pushed whole (unused rows: time NaN)."""
+
+    def __init__(self, ring: RingProducer):
+        self.ring = ring
+        self.block = np.full((rs.BLOCK_ROWS, ring.layout.n_cols), np.nan)
+        self.n = 0
+
+    def add(self, row) -> None:
+        self.block[self.n] = row
+        self.n += 1
+        if self.n == rs.BLOCK_ROWS:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.n:
+            self.ring.push(self.block)
+            self.block[:] = np.nan
+            self.n = 0
+
+
+class RealTimeLoop:
+    def __init__(self, config, endpoints: dict, status, events, stop_event):
+        self.config = config
+        self.status = status
+        self.events = events
+        self.stop_event = stop_event
+        self.fs = config.session.sample_rate_hz
+        self.dt = 1.0 / self.fs
+        self.backend = RigBackend(config.daq, endpoints.get("serial_path"), endpoints.get("can_port"))
+        self.rings = {name: RingProducer(rs.RING_BLOCKS, rs.BLOCK_ROWS, len(cols)) for name, cols in rs.RINGS.items()}
+        self.blocks = {name: RingBlock(r) for name, r in self.rings.items()}
+        self.profile = make_profile(config.profile, self.fs, config.plant.vibrator)
+        self.duration_s = config.session.duration_s or self.profile.duration_s
+        self.damping = make_damping(config, config.run.damping)
+        self.tare = np.zeros(len(SIGNAL_NAMES))
+        self.t_start = 0.0
+        self.last_frame = 0.0
+        self.limit_state = [0.0] * len(config.run.limits)
+        self.last_warning = -math.inf
+        self.latencies = np.zeros(2048)
+        self.lateness = np.zeros(2048)
+        self.n_lat = 0
+        self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
+
+    # --- small helpers ---------------------------------------------------------------------
+    def event(self, level: str, message: str, t: float | None = None) -> None:
+        t = (time.monotonic() - self.t_start) if t is None and self.t_start else (t or 0.0)
+        try:
+            self.events.put_nowait((t, level, "rt", message))
+        except Exception:  # noqa: BLE001 - an event must never stop the loop
+            pass
+
+    def set_state(self, state: int, why: str) -> None:
+        self.status[rs.S_STATE] = state
+        self.event("fault" if state == rs.FAULT else "info", f"state {rs.STATES[state]}: {why}")
+
+    # --- arming ------------------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Compile the identifier and policy kernels now (on copies), not on the first tick."""
+        d = self.damping
+        if isinstance(d, FixedDamping):
+            return
+        idf = d.identifier
+        estimate_step(idf.common.copy(), idf.core_s.copy(), idf.core_p, idf.disp.copy(), idf.amp_s.copy(),
+                      idf.amp_p, 0.0)
+        policy.decide(d.pol_s.copy(), d.pol_p, 0.0, 1.0, 1.0, True, 0.0, 0.0)
+
+    def arm(self) -> None:
+        cfg = self.config.run
+        self.warm_up()
+        self.backend.open()
+        self.backend.start()
+        self.set_state(rs.ARMED, "devices open, checking them at rest")
+        values = []
+        t0 = time.monotonic()
+        frames0 = self.backend.board.decoder.counters.frames
+        while time.monotonic() - t0 < cfg.arm_s:
+            block = self.backend.read(0.005)
+            if len(block.sequence):
+                values.append(block.values[:, :5])
+        elapsed = time.monotonic() - t0
+        frames = self.backend.board.decoder.counters.frames - frames0
+        rate = frames / elapsed
+        if abs(rate - self.fs) > 0.1 * self.fs:
+            raise Fault(f"arming: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
+        for name, age in (("damper", self.backend.can.status_age_s(DAMPER_STATUS)),
+                          ("vibrator", self.backend.can.status_age_s(VIB_STATUS))):
+            if age > self.config.daq.can.status_timeout_s:
+                raise Fault(f"arming: no status from the {name} on CAN")
+        rest = np.vstack(values)
+        noise = rest[:, :2].std(axis=0)
+        if np.any(noise > cfg.rest_noise_max_m_s2):
+            raise Fault(f"arming: acceleration noise at rest {noise.max():.3f} m/s^2 exceeds "
+                        f"{cfg.rest_noise_max_m_s2:g}")
+        offsets = rest.mean(axis=0)
+        if np.any(np.abs(offsets) > cfg.rest_offset_max):
+            i = int(np.argmax(np.abs(offsets)))
+            raise Fault(f"arming: {SIGNAL_NAMES[i]} reads {offsets[i]:.4g} at rest (limit {cfg.rest_offset_max:g})")
+        self.tare = offsets
+        self.event("info", "armed: rate {:.0f}/s, noise {:.4f} m/s^2, tare {}".format(
+            rate, noise.max(), ", ".join(f"{n}={o:.3g}" for n, o in zip(SIGNAL_NAMES, offsets, strict=True))))
+
+    # --- safety -----------------------------------------------------------------------------
+    def check_devices(self, now: float) -> None:
+        can_cfg = self.config.daq.can
+        if now - self.last_frame > self.config.run.stale_data_s:
+            raise Fault(f"stale data: no sensor frame for {1000 * (now - self.last_frame):.0f} ms")
+        for name, status in ((DAMPER_STATUS, "damper"), (VIB_STATUS, "vibrator")):
+            if self.backend.can.status_age_s(name, now) > max(can_cfg.status_timeout_s, 0.05):
+                raise Fault(f"CAN: no {status} status for {self.backend.can.status_age_s(name, now):.2f} s")
+        dstat = self.backend.can.status.get(DAMPER_STATUS)
+        if dstat is not None and dstat.values["faults"] & 0xFE:  # bit 0 is the timeout we may cause ourselves
+            raise Fault(f"damper ECU reports fault flags 0x{int(dstat.values['faults']):02x}")
+        vstat = self.backend.can.status.get(VIB_STATUS)
+        if vstat is not None and vstat.values["interlock"]:
+            raise Fault("vibrator interlock")
+
+    def check_limits(self, values: np.ndarray, t: float) -> str | None:
+        """Persistence-filtered limit detectors; returns the strongest action due."""
+        action = None
+        for i, lim in enumerate(self.config.run.limits):
+            v = values[SIGNAL_NAMES.index(lim.signal)]
+            if v < lim.low or v > lim.high:
+                self.limit_state[i] += self.dt
+                if self.limit_state[i] >= lim.persistence_s:
+                    stronger = action is None or (lim.action == "hold" and action == "indicate")
+                    if lim.action == "tapered_stop" or stronger:
+                        action = lim.action
+                    if self.limit_state[i] - self.dt < lim.persistence_s:
+                        self.event("warning", f"limit: {lim.signal} = {v:.4g} outside [{lim.low:g}, {lim.high:g}] "
+                                   f"for {lim.persistence_s:g} s -> {lim.action}", t)
+            else:
+                self.limit_state[i] = 0.0
+        return action
+
+    # --- the loop -----------------------------------------------------------------------------
+    def run(self) -> int:
+        cfg = self.config.run
+        d = self.damping
+        closed_loop = not isinstance(d, FixedDamping)
+        if closed_loop:
+            idf = d.identifier
+            mode_code = MODES.index(d.mode)
+            crit_code = CRITERIA.index(d.criterion)
+        else:
+            mode_code, crit_code = MODES.index(d.mode), CRITERIA.index("none")
+        n_total = int(round(self.duration_s * self.fs))
+        taper_ticks = max(1, int(cfg.taper_s * self.fs))
+        setpoints = self.profile.generate(0, n_total + 1)
+        self.status[rs.S_DURATION] = self.duration_s
+        self.set_state(rs.RUNNING, f"{self.profile.config.kind} profile for {self.duration_s:g} s")
+        self.t_start = time.monotonic()
+        self.last_frame = self.t_start
+        u = 0.0
+        f = amp = math.nan
+        valid = False
+        k = 0               # tick index, also the profile's sample index
+        taper_from = None   # tick at which the taper started
+        hold = False
+        consecutive = 0
+        hold_index = 0
+        while True:
+            deadline = self.t_start + k * self.dt
+            sleep_until(deadline)
+            woke = time.monotonic()
+            lateness = woke - deadline
+            # read
+            block = self.backend.read(0.0)
+            t_read = time.monotonic()
+            n_new = len(block.sequence)
+            if n_new:
+                self.last_frame = block.received_monotonic
+            # identify and decide on every new sample
+            t = woke - self.t_start
+            action = None
+            t_ident = 0.0
+            for i in range(n_new):
+                values = block.values[i, :5] - self.tare
+                a0 = time.perf_counter()
+                if closed_loop:
+                    f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
+                                                  values[1])
+                    t_ident += time.perf_counter() - a0
+                    u = policy.decide(d.pol_s, d.pol_p, t, f, amp, valid, values[0], values[2])
+                else:
+                    u = d.level
+                act = self.check_limits(values, t)
+                action = act if act is not None else action
+                truth_i = min(k, n_total)
+                self.blocks["signals"].add((t, *values, setpoints.frequency_hz[truth_i],
+                                            setpoints.amplitude_m[truth_i], setpoints.setpoint_m[truth_i],
+                                            float(block.sequence[i])))
+                self.blocks["estimates"].add((t, f, amp, float(valid)))
+            t_decide_end = time.monotonic()
+            # safety
+            self.check_devices(t_decide_end)
+            if action == "tapered_stop" and taper_from is None:
+                taper_from = k
+                self.set_state(rs.STOPPING, "limit exceeded: tapered stop")
+            elif action == "hold" and not hold:
+                hold, hold_index = True, k
+                self.event("warning", "limit: holding the input where it is", t)
+            if self.stop_event.is_set() and taper_from is None:
+                taper_from = k
+                self.set_state(rs.STOPPING, "stop requested: tapered stop")
+            if k >= n_total and taper_from is None:
+                taper_from = k
+                self.set_state(rs.STOPPING, "profile finished")
+            # write
+            index = hold_index if hold else min(k, n_total)
+            weight = 1.0 if taper_from is None else max(0.0, 1.0 - (k - taper_from) / taper_ticks)
+            self.status[rs.S_TAPER] = weight
+            self.backend.command(u, float(setpoints.setpoint_m[index]) * weight, True)
+            t_write = time.monotonic()
+            latency = t_write - block.received_monotonic if n_new else math.nan
+            self.blocks["control"].add((t, u, crit_code, mode_code))
+            # timing and overruns
+            next_deadline = self.t_start + (k + 1) * self.dt
+            overrun = t_write > next_deadline
+            self.blocks["timing"].add((t, latency, float(overrun), lateness, t_read - woke, t_ident,
+                                       t_decide_end - t_read - t_ident, t_write - t_decide_end))
+            self.report["ticks"] += 1
+            self.report["samples"] += n_new
+            if n_new:
+                self.latencies[self.n_lat % len(self.latencies)] = latency
+            self.lateness[self.n_lat % len(self.lateness)] = lateness
+            self.n_lat += 1
+            if overrun:
+                consecutive += 1
+                self.report["overruns"] += 1
+                # skip the ticks already missed (explicit policy: never catch up silently)
+                skipped = int((time.monotonic() - self.t_start) / self.dt) - k
+                self.report["skipped_ticks"] += max(skipped, 0)
+                k += max(skipped, 0)
+                if consecutive > cfg.max_consecutive_overruns:
+                    raise Fault(f"{consecutive} consecutive overruns (limit {cfg.max_consecutive_overruns})")
+                if woke - self.last_warning > cfg.overrun_warning_interval_s:  # throttled for real
+                    self.last_warning = woke
+                    self.event("warning", f"overrun: tick took {1000 * (t_write - woke):.2f} ms; "
+                               f"{self.report['overruns']} so far", t)
+            else:
+                consecutive = 0
+            k += 1
+            if k % 100 == 0:
+                self.publish_status(block, f, amp, u, valid, consecutive, t)
+            if taper_from is not None and k - taper_from > taper_ticks:
+                break
+        self.backend.safe()
+        for b in self.blocks.values():
+            b.flush()
+        self.publish_status(block, f, amp, u, valid, consecutive, time.monotonic() - self.t_start)
+        return rs.EXIT_OK
+
+    def publish_status(self, block, f, amp, u, valid, consecutive, t) -> None:
+        s = self.status
+        c = self.backend.board.decoder.counters
+        s[rs.S_SAMPLES] = self.report["samples"]
+        s[rs.S_OVERRUNS] = self.report["overruns"]
+        s[rs.S_SKIPPED] = self.report["skipped_ticks"]
+        s[rs.S_BAD_FRAMES] = c.bad_crc + c.bad_header
+        s[rs.S_FRAMES_MISSED] = c.frames_missed
+        s[rs.S_FREQUENCY] = f
+        s[rs.S_AMPLITUDE] = amp
+        s[rs.S_DAMPING] = u
+        s[rs.S_VALID] = float(valid)
+        n = min(self.n_lat, len(self.latencies))
+        lat = self.latencies[:n]
+        lat = lat[np.isfinite(lat)]
+        s[rs.S_LATENCY_P99] = float(np.percentile(lat, 99)) if lat.size else math.nan
+        s[rs.S_LATENESS_P99] = float(np.percentile(self.lateness[:n], 99)) if n else math.nan
+        s[rs.S_ELAPSED] = t
+        s[rs.S_TICKS] = self.report["ticks"]
+        s[rs.S_MAX_CONSECUTIVE] = max(s[rs.S_MAX_CONSECUTIVE], consecutive)
+
+    def close(self) -> None:
+        for b in self.blocks.values():
+            b.flush()
+        try:
+            self.backend.close()
+        finally:
+            for r in self.rings.values():
+                r.close()
+
+
+def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results) -> None:
+    """Process entry (spawn)."""
+    # Ctrl-C reaches the whole process group: here it means "taper", which the supervisor requests
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: stop_event.set())
+    config = build_config(tomllib.loads(config_toml), {}, "session")
+    loop = None
+    code = rs.EXIT_START_FAILED
+    try:
+        for warning in try_realtime(config.run.realtime_priority, config.run.cpu):
+            events.put_nowait((0.0, "warning", "rt", warning))
+        loop = RealTimeLoop(config, endpoints, status, events, stop_event)
+        ready.send({name: r.name for name, r in loop.rings.items()})
+        code = rs.EXIT_ARMING_FAILED
+        loop.arm()
+        code = rs.EXIT_FAULT
+        code = loop.run()
+        loop.set_state(rs.CLOSED, "session complete")
+    except Fault as exc:
+        if loop is not None:
+            try:
+                loop.backend.safe()
+            except Exception:  # noqa: BLE001 - the devices' own watchdogs take over
+                pass
+            loop.set_state(rs.FAULT, str(exc))
+            loop.report["fault"] = str(exc)
+        else:
+            events.put_nowait((0.0, "fault", "rt", str(exc)))
+    except Exception as exc:  # noqa: BLE001 - any crash: safe state, reason recorded, non-zero exit
+        if loop is not None:
+            try:
+                loop.backend.safe()
+            except Exception:  # noqa: BLE001
+                pass
+            loop.set_state(rs.FAULT, f"{type(exc).__name__}: {exc}")
+            loop.report["fault"] = f"{type(exc).__name__}: {exc}"
+        else:
+            events.put_nowait((0.0, "fault", "rt", f"{type(exc).__name__}: {exc}"))
+            try:
+                ready.send({"error": f"{type(exc).__name__}: {exc}"})
+            except Exception:  # noqa: BLE001
+                pass
+        code = code if code != rs.EXIT_OK else rs.EXIT_FAULT
+    finally:
+        report = dict(loop.report) if loop is not None else {"fault": "did not start"}
+        if loop is not None:
+            report["health"] = loop.backend.health() if loop.backend.is_open else {}
+            n = min(loop.n_lat, len(loop.latencies))
+            report["latency_s"] = [float(x) for x in loop.latencies[:n] if math.isfinite(x)]
+            report["lateness_s"] = [float(x) for x in loop.lateness[:n]]
+            loop.close()
+        report["exit_code"] = code
+        try:
+            results.put(report)
+        except Exception:  # noqa: BLE001
+            pass
+    raise SystemExit(code)

@@ -1,0 +1,25 @@
+"""What the roles of a real-time session share: ring layouts, the status array's slots, state codes."""
+
+from __future__ import annotations
+
+STATES = ("configured", "armed", "running", "stopping", "closed", "fault")
+CONFIGURED, ARMED, RUNNING, STOPPING, CLOSED, FAULT = range(len(STATES))
+
+# rings the real-time process produces (rows per block; unused rows carry time = NaN)
+BLOCK_ROWS = 100
+RING_BLOCKS = 256  # 25.6 s of history at 1 kHz: a slow disk loses its own frames, never the loop
+SIGNAL_RING = ("time", "a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input",
+               "truth_frequency_hz", "truth_amplitude_m", "setpoint_m", "sequence")
+ESTIMATE_RING = ("time", "frequency_hz", "amplitude", "valid")
+CONTROL_RING = ("time", "damping", "criterion", "mode")
+TIMING_RING = ("time", "latency_s", "overrun", "lateness_s", "read_s", "identify_s", "decide_s", "write_s")
+RINGS = {"signals": SIGNAL_RING, "estimates": ESTIMATE_RING, "control": CONTROL_RING, "timing": TIMING_RING}
+
+# slots of the shared status array (float64), written by the roles, read by the supervisor
+(S_STATE, S_SAMPLES, S_OVERRUNS, S_BAD_FRAMES, S_FRAMES_MISSED, S_FREQUENCY, S_AMPLITUDE, S_DAMPING,
+ S_LATENCY_P99, S_ELAPSED, S_DURATION, S_LATENESS_P99, S_TICKS, S_MAX_CONSECUTIVE, S_LOGGER_LOST,
+ S_LOGGER_ROWS, S_VIEWER_BLOCKS, S_VALID, S_SKIPPED, S_TAPER) = range(20)
+STATUS_SLOTS = 24
+
+# exit codes of the real-time process
+EXIT_OK, EXIT_FAULT, EXIT_ARMING_FAILED, EXIT_START_FAILED = 0, 3, 4, 5

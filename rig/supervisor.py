@@ -1,0 +1,230 @@
+"""`rig run`: the supervisor of a real-time session.
+
+It starts the roles as separate processes (spawn): on mock hardware the emulator; the real-time
+process; the logger; the viewer. It owns the session lifecycle (configured -> armed -> running ->
+stopping -> closed, or fault), rewrites status.json atomically twice a second, shows the operator a
+live status, and stops the session safely when anything goes wrong: Ctrl-C and SIGTERM ask the
+real-time process for a tapered stop; if the real-time process dies, the devices' own watchdogs take
+the damper and vibrator to their safe states and the fault is recorded; if the logger dies, the
+session is stopped (nothing may run unrecorded).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rich.console import Console
+from rich.live import Live
+from rich.progress import BarColumn, Progress, TextColumn
+from rich.table import Table
+
+from hil.emulator import EmulatorProcess
+from viewer import ring_consumer
+
+from . import logger_role, rt_process
+from . import rt_shared as rs
+from .config import Config
+
+
+@dataclass
+class RunResult:
+    exit_code: int
+    state: str
+    fault: str | None
+    out_dir: Path
+    session_path: Path
+    report: dict = field(default_factory=dict)
+    status: dict = field(default_factory=dict)
+
+
+class Supervisor:
+    def __init__(self, config: Config, out_dir: Path, console: Console | None = None):
+        self.config = config
+        self.out_dir = Path(out_dir)
+        self.session_path = self.out_dir / "session.h5"
+        self.status_path = self.out_dir / "status.json"
+        self.console = console or Console(stderr=True)
+        self.ctx = mp.get_context("spawn")
+        self.status = self.ctx.Array("d", rs.STATUS_SLOTS, lock=False)
+        self.events = self.ctx.Queue()
+        self.stop_event = self.ctx.Event()
+        self.logger_done = self.ctx.Event()
+        self.viewer_stop = self.ctx.Event()
+        self.emulator: EmulatorProcess | None = None
+        self.roles: dict[str, mp.Process] = {}
+        self.fault: str | None = None
+        self.report: dict = {}
+        self.interrupted = 0
+
+    # --- status.json --------------------------------------------------------------------------
+    def status_dict(self) -> dict:
+        s = self.status
+        pids = {"supervisor": os.getpid()}
+        if self.emulator is not None:
+            pids["emulator"] = self.emulator.process.pid
+        for name, proc in self.roles.items():
+            pids[name] = proc.pid
+        def num(x):
+            return None if isinstance(x, float) and math.isnan(x) else x
+        return {
+            "state": rs.STATES[int(s[rs.S_STATE])] if self.fault is None else "fault",
+            "fault": self.fault,
+            "pid": pids,
+            "counters": {"samples": int(s[rs.S_SAMPLES]), "overruns": int(s[rs.S_OVERRUNS]),
+                         "skipped_ticks": int(s[rs.S_SKIPPED]), "bad_frames": int(s[rs.S_BAD_FRAMES]),
+                         "frames_missed": int(s[rs.S_FRAMES_MISSED]), "lost_ring_blocks": int(s[rs.S_LOGGER_LOST]),
+                         "rows_logged": int(s[rs.S_LOGGER_ROWS]), "viewer_blocks": int(s[rs.S_VIEWER_BLOCKS])},
+            "estimates": {"frequency_hz": num(s[rs.S_FREQUENCY]), "amplitude": num(s[rs.S_AMPLITUDE]),
+                          "valid": bool(s[rs.S_VALID]), "damping": num(s[rs.S_DAMPING])},
+            "timing": {"latency_p99_s": num(s[rs.S_LATENCY_P99]), "lateness_p99_s": num(s[rs.S_LATENESS_P99]),
+                       "elapsed_s": num(s[rs.S_ELAPSED]), "duration_s": num(s[rs.S_DURATION])},
+            "session": str(self.session_path),
+            "updated": time.time(),
+        }
+
+    def write_status(self) -> None:
+        tmp = self.status_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(self.status_dict(), indent=1))
+        os.replace(tmp, self.status_path)  # atomic: a reader never sees half a file
+
+    def event(self, level: str, message: str) -> None:
+        self.events.put((float(self.status[rs.S_ELAPSED]), level, "supervisor", message))
+
+    # --- the session --------------------------------------------------------------------------
+    def start(self) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.status[rs.S_STATE] = rs.CONFIGURED
+        self.write_status()
+        endpoints: dict = {}
+        truth_ring, truth_columns = None, None
+        if self.config.session.backend == "mock":
+            self.emulator = EmulatorProcess(self.config.to_toml())
+            endpoints = self.emulator.endpoints
+            truth_ring, truth_columns = endpoints["truth_ring"], tuple(endpoints["truth_columns"])
+        ready_parent, ready_child = self.ctx.Pipe()
+        self.results = self.ctx.Queue()
+        toml = self.config.to_toml()
+        rt = self.ctx.Process(target=rt_process.main, name="rig-rt",
+                              args=(toml, endpoints, self.status, self.events, self.stop_event, ready_child,
+                                    self.results))
+        rt.start()
+        self.roles["rt"] = rt
+        if not ready_parent.poll(60):
+            raise RuntimeError("the real-time process did not start")
+        rings = ready_parent.recv()
+        if "error" in rings:
+            raise RuntimeError(f"the real-time process could not start: {rings['error']}")
+        self.roles["logger"] = self.ctx.Process(
+            target=logger_role.main, name="rig-logger",
+            args=(str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
+                  rings, truth_ring, truth_columns, self.status, self.events, self.logger_done))
+        self.roles["viewer"] = self.ctx.Process(target=ring_consumer.main, name="rig-viewer",
+                                                args=(rings, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop))
+        self.roles["logger"].start()
+        self.roles["viewer"].start()
+        self.write_status()
+
+    def request_stop(self, *_):
+        self.interrupted += 1
+        self.stop_event.set()
+
+    def watch(self, live: Live | None, view) -> None:
+        last_status = 0.0
+        rt = self.roles["rt"]
+        while rt.is_alive():
+            rt.join(0.1)
+            if not self.roles["logger"].is_alive() and not self.stop_event.is_set():
+                self.fault = self.fault or f"the logger died (exit {self.roles['logger'].exitcode})"
+                self.event("fault", self.fault + ": stopping the session")
+                self.stop_event.set()
+            if self.emulator is not None and not self.emulator.process.is_alive() and self.fault is None:
+                self.fault = "the emulator died"
+                self.event("fault", self.fault)
+            now = time.monotonic()
+            if now - last_status >= 0.5:
+                self.write_status()
+                last_status = now
+                if live is not None:
+                    live.update(view())
+        code = rt.exitcode
+        try:
+            self.report = self.results.get(timeout=5)
+        except Exception:  # noqa: BLE001 - a killed process reports nothing
+            self.report = {}
+        if code != 0:
+            reason = self.report.get("fault") if self.report else None
+            if code < 0:
+                reason = f"the real-time process died (signal {-code}); the devices' watchdogs took over"
+            self.fault = self.fault or reason or f"the real-time process ended with exit {code}"
+            self.event("fault", self.fault)
+
+    def finish(self) -> None:
+        self.logger_done.set()
+        self.viewer_stop.set()
+        for name in ("logger", "viewer"):
+            proc = self.roles.get(name)
+            if proc is not None:
+                proc.join(20)
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join(5)
+        if self.emulator is not None:
+            self.emulator.stop()
+        self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED
+        self.write_status()
+
+
+def _view(sup: Supervisor):
+    s = sup.status
+    d = sup.status_dict()
+    elapsed = s[rs.S_ELAPSED]
+    duration = s[rs.S_DURATION] or 1.0
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[times]}"))
+    bar.add_task(d["state"], total=duration, completed=min(elapsed, duration),
+                 times=f"{elapsed:5.1f} / {duration:.1f} s")
+    t = Table.grid(padding=(0, 2))
+    f = s[rs.S_FREQUENCY]
+    lat = s[rs.S_LATENCY_P99]
+    t.add_row(bar)
+    t.add_row(f"f {f:6.2f} Hz  amplitude {s[rs.S_AMPLITUDE]:7.3f} m/s²  valid {bool(s[rs.S_VALID])}  "
+              f"damping {s[rs.S_DAMPING]:.2f}  overruns {int(s[rs.S_OVERRUNS])}  "
+              f"latency p99 {1000 * lat if math.isfinite(lat) else float('nan'):.2f} ms  "
+              f"bad frames {int(s[rs.S_BAD_FRAMES])}  lost blocks {int(s[rs.S_LOGGER_LOST])}")
+    return t
+
+
+def run_session(config: Config, out_dir: Path, console: Console | None = None) -> RunResult:
+    sup = Supervisor(config, out_dir, console)
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, sup.request_stop)
+    signal.signal(signal.SIGTERM, sup.request_stop)
+    try:
+        try:
+            sup.start()
+        except Exception as exc:  # noqa: BLE001 - nothing may be left running
+            sup.fault = str(exc)
+            for proc in sup.roles.values():
+                if proc.is_alive():
+                    proc.kill()
+            sup.finish()
+            return RunResult(1, "fault", sup.fault, sup.out_dir, sup.session_path)
+        use_live = sup.console.is_terminal
+        if use_live:
+            with Live(_view(sup), console=sup.console, refresh_per_second=4, transient=True) as live:
+                sup.watch(live, lambda: _view(sup))
+        else:
+            sup.watch(None, lambda: None)
+        sup.finish()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    code = 0 if sup.fault is None else 1
+    return RunResult(code, "fault" if sup.fault else "closed", sup.fault, sup.out_dir, sup.session_path,
+                     sup.report, sup.status_dict())
