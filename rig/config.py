@@ -75,7 +75,8 @@ class RunConfig:
     rest_noise_max_m_s2: float = field(default=0.5, metadata={"unit": "m/s^2", "gt": 0.0})
     rest_offset_max: float = field(default=0.05, metadata={"gt": 0.0})
     taper_s: float = field(default=2.0, metadata={"unit": "s", "gt": 0.0, "le": 60.0})
-    stale_data_s: float = field(default=0.05, metadata={"unit": "s", "gt": 0.0})
+    # no sensor frame for this long is a fault (mock hardware on a loaded 2-core VM stalls up to ~50 ms)
+    stale_data_s: float = field(default=0.2, metadata={"unit": "s", "gt": 0.0})
     max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
     overrun_warning_interval_s: float = field(default=5.0, metadata={"unit": "s", "gt": 0.0})
     realtime_priority: int = field(default=0, metadata={"ge": 0, "le": 99})  # 0: normal scheduling

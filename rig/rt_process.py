@@ -193,6 +193,7 @@ class RealTimeLoop:
         taper_ticks = max(1, int(cfg.taper_s * self.fs))
         setpoints = self.profile.generate(0, n_total + 1)
         self.status[rs.S_DURATION] = self.duration_s
+        self.status[rs.S_TAPER] = 1.0
         self.set_state(rs.RUNNING, f"{self.profile.config.kind} profile for {self.duration_s:g} s")
         self.t_start = time.monotonic()
         self.last_frame = self.t_start
@@ -204,6 +205,7 @@ class RealTimeLoop:
         hold = False
         consecutive = 0
         hold_index = 0
+        board_t0 = None  # the sample clock: the board's time of the session's first sample
         while True:
             deadline = self.t_start + k * self.dt
             sleep_until(deadline)
@@ -219,8 +221,11 @@ class RealTimeLoop:
             t = woke - self.t_start
             action = None
             t_ident = 0.0
+            if n_new and board_t0 is None:
+                board_t0 = float(block.board_time_s[0])
             for i in range(n_new):
                 values = block.values[i, :5] - self.tare
+                t_sample = float(block.board_time_s[i]) - board_t0
                 a0 = time.perf_counter()
                 if closed_loop:
                     f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
@@ -232,10 +237,11 @@ class RealTimeLoop:
                 act = self.check_limits(values, t)
                 action = act if act is not None else action
                 truth_i = min(k, n_total)
-                self.blocks["signals"].add((t, *values, setpoints.frequency_hz[truth_i],
-                                            setpoints.amplitude_m[truth_i], setpoints.setpoint_m[truth_i],
+                w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
+                self.blocks["signals"].add((t_sample, *values, setpoints.frequency_hz[truth_i],
+                                            w * setpoints.amplitude_m[truth_i], w * setpoints.setpoint_m[truth_i],
                                             float(block.sequence[i])))
-                self.blocks["estimates"].add((t, f, amp, float(valid)))
+                self.blocks["estimates"].add((t_sample, f, amp, float(valid)))
             t_decide_end = time.monotonic()
             # safety
             self.check_devices(t_decide_end)

@@ -1,0 +1,191 @@
+"""`rig run` on mock hardware: a whole session, Ctrl-C, and faults. Each bounded in time."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from daq.can_protocol import DAMPER_FAULT_TIMEOUT, DAMPER_STATUS, VIB_STATUS
+from daq.devices import CanDevices
+from daq.session import read_group
+from rig.config import load_config
+from rig.supervisor import Supervisor
+
+from .conftest import CONFIGS, REPO
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def start_run(out, *args):
+    return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--out", str(out), *args], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+        return True
+    except OSError:
+        return False
+
+
+def test_a_session_of_the_default_sweep(tmp_path):
+    out = tmp_path / "s"
+    proc = start_run(out, "--duration", "20")
+    seen_pids = {}
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            status_file = out / "status.json"
+            if status_file.exists():
+                status = json.loads(status_file.read_text())
+                if status["state"] == "running" and not seen_pids:
+                    seen_pids = status["pid"]
+                    assert all(alive(pid) for pid in seen_pids.values()), seen_pids
+            time.sleep(0.2)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert set(seen_pids) == {"supervisor", "rt", "logger", "viewer", "emulator"}
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "closed"
+    assert status["counters"]["frames_missed"] == 0 and status["counters"]["bad_frames"] == 0
+    assert "overruns" in status["counters"] and "overruns" in stdout
+    with h5py.File(out / "session.h5", "r") as f:  # opens normally
+        assert f.attrs["mode"] == "realtime" and f.attrs["backend"] == "mock"
+        sig = read_group(f, "signals")
+        est = read_group(f, "estimates")
+        truth = read_group(f, "truth")
+        control = read_group(f, "control")
+        events = [e["message"].decode() for e in f["events"][()]]
+    n = len(sig["time"])
+    assert n == pytest.approx(22_000, abs=100)  # 20 s plus the 2 s taper at 1 kHz
+    np.testing.assert_allclose(np.diff(sig["time"]), 1e-3, atol=1e-6)  # the sample clock, no gaps
+    assert any("state running" in e for e in events) and any("state closed" in e for e in events)
+    # estimates track the truth once settled; a period measured between crossings is the mean frequency
+    # of the last period, so on a sweep it is compared with the truth about 3/4 of a period earlier
+    t = est["time"]
+    m = (t > 5.0) & (t < 19.0) & est["valid"]
+    f_now = np.interp(t[m], sig["time"], truth["frequency_hz"][:n])
+    f_true = np.interp(t[m] - 0.75 / f_now, sig["time"], truth["frequency_hz"][:n])
+    err = np.abs(est["frequency_hz"][m] / f_true - 1)
+    assert np.median(err) < 0.02
+    # damping in the bands of the safety table (max below 1.66 Hz, min above): the sweep reaches ~3 Hz
+    ct = control["time"]
+    f_at = np.interp(ct, sig["time"], truth["frequency_hz"][:n])
+    assert np.mean(control["damping"][(f_at > 0.8) & (f_at < 1.5) & (ct < 20)]) > 0.9
+    assert np.mean(control["damping"][(f_at > 2.0) & (f_at < 9.0) & (ct < 20)]) < 0.1
+
+
+def test_ctrl_c_is_a_tapered_stop(tmp_path):
+    out = tmp_path / "s"
+    proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0")
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if (out / "status.json").exists() and json.loads((out / "status.json").read_text())["state"] == "running":
+                break
+            time.sleep(0.1)
+        time.sleep(5.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    with h5py.File(out / "session.h5", "r") as f:
+        sig = read_group(f, "signals")
+        truth = read_group(f, "truth")
+        events = [e["message"].decode() for e in f["events"][()]]
+    assert any("stop requested" in e for e in events)
+    n = len(sig["time"])
+    assert 6000 < n < 12000  # stopped long before the 30 s
+    # the input's amplitude decays over the taper (about 2 s), it is not cut
+    amp = truth["amplitude_m"]
+    falling = (amp[100:] < 0.97 * amp[:-100]) & (np.arange(len(amp) - 100) > 3000)  # past the fade-in
+    start = int(np.argmax(falling)) + 100 - 50  # the taper falls 5 % per 100 ms, the sweep far slower
+    start = start - int(np.argmax(np.diff(amp[start::-1]) > 0))  # back to its exact beginning
+    taper = amp[start:]
+    assert np.all(np.diff(taper) <= 1e-12)
+    assert 1.8 < (len(taper)) / 1000.0 < 2.3
+    assert taper[len(taper) // 2] == pytest.approx(0.5 * amp[start - 1], rel=0.1)
+    assert np.max(np.abs(sig["x_input"][-100:])) < 0.05 * np.max(np.abs(sig["x_input"][start - 2000:start]))
+
+
+def supervise(tmp_path, inject_after_s, inject, **overrides):
+    sets = [f"{k}={v}" for k, v in overrides.items()]
+    config = load_config(CONFIGS / "mock.toml", sets, duration_s=30.0)
+    sup = Supervisor(config, tmp_path / "s")
+    sup.start()
+    t0 = time.monotonic()
+    while sup.status_dict()["state"] != "running" and time.monotonic() - t0 < 30:
+        time.sleep(0.05)
+    time.sleep(inject_after_s)
+    inject(sup)
+    return sup
+
+
+def test_a_stalled_sensor_stream_stops_safely_in_time(tmp_path):
+    sup = supervise(tmp_path, 2.0, lambda s: s.emulator.inject(stall=True))
+    try:
+        sup.watch(None, lambda: None)
+    finally:
+        sup.finish()
+    assert sup.fault is not None and "stale data" in sup.fault
+    with h5py.File(sup.session_path, "r") as f:
+        last_sample = f["signals/time"][-1]
+        fault_time = [e["time"] for e in f["events"][()] if e["level"] == b"fault"][0]
+    # detected within the stale-data time plus a cycle, give or take the two clocks' offset
+    stale = sup.config.run.stale_data_s
+    assert stale - 0.03 < fault_time - last_sample < stale + 0.001 + 0.03
+
+
+def test_a_silent_can_bus_is_a_fault(tmp_path):
+    sup = supervise(tmp_path, 1.0, lambda s: s.emulator.inject(can_silent=True))
+    try:
+        sup.watch(None, lambda: None)
+    finally:
+        sup.finish()
+    assert sup.fault is not None and "CAN" in sup.fault
+
+
+def test_sigkill_of_the_realtime_process_leaves_the_devices_to_their_watchdogs(tmp_path):
+    sup = supervise(tmp_path, 2.0, lambda s: os.kill(s.roles["rt"].pid, signal.SIGKILL))
+    try:
+        sup.watch(None, lambda: None)
+        assert sup.fault is not None and "died" in sup.fault
+        # listen on the emulator's bus: both devices went to their safe states by themselves
+        config = load_config(CONFIGS / "mock.toml")
+        with CanDevices(config.daq.can, port=sup.emulator.endpoints["can_port"]) as can:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 2.5:
+                can.poll(0.01)
+            damper = can.status[DAMPER_STATUS].values
+            vib = can.status[VIB_STATUS].values
+        assert damper["faults"] & DAMPER_FAULT_TIMEOUT
+        assert damper["level_actual"] == pytest.approx(config.emulator.damper_safe_level, abs=0.01)
+        assert vib["enabled"] == 0 and abs(vib["displacement_actual"]) < 1e-4
+    finally:
+        sup.finish()
+    with h5py.File(sup.session_path, "r") as f:
+        assert any(b"died" in e["message"] for e in f["events"][()])
+        assert f["signals/time"].shape[0] > 1000  # what was logged before the kill is there
+
+
+def test_a_bad_configuration_starts_nothing(tmp_path):
+    out = tmp_path / "s"
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--set", "run.taper_s=-1"],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "run.taper_s" in proc.stderr
+    assert not out.exists()
