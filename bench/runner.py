@@ -8,7 +8,7 @@ import time
 
 from rich.table import Table
 
-from . import daq_bench, identifiers, plant_lockstep
+from . import daq_bench, identifiers, plant_lockstep, realtime_bench
 
 
 def machine() -> dict:
@@ -57,8 +57,31 @@ def run_all(config, quick: bool, console) -> dict:
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
     console.print(_daq_table(daq))
+    console.print("real-time session on mock hardware ...")
+    rt = realtime_bench.run(config, quick=quick)
+    results["benchmarks"].append(rt)
+    console.print(_rt_table(rt))
     results["elapsed_s"] = time.perf_counter() - started
     return results
+
+
+def _rt_table(r: dict) -> Table:
+    t = Table(title=f"real-time session, mock hardware, {r['sample_rate_hz']:g} Hz, {r['seconds']:g} s, "
+                    "logger and viewer running")
+    for c in ("measure", "p50", "p99", "p99.9", "target"):
+        t.add_column(c, justify="left" if c == "measure" else "right")
+    ms = 1000.0
+    lat, late, bare = r["latency_s"], r["lateness_s"], r["bare_lateness_s"]
+    t.add_row("latency, frame arrival to CAN command (ms)", *(f"{ms * lat[q]:.3f}" for q in ("p50", "p99", "p99.9")),
+              "p99 <= 1 ms")
+    t.add_row("loop lateness (ms)", *(f"{ms * late[q]:.3f}" for q in ("p50", "p99", "p99.9")),
+              f"p99 <= 1.5 x bare ({r['lateness_ratio_p99']:.2f} x)")
+    t.add_row("bare clock_nanosleep loop lateness (ms)", *(f"{ms * bare[q]:.3f}" for q in ("p50", "p99", "p99.9")), "")
+    t.add_row("overruns", f"{100 * r['overrun_rate']:.2f} %", f"{r['skipped_ticks']} ticks skipped", "",
+              "<= 0.5 %")
+    if r["fault"]:
+        t.add_row("session fault", r["fault"], "", "", "")
+    return t
 
 
 def _daq_table(r: dict) -> Table:

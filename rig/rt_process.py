@@ -82,8 +82,10 @@ class RealTimeLoop:
         self.last_frame = 0.0
         self.limit_state = [0.0] * len(config.run.limits)
         self.last_warning = -math.inf
-        self.latencies = np.zeros(2048)
-        self.lateness = np.zeros(2048)
+        # every tick's latency and lateness (a session's worth: for the report and the benchmark)
+        capacity = int((self.duration_s + config.run.taper_s + 10.0) * self.fs)
+        self.latencies = np.full(capacity, np.nan)
+        self.lateness = np.full(capacity, np.nan)
         self.n_lat = 0
         self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
 
@@ -272,10 +274,10 @@ class RealTimeLoop:
                                        t_decide_end - t_read - t_ident, t_write - t_decide_end))
             self.report["ticks"] += 1
             self.report["samples"] += n_new
-            if n_new:
-                self.latencies[self.n_lat % len(self.latencies)] = latency
-            self.lateness[self.n_lat % len(self.lateness)] = lateness
-            self.n_lat += 1
+            if self.n_lat < len(self.lateness):
+                self.latencies[self.n_lat] = latency
+                self.lateness[self.n_lat] = lateness
+                self.n_lat += 1
             if overrun:
                 consecutive += 1
                 self.report["overruns"] += 1
@@ -314,11 +316,12 @@ class RealTimeLoop:
         s[rs.S_AMPLITUDE] = amp
         s[rs.S_DAMPING] = u
         s[rs.S_VALID] = float(valid)
-        n = min(self.n_lat, len(self.latencies))
-        lat = self.latencies[:n]
+        n = self.n_lat
+        lo = max(0, n - 5000)  # the last five seconds
+        lat = self.latencies[lo:n]
         lat = lat[np.isfinite(lat)]
         s[rs.S_LATENCY_P99] = float(np.percentile(lat, 99)) if lat.size else math.nan
-        s[rs.S_LATENESS_P99] = float(np.percentile(self.lateness[:n], 99)) if n else math.nan
+        s[rs.S_LATENESS_P99] = float(np.percentile(self.lateness[lo:n], 99)) if n > lo else math.nan
         s[rs.S_ELAPSED] = t
         s[rs.S_TICKS] = self.report["ticks"]
         s[rs.S_MAX_CONSECUTIVE] = max(s[rs.S_MAX_CONSECUTIVE], consecutive)
@@ -380,9 +383,9 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
         report = dict(loop.report) if loop is not None else {"fault": "did not start"}
         if loop is not None:
             report["health"] = loop.backend.health() if loop.backend.is_open else {}
-            n = min(loop.n_lat, len(loop.latencies))
-            report["latency_s"] = [float(x) for x in loop.latencies[:n] if math.isfinite(x)]
-            report["lateness_s"] = [float(x) for x in loop.lateness[:n]]
+            n = loop.n_lat
+            report["latency_s"] = loop.latencies[:n][np.isfinite(loop.latencies[:n])].tolist()
+            report["lateness_s"] = loop.lateness[:n].tolist()
             loop.close()
         report["exit_code"] = code
         try:

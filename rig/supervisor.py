@@ -15,6 +15,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import queue
 import signal
 import time
 from dataclasses import dataclass, field
@@ -138,8 +139,12 @@ class Supervisor:
     def watch(self, live: Live | None, view) -> None:
         last_status = 0.0
         rt = self.roles["rt"]
+        self.report = {}
         while rt.is_alive():
             rt.join(0.1)
+            # take the final report while the process lives: a child cannot exit before what it
+            # put on a queue has been read (its feeder thread waits on the pipe)
+            self._take_report()
             if not self.roles["logger"].is_alive() and not self.stop_event.is_set():
                 self.fault = self.fault or f"the logger died (exit {self.roles['logger'].exitcode})"
                 self.event("fault", self.fault + ": stopping the session")
@@ -154,16 +159,20 @@ class Supervisor:
                 if live is not None:
                     live.update(view())
         code = rt.exitcode
-        try:
-            self.report = self.results.get(timeout=5)
-        except Exception:  # noqa: BLE001 - a killed process reports nothing
-            self.report = {}
+        if not self.report:
+            self._take_report(timeout_s=2.0)
         if code != 0:
             reason = self.report.get("fault") if self.report else None
             if code < 0:
                 reason = f"the real-time process died (signal {-code}); the devices' watchdogs took over"
             self.fault = self.fault or reason or f"the real-time process ended with exit {code}"
             self.event("fault", self.fault)
+
+    def _take_report(self, timeout_s: float = 0.0) -> None:
+        try:
+            self.report = self.results.get(timeout=timeout_s) if timeout_s else self.results.get_nowait()
+        except queue.Empty:
+            pass
 
     def finish(self) -> None:
         self.logger_done.set()

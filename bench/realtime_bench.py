@@ -1,0 +1,72 @@
+"""Benchmark: a real-time session on mock hardware at 1 kHz with logger and viewer running.
+
+End-to-end latency from a frame's arrival to the CAN command that follows it (p50, p99, p99.9), the
+loop's lateness against a bare clock_nanosleep loop measured in the same run (same scheduling
+settings), and the overrun rate. Targets: latency p99 <= 1 ms, lateness p99 <= 1.5 x the bare
+loop's, overruns <= 0.5 %.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _bare_loop(seconds: float, rate_hz: float, priority: int, cpu: int, out) -> None:
+    from rig.clock import sleep_until, try_realtime
+
+    try_realtime(priority, cpu)
+    dt = 1.0 / rate_hz
+    n = int(seconds * rate_hz)
+    late = np.empty(n)
+    start = time.monotonic() + 0.05
+    for k in range(n):
+        deadline = start + k * dt
+        sleep_until(deadline)
+        late[k] = time.monotonic() - deadline
+    out.put(late.tolist())
+
+
+def _pct(x, q):
+    return float(np.percentile(x, q)) if len(x) else float("nan")
+
+
+def run(config, quick: bool = False) -> dict:
+    from rig.supervisor import run_session
+
+    seconds = 8.0 if quick else 30.0
+    fs = config.session.sample_rate_hz
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    bare = ctx.Process(target=_bare_loop, args=(seconds, fs, config.run.realtime_priority, config.run.cpu, out))
+    bare.start()
+    bare_late = np.asarray(out.get(timeout=seconds + 60))
+    bare.join(10)
+    cfg = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=seconds))
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run_session(cfg, Path(tmp) / "bench")
+    report = result.report
+    lat = np.asarray(report.get("latency_s", []))
+    late = np.asarray(report.get("lateness_s", []))
+    ticks = max(1, int(report.get("ticks", 1)))
+    row = {
+        "benchmark": "realtime",
+        "seconds": seconds,
+        "sample_rate_hz": fs,
+        "exit_code": result.exit_code,
+        "fault": result.fault,
+        "latency_s": {"p50": _pct(lat, 50), "p99": _pct(lat, 99), "p99.9": _pct(lat, 99.9)},
+        "lateness_s": {"p50": _pct(late, 50), "p99": _pct(late, 99), "p99.9": _pct(late, 99.9)},
+        "bare_lateness_s": {"p50": _pct(bare_late, 50), "p99": _pct(bare_late, 99), "p99.9": _pct(bare_late, 99.9)},
+        "overrun_rate": report.get("overruns", 0) / ticks,
+        "skipped_ticks": report.get("skipped_ticks", 0),
+        "ticks": ticks,
+        "targets": {"latency_p99_s": 1e-3, "lateness_ratio_p99": 1.5, "overrun_rate": 0.005},
+    }
+    row["lateness_ratio_p99"] = row["lateness_s"]["p99"] / row["bare_lateness_s"]["p99"]
+    return row
