@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	$(BIN)/rig sim --damping adaptive --out demo/session.h5
+	$(BIN)/rig run --out demo
 
 test: setup
 	$(BIN)/ruff check .

@@ -33,6 +33,8 @@ from . import logger_role, rt_process
 from . import rt_shared as rs
 from .config import Config
 
+HEARTBEAT_TIMEOUT_S = 2.0
+
 
 @dataclass
 class RunResult:
@@ -140,8 +142,18 @@ class Supervisor:
         last_status = 0.0
         rt = self.roles["rt"]
         self.report = {}
+        heartbeat, heartbeat_at = -1.0, time.monotonic()
         while rt.is_alive():
             rt.join(0.1)
+            # a real-time process that stops ticking while running is as good as dead: end it, the
+            # devices' watchdogs take them to their safe states
+            ticks = float(self.status[rs.S_TICKS])
+            if ticks != heartbeat or int(self.status[rs.S_STATE]) != rs.RUNNING:
+                heartbeat, heartbeat_at = ticks, time.monotonic()
+            elif time.monotonic() - heartbeat_at > HEARTBEAT_TIMEOUT_S and self.fault is None:
+                self.fault = f"the real-time process stopped answering for {HEARTBEAT_TIMEOUT_S:g} s"
+                self.event("fault", self.fault + ": ended; the devices' watchdogs took over")
+                rt.kill()
             # take the final report while the process lives: a child cannot exit before what it
             # put on a queue has been read (its feeder thread waits on the pipe)
             self._take_report()

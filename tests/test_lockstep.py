@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime as dt
-import shlex
 import tomllib
 
 import numpy as np
@@ -14,18 +13,10 @@ from daq.session import open_session, read_group
 from rig.cli import main
 from rig.config import build_config
 
-from .conftest import REPO
 
-
-def demo_arguments(out):
-    """The arguments `make demo` gives to `rig`, with the output redirected."""
-    makefile = (REPO / "Makefile").read_text()
-    recipe = makefile.split("\ndemo:", 1)[1].split("\n")[1].strip()
-    words = shlex.split(recipe)
-    assert words[0].endswith("/rig")
-    args = words[1:]
-    args[args.index("--out") + 1] = str(out)
-    return args
+def lockstep_demo_arguments(out):
+    """The lockstep twin of the demo: the default sweep with the paper's adaptive damping."""
+    return ["sim", "--damping", "adaptive", "--out", str(out)]
 
 
 def check_contract(path, duration_s, fs=1000.0):
@@ -59,9 +50,9 @@ def check_contract(path, duration_s, fs=1000.0):
         return read_group(f, "control"), read_group(f, "truth"), sig
 
 
-def test_demo_writes_a_session_per_the_contract(tmp_path, capsys):
+def test_adaptive_sweep_writes_a_session_per_the_contract(tmp_path, capsys):
     out = tmp_path / "demo" / "session.h5"
-    assert main(demo_arguments(out)) == 0
+    assert main(lockstep_demo_arguments(out)) == 0
     printed = capsys.readouterr().out
     assert "a_body" in printed and "samples" in printed and str(out) in printed
     control, truth, sig = check_contract(out, duration_s=41.0)

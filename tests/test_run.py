@@ -37,9 +37,22 @@ def alive(pid):
         return False
 
 
+def demo_arguments():
+    """What `make demo` runs: `rig run` on mock hardware (the test shortens it with --duration)."""
+    import shlex
+
+    recipe = (REPO / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n")[1].strip()
+    words = shlex.split(recipe)
+    assert words[0].endswith("/rig") and words[1] == "run"
+    return words[2:]
+
+
 def test_a_session_of_the_default_sweep(tmp_path):
     out = tmp_path / "s"
-    proc = start_run(out, "--duration", "20")
+    args = demo_arguments()
+    args[args.index("--out") + 1] = str(out)
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *args, "--duration", "20"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen_pids = {}
     try:
         deadline = time.monotonic() + 60
@@ -189,3 +202,13 @@ def test_a_bad_configuration_starts_nothing(tmp_path):
     assert proc.returncode == 2
     assert "run.taper_s" in proc.stderr
     assert not out.exists()
+
+
+def test_a_frozen_realtime_process_is_ended_and_recorded(tmp_path):
+    sup = supervise(tmp_path, 1.5, lambda s: os.kill(s.roles["rt"].pid, signal.SIGSTOP))
+    try:
+        sup.watch(None, lambda: None)
+    finally:
+        sup.finish()
+    assert sup.fault is not None and "stopped answering" in sup.fault
+    assert not sup.roles["rt"].is_alive()
