@@ -97,7 +97,7 @@ class SessionWriter:
                  config_toml: str, software_version: str,
                  truth_states: tuple[Column, ...] | None = None,
                  chunk_rows: int = DEFAULT_CHUNK_ROWS, compression: str | None = None,
-                 flush_interval_s: float = 1.0):
+                 flush_interval_s: float = 1.0, extra_attrs: dict | None = None):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
         if backend not in ("mock", "rig"):
@@ -114,6 +114,8 @@ class SessionWriter:
         a["backend"] = backend
         a["sample_rate_hz"] = float(sample_rate_hz)
         a["config_toml"] = config_toml
+        for key, value in (extra_attrs or {}).items():  # e.g. the Rerun recording id of the session
+            a[key] = value
         self.groups: dict[str, _GroupBuffer] = {}
         for name, columns in GROUPS.items():
             self.groups[name] = _GroupBuffer(self.file.create_group(name), columns, chunk_rows, compression)

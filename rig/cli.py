@@ -51,8 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="session length in s (default: the profile's)")
     p.add_argument("--damping", help="strategy (default: the configuration's run.damping, adaptive)")
     p.add_argument("--out", default="session", metavar="DIR", help="session directory (default ./session)")
-    p.add_argument("--viewer", choices=("none", "rrd", "serve"), default="none",
-                   help="live view: only the ring consumer exists yet (the Rerun dashboard comes with the viewer)")
+    p.add_argument("--viewer", choices=("none", "rrd", "serve"), default="rrd",
+                   help="rrd: the live dashboard recorded to DIR/session.rrd (default); none; "
+                        "serve is not built yet")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sim", help="a lockstep session (plant and damping stepped together, no clock)")
@@ -100,6 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-duration", type=float, default=60.0, metavar="S",
                    help="length of each polyharmonic and road run (s)")
     p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("replay", help="a session as a Rerun recording with the dashboard blueprint")
+    _common(p)
+    p.add_argument("session", metavar="SESSION.h5")
+    p.add_argument("--rrd", required=True, metavar="FILE.rrd")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("recover", help="a clean, normally openable copy of a session left by a crash")
     _common(p)
@@ -160,14 +167,16 @@ def cmd_run(args) -> int:
     if args.damping:
         overrides.append(f'run.damping="{args.damping}"')
     config = load_config(args.config, overrides, profile=args.profile, duration_s=args.duration)
-    if args.viewer != "none":
-        raise UsageError(f"--viewer {args.viewer} needs the Rerun dashboard, which is not built yet; use --viewer none")
-    result = run_session(config, Path(args.out), err_console)
+    if args.viewer == "serve":
+        raise UsageError("--viewer serve (a viewer on 127.0.0.1) is not built yet; use --viewer rrd and open "
+                         "DIR/session.rrd with the rerun viewer")
+    result = run_session(config, Path(args.out), err_console, args.viewer)
     status = result.status
     table = Table(title=f"real-time session: {result.state}", show_header=False)
     c = status.get("counters", {})
     tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
+            *([("live dashboard", str(result.out_dir / "session.rrd"))] if args.viewer == "rrd" else []),
             ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
                                                                             f"{c.get('skipped_ticks')}"),
             ("bad frames / frames missed", f"{c.get('bad_frames')} / {c.get('frames_missed')}"),
@@ -395,6 +404,16 @@ def cmd_study(args) -> int:
     console.print(table)
     console.print(f"* the {criterion} criterion's output. Wrote {out}/gains.csv, gains.png, summary.md and the "
                   "session files")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from viewer.replay import replay
+
+    config = load_config(args.config, args.overrides)
+    rows = replay(args.session, args.rrd, config.controller.amplitude_gate_m_s2)
+    console.print(f"recording {rows['recording_id']}: {rows['signals']} samples, {rows['estimates']} estimates, "
+                  f"{rows['control']} commands, {rows['events']} events; wrote {args.rrd}")
     return 0
 
 

@@ -26,7 +26,8 @@ def _rows(blocks: list[np.ndarray]) -> np.ndarray:
 
 
 def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
-         truth_ring: str | None, truth_columns: tuple | None, status, events, done_event) -> None:
+         truth_ring: str | None, truth_columns: tuple | None, status, events, done_event,
+         recording_id: str = "", ready_event=None, viewer_events=None) -> None:
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
     truth = RingConsumer(truth_ring) if truth_ring else None
     truth_inputs: list[np.ndarray] = []
@@ -36,7 +37,12 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
     first_sequence = None  # truth rows before the session's first sample are not the session's
     writer = SessionWriter(out_path, mode="realtime", backend=backend, sample_rate_hz=sample_rate_hz,
                            config_toml=config_toml, software_version=software_version(),
-                           truth_states=TRUTH_STATES if truth else None, chunk_rows=4096)
+                           truth_states=TRUTH_STATES if truth else None, chunk_rows=4096,
+                           extra_attrs={"recording_id": recording_id})
+    if viewer_events is not None:
+        viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading
+    if ready_event is not None:
+        ready_event.set()
     try:
         finishing = False
         while True:
@@ -48,6 +54,11 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
                 except queue.Empty:
                     break
                 writer.event(float(t), level, source, message)
+                if viewer_events is not None:  # the live dashboard's event log
+                    try:
+                        viewer_events.put_nowait((t, level, source, message))
+                    except Exception:  # noqa: BLE001 - the viewer may lose events, the file may not
+                        pass
             sig = _rows(consumers["signals"].pop())
             if sig.size:
                 cols = rs.SIGNAL_RING

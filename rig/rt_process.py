@@ -336,7 +336,7 @@ class RealTimeLoop:
                 r.close()
 
 
-def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results) -> None:
+def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results, go=None) -> None:
     """Process entry (spawn)."""
     # Ctrl-C reaches the whole process group: here it means "taper", which the supervisor requests
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -351,6 +351,8 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
         ready.send({name: r.name for name, r in loop.rings.items()})
         code = rs.EXIT_ARMING_FAILED
         loop.arm()
+        if go is not None and not go.wait(60):  # the logger and the viewer must be up first
+            raise Fault("the logger or the viewer did not start: nothing runs unrecorded")
         code = rs.EXIT_FAULT
         code = loop.run()
         loop.set_state(rs.CLOSED, "session complete")

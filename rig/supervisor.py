@@ -18,6 +18,7 @@ import os
 import queue
 import signal
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,8 +49,11 @@ class RunResult:
 
 
 class Supervisor:
-    def __init__(self, config: Config, out_dir: Path, console: Console | None = None):
+    def __init__(self, config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd"):
         self.config = config
+        self.viewer_mode = viewer
+        self.recording_id = str(uuid.uuid4())  # one per session, shared by every process that logs
+        self.viewer_restarts = 0
         self.out_dir = Path(out_dir)
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
@@ -57,9 +61,13 @@ class Supervisor:
         self.ctx = mp.get_context("spawn")
         self.status = self.ctx.Array("d", rs.STATUS_SLOTS, lock=False)
         self.events = self.ctx.Queue()
+        self.viewer_events = self.ctx.Queue()
         self.stop_event = self.ctx.Event()
         self.logger_done = self.ctx.Event()
         self.viewer_stop = self.ctx.Event()
+        self.go = self.ctx.Event()  # the real-time process starts running once logger and viewer are up
+        self.logger_ready = self.ctx.Event()
+        self.viewer_ready = self.ctx.Event()
         self.emulator: EmulatorProcess | None = None
         self.roles: dict[str, mp.Process] = {}
         self.fault: str | None = None
@@ -116,7 +124,7 @@ class Supervisor:
         toml = self.config.to_toml()
         rt = self.ctx.Process(target=rt_process.main, name="rig-rt",
                               args=(toml, endpoints, self.status, self.events, self.stop_event, ready_child,
-                                    self.results))
+                                    self.results, self.go))
         rt.start()
         self.roles["rt"] = rt
         if not ready_parent.poll(60):
@@ -127,12 +135,25 @@ class Supervisor:
         self.roles["logger"] = self.ctx.Process(
             target=logger_role.main, name="rig-logger",
             args=(str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
-                  rings, truth_ring, truth_columns, self.status, self.events, self.logger_done))
-        self.roles["viewer"] = self.ctx.Process(target=ring_consumer.main, name="rig-viewer",
-                                                args=(rings, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop))
+                  rings, truth_ring, truth_columns, self.status, self.events, self.logger_done, self.recording_id,
+                  self.logger_ready, self.viewer_events if self.viewer_mode == "rrd" else None))
+        self.rings = rings
         self.roles["logger"].start()
-        self.roles["viewer"].start()
+        self.start_viewer()
+        if not (self.logger_ready.wait(60) and self.viewer_ready.wait(60)):
+            raise RuntimeError("the logger or the viewer did not start")
+        self.go.set()
         self.write_status()
+
+    def start_viewer(self) -> None:
+        rrd = str(self.out_dir / "session.rrd") if self.viewer_mode == "rrd" else None
+        if rrd and self.viewer_restarts:
+            rrd = str(self.out_dir / f"session.{self.viewer_restarts}.rrd")  # a restarted viewer: its own file
+        self.roles["viewer"] = self.ctx.Process(
+            target=ring_consumer.main, name="rig-viewer",
+            args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
+                  self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events))
+        self.roles["viewer"].start()
 
     def request_stop(self, *_):
         self.interrupted += 1
@@ -161,6 +182,11 @@ class Supervisor:
                 self.fault = self.fault or f"the logger died (exit {self.roles['logger'].exitcode})"
                 self.event("fault", self.fault + ": stopping the session")
                 self.stop_event.set()
+            viewer = self.roles["viewer"]
+            if not viewer.is_alive() and not self.viewer_stop.is_set() and self.viewer_restarts < 3:
+                self.viewer_restarts += 1  # a viewer may fail; the session goes on and it comes back
+                self.event("warning", f"the viewer died (exit {viewer.exitcode}); restarting it")
+                self.start_viewer()
             if self.emulator is not None and not self.emulator.process.is_alive() and self.fault is None:
                 self.fault = "the emulator died"
                 self.event("fault", self.fault)
@@ -221,8 +247,8 @@ def _view(sup: Supervisor):
     return t
 
 
-def run_session(config: Config, out_dir: Path, console: Console | None = None) -> RunResult:
-    sup = Supervisor(config, out_dir, console)
+def run_session(config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd") -> RunResult:
+    sup = Supervisor(config, out_dir, console, viewer)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGINT, sup.request_stop)
     signal.signal(signal.SIGTERM, sup.request_stop)

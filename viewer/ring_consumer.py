@@ -1,22 +1,100 @@
-"""The viewer role until the Rerun dashboard lands: it attaches to the session's rings and consumes
-them (counting blocks and losses), so the role, its process and its ring are real and tested."""
+"""The viewer role: consumes the session's rings at a viewer's pace and, with a sink, logs them to
+Rerun in columnar batches (about 25 a second) under the session's recording id. Falling behind loses
+ring blocks (counted), never time in the real-time process."""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from daq.ring import RingConsumer
 
+BATCH_PERIOD_S = 0.04  # 25 batches a second
 
-def main(ring_names: dict, status, slot: int, stop_event) -> None:
+
+def _rows(blocks):
+    if not blocks:
+        return None
+    rows = np.vstack(blocks)
+    rows = rows[np.isfinite(rows[:, 0])]
+    return rows if len(rows) else None
+
+
+def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_path: str | None = None,
+         recording_id: str | None = None, amplitude_gate: float = 0.0, ready_event=None, events=None) -> None:
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
+    dash = None
+    if rrd_path is not None:
+        from .dashboard import DashboardLogger, open_recording
+
+        rec = open_recording(recording_id, rrd_path)
+        dash = DashboardLogger(rec, amplitude_gate)
+    if ready_event is not None:
+        ready_event.set()  # set up (rerun imported, sink open): the session may start
     blocks = 0
+    last_gain = 0.0
+    last_t = 0.0
     try:
         while not stop_event.is_set():
-            for c in consumers.values():
-                blocks += len(c.pop())
+            t0 = time.monotonic()
+            popped = {name: c.pop() for name, c in consumers.items()}
+            blocks += sum(len(b) for b in popped.values())
+            if dash is not None:
+                last_t = _log(dash, popped, columns) or last_t
+                _events(dash, events)
+                now = time.monotonic()
+                if now - last_gain > 1.0:  # the live gain curve, once a second
+                    dash.publish_gain(last_t)
+                    last_gain = now
             status[slot] = blocks
-            time.sleep(0.05)  # a viewer's pace: it may fall behind and lose blocks, never the loop
+            time.sleep(max(0.0, BATCH_PERIOD_S - (time.monotonic() - t0)))
+        if dash is not None:  # what is left when the session ends
+            last_t = _log(dash, {name: c.pop() for name, c in consumers.items()}, columns) or last_t
+            _events(dash, events)
+            dash.publish_gain(last_t)
     finally:
+        if dash is not None:
+            dash.rec.flush()
+            dash.rec.disconnect()
         for c in consumers.values():
             c.close()
+
+
+def _events(dash, events) -> None:
+    if events is None:
+        return
+    import queue
+
+    while True:
+        try:
+            t, level, source, message = events.get_nowait()
+        except queue.Empty:
+            return
+        dash.event(float(t), level, source, message)
+
+
+def _log(dash, popped: dict, columns: dict) -> float | None:
+    """Log what was popped; returns the latest sample time seen."""
+    latest = None
+    est = _rows(popped.get("estimates"))
+    if est is not None:
+        c = columns["estimates"]
+        dash.estimates(est[:, c.index("time")], est[:, c.index("frequency_hz")], est[:, c.index("amplitude")],
+                       est[:, c.index("valid")] > 0.5)
+    sig = _rows(popped.get("signals"))
+    if sig is not None:
+        c = columns["signals"]
+        t = sig[:, c.index("time")]
+        dash.signals(t, {n: sig[:, c.index(n)] for n in ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")})
+        dash.truth(t, sig[:, c.index("truth_frequency_hz")], sig[:, c.index("truth_amplitude_m")])
+        latest = float(t[-1])
+    ctl = _rows(popped.get("control"))
+    if ctl is not None:
+        c = columns["control"]
+        dash.control(ctl[:, c.index("time")], ctl[:, c.index("damping")])
+    tim = _rows(popped.get("timing"))
+    if tim is not None:
+        c = columns["timing"]
+        dash.timing(tim[:, c.index("time")], tim[:, c.index("latency_s")], tim[:, c.index("overrun")] > 0.5)
+    return latest

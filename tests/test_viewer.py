@@ -1,0 +1,102 @@
+"""The Rerun dashboard: the live .rrd of a short mock session and `rig replay` of its file agree with it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from daq.session import read_group
+from rig.cli import main
+
+from .conftest import REPO
+
+pytestmark = pytest.mark.timeout(120)
+
+EXPECTED = {"/signals/a_body", "/signals/a_wheel", "/signals/defl_susp", "/signals/defl_tyre", "/signals/x_input",
+            "/estimate/frequency_hz", "/estimate/amplitude", "/estimate/amplitude_gate", "/control/damping",
+            "/timing/latency_s", "/timing/overrun", "/truth/frequency_hz", "/events", "/gain/defl_tyre"}
+
+
+def entities(path):
+    """entity path -> (rows, {column: values}) of a recording read back from disk."""
+    out: dict[str, list] = {}
+    for ch in RrdReader(str(path)).stream():
+        rb = ch.to_record_batch()
+        out.setdefault(ch.entity_path, []).append(rb)
+    return out
+
+
+def scalars(batches, timeline="time"):
+    t, v = [], []
+    for rb in batches:
+        names = rb.schema.names
+        if "Scalars:scalars" not in names or timeline not in names:
+            continue
+        t.append(rb.column(timeline).to_numpy().astype("timedelta64[ns]").astype(np.int64) / 1e9)
+        v.append(np.array([x[0] if x is not None else np.nan for x in rb.column("Scalars:scalars").to_pylist()],
+                          dtype=float))
+    if not t:
+        return np.array([]), np.array([])
+    t, v = np.concatenate(t), np.concatenate(v)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "s"
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--duration", "3",
+                           "--viewer", "rrd"], cwd=REPO, capture_output=True, text=True, timeout=100)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_the_live_rrd_matches_the_session_file(session):
+    reader = RrdReader(str(session / "session.rrd"))
+    with h5py.File(session / "session.h5", "r") as f:
+        recording_id = f.attrs["recording_id"]
+        sig = read_group(f, "signals")
+        est = read_group(f, "estimates")
+    recs = reader.recordings()
+    assert [r.recording_id for r in recs] == [recording_id]
+    assert reader.blueprints(), "the blueprint is stored"
+    got = entities(session / "session.rrd")
+    assert EXPECTED <= set(got)
+    t, a = scalars(got["/signals/a_wheel"])
+    assert len(t) == len(sig["time"])
+    np.testing.assert_allclose(a, sig["a_wheel"], rtol=1e-12, atol=1e-12)
+    t, f_est = scalars(got["/estimate/frequency_hz"])
+    expected = np.where(est["valid"], est["frequency_hz"], np.nan)
+    np.testing.assert_allclose(f_est, expected, rtol=1e-12, equal_nan=True)
+
+
+def test_replay_gives_the_same_entities_and_values(session, tmp_path, capsys):
+    rrd = tmp_path / "replay.rrd"
+    assert main(["replay", str(session / "session.h5"), "--rrd", str(rrd)]) == 0
+    capsys.readouterr()
+    live = entities(session / "session.rrd")
+    again = entities(rrd)
+    assert EXPECTED <= set(again)
+    with h5py.File(session / "session.h5", "r") as f:
+        assert [r.recording_id for r in RrdReader(str(rrd)).recordings()] == [f.attrs["recording_id"]]
+    for path in ("/signals/a_wheel", "/estimate/frequency_hz", "/control/damping", "/signals/defl_tyre"):
+        t1, v1 = scalars(live[path])
+        t2, v2 = scalars(again[path])
+        np.testing.assert_allclose(t1, t2)
+        np.testing.assert_allclose(v1, v2, equal_nan=True)
+
+
+def test_replay_of_a_lockstep_session(tmp_path, capsys):
+    h5 = tmp_path / "s.h5"
+    assert main(["sim", "--damping", "adaptive", "--duration", "5", "--out", str(h5)]) == 0
+    assert main(["replay", str(h5), "--rrd", str(tmp_path / "s.rrd")]) == 0
+    capsys.readouterr()
+    got = entities(tmp_path / "s.rrd")
+    t, v = scalars(got["/signals/x_input"])
+    assert len(t) == 5000
+    assert "/truth/frequency_hz" in got

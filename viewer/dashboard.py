@@ -1,0 +1,145 @@
+"""The Rerun dashboard: one entity per quantity, the blueprint declared beside the logging.
+
+Used the same way live (the viewer role, fed from the rings) and in replay (from a session file),
+so both give the same entities and the same layout. Everything is sent in columns
+(`send_columns`), a batch per call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+TIMELINE = "time"
+SIGNALS = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
+# the live gain curve: bins of input frequency, log-spaced over the sweep's range
+GAIN_BINS_HZ = np.geomspace(0.5, 20.0, 41)
+GAIN_OUTPUT = "defl_tyre"
+
+COLORS = {"estimate": (214, 39, 40), "truth": (90, 90, 90), "gate": (255, 127, 14), "damping": (31, 119, 180)}
+
+
+def blueprint(window_s: float = 20.0) -> rrb.Blueprint:
+    """The operator's dashboard; time views scroll over the last `window_s` seconds."""
+    scroll = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-window_s),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+
+    def ts(name, contents):
+        return rrb.TimeSeriesView(name=name, origin="/", contents=contents, time_ranges=scroll)
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                ts("input frequency: estimate and truth (Hz)", ["/estimate/frequency_hz", "/truth/frequency_hz"]),
+                ts("amplitude of a_wheel and the gate (m/s²)", ["/estimate/amplitude", "/estimate/amplitude_gate"]),
+                ts("damping command (0 min .. 1 max)", ["/control/damping"]),
+                ts("loop latency (s) and overruns", ["/timing/**"]),
+            ),
+            rrb.Vertical(
+                ts("accelerations (m/s²)", ["/signals/a_body", "/signals/a_wheel"]),
+                ts("deflections and input (m)", ["/signals/defl_susp", "/signals/defl_tyre", "/signals/x_input"]),
+                rrb.BarChartView(name="gain of tyre deflection per input-frequency bin (live fig. 8)",
+                                 origin="/gain"),
+                rrb.TextLogView(name="events", origin="/events"),
+            ),
+        ),
+        collapse_panels=True,
+    )
+
+
+class GainAccumulator:
+    """Gain of one output over x_input per bin of estimated frequency, as the sweep runs:
+    RMS(output) / RMS(input) over every sample that fell in the bin (mean-removed)."""
+
+    def __init__(self, bins_hz: np.ndarray = GAIN_BINS_HZ):
+        self.bins = bins_hz
+        n = len(bins_hz) - 1
+        self.sum_out = np.zeros(n)
+        self.sum_in = np.zeros(n)
+        self.count = np.zeros(n)
+
+    def add(self, frequency_hz: np.ndarray, output: np.ndarray, x_input: np.ndarray) -> None:
+        ok = np.isfinite(frequency_hz)
+        idx = np.searchsorted(self.bins, frequency_hz[ok]) - 1
+        inside = (idx >= 0) & (idx < len(self.count))
+        idx = idx[inside]
+        np.add.at(self.sum_out, idx, output[ok][inside] ** 2)
+        np.add.at(self.sum_in, idx, x_input[ok][inside] ** 2)
+        np.add.at(self.count, idx, 1)
+
+    def gains(self) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.sqrt(self.sum_out / self.sum_in)
+        return np.where((self.count > 50) & np.isfinite(g), g, 0.0)
+
+    def centres_hz(self) -> np.ndarray:
+        return np.sqrt(self.bins[:-1] * self.bins[1:])
+
+
+class DashboardLogger:
+    """Logs session data to a Rerun recording under the dashboard's entity paths."""
+
+    def __init__(self, recording: rr.RecordingStream, amplitude_gate: float):
+        self.rec = recording
+        self.gate = amplitude_gate
+        self.gain = GainAccumulator()
+        self.pending_f: np.ndarray | None = None
+        names = {"/estimate/frequency_hz": ("estimate", COLORS["estimate"]),
+                 "/truth/frequency_hz": ("truth", COLORS["truth"]),
+                 "/estimate/amplitude": ("amplitude", COLORS["estimate"]),
+                 "/estimate/amplitude_gate": ("gate", COLORS["gate"]),
+                 "/control/damping": ("damping", COLORS["damping"])}
+        for path, (name, color) in names.items():
+            self.rec.log(path, rr.SeriesLines(names=[name], colors=[color]), static=True)
+        for name in SIGNALS:
+            self.rec.log(f"/signals/{name}", rr.SeriesLines(names=[name]), static=True)
+        self.rec.send_blueprint(blueprint())
+
+    def _columns(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+
+    def signals(self, t: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+        for name in SIGNALS:
+            self._columns(f"/signals/{name}", t, columns[name])
+        if self.pending_f is not None and len(self.pending_f) == len(t):
+            self.gain.add(self.pending_f, columns[GAIN_OUTPUT], columns["x_input"])
+            self.pending_f = None
+
+    def estimates(self, t: np.ndarray, frequency_hz: np.ndarray, amplitude: np.ndarray, valid: np.ndarray) -> None:
+        f = np.where(valid, frequency_hz, np.nan)
+        self._columns("/estimate/frequency_hz", t, f)
+        self._columns("/estimate/amplitude", t, amplitude)
+        self._columns("/estimate/amplitude_gate", t, np.full(len(t), self.gate))
+        self.pending_f = f
+
+    def control(self, t: np.ndarray, damping: np.ndarray) -> None:
+        self._columns("/control/damping", t, damping)
+
+    def timing(self, t: np.ndarray, latency_s: np.ndarray, overrun: np.ndarray) -> None:
+        self._columns("/timing/latency_s", t, latency_s)
+        self._columns("/timing/overrun", t, overrun.astype(np.float64))
+
+    def truth(self, t: np.ndarray, frequency_hz: np.ndarray, amplitude_m: np.ndarray) -> None:
+        self._columns("/truth/frequency_hz", t, frequency_hz)
+        self._columns("/truth/amplitude_m", t, amplitude_m)
+
+    def event(self, t: float, level: str, source: str, message: str) -> None:
+        if math.isfinite(t):
+            self.rec.set_time(TIMELINE, duration=t)
+        self.rec.log("/events", rr.TextLog(f"[{source}] {message}", level=level.upper()))
+
+    def publish_gain(self, t: float) -> None:
+        self.rec.set_time(TIMELINE, duration=t)
+        self.rec.log("/gain/defl_tyre", rr.BarChart(self.gain.gains(), abscissa=self.gain.centres_hz()))
+
+
+def open_recording(recording_id: str, rrd_path: str | None = None) -> rr.RecordingStream:
+    """One application id for the project, one recording id per session (shared by every process)."""
+    rec = rr.RecordingStream("rig-session", recording_id=recording_id)
+    if rrd_path is not None:
+        rec.save(rrd_path)
+    return rec
