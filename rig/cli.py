@@ -108,6 +108,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", required=True, metavar="FILE.rrd")
     p.set_defaults(func=cmd_replay)
 
+    p = sub.add_parser("report", help="figures and a summary of metrics for a session or a study directory")
+    _common(p)
+    p.add_argument("path", metavar="SESSION.h5|STUDY_DIR")
+    p.add_argument("--out", metavar="DIR", help="default: a 'report' folder beside the input")
+    p.set_defaults(func=cmd_report)
+
     p = sub.add_parser("recover", help="a clean, normally openable copy of a session left by a crash")
     _common(p)
     p.add_argument("session", metavar="SESSION.h5")
@@ -414,6 +420,31 @@ def cmd_replay(args) -> int:
     rows = replay(args.session, args.rrd, config.controller.amplitude_gate_m_s2)
     console.print(f"recording {rows['recording_id']}: {rows['signals']} samples, {rows['estimates']} estimates, "
                   f"{rows['control']} commands, {rows['events']} events; wrote {args.rrd}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from controller.linear import CRITERION_OUTPUT, invariant_points_hz
+    from daq.session import open_session
+    from viewer.report import report_session, report_study
+
+    from .strategies import linearised
+
+    path = Path(args.path)
+    out = Path(args.out) if args.out else (path / "report" if path.is_dir() else path.with_name(path.stem + "-report"))
+    if path.is_dir():
+        if not (path / "gains.csv").exists() or not (path / "min.h5").exists():
+            raise UsageError(f"{path}: not a study directory (needs gains.csv and min.h5 from rig study)")
+        with open_session(path / "min.h5") as f:
+            config = session_config(f, path / "min.h5")
+        lp = linearised(config.plant)
+        result = report_study(path, out, {c: invariant_points_hz(lp, c) for c in CRITERION_OUTPUT})
+    else:
+        result = report_session(path, out)
+        m = result["metrics"]
+        console.print(f"RMS a_body {m['rms_a_body_m_s2']:.3f} m/s², W_k RMS {m['weighted_rms_m_s2']:.3f} m/s², "
+                      f"VDV {m['vdv_m_s1_75']:.3f} m/s^1.75, dynamic tyre load {m['rms_dynamic_tyre_load_n']:.1f} N")
+    console.print(f"wrote {out}/report.md and " + ", ".join(result["figures"]))
     return 0
 
 

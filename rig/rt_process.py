@@ -193,7 +193,9 @@ class RealTimeLoop:
             mode_code, crit_code = MODES.index(d.mode), CRITERIA.index("none")
         n_total = int(round(self.duration_s * self.fs))
         taper_ticks = max(1, int(cfg.taper_s * self.fs))
-        setpoints = self.profile.generate(0, n_total + 1)
+        # the input goes on under the taper (a decaying oscillation, never a frozen offset)
+        setpoints = self.profile.generate(0, n_total + taper_ticks + 2)
+        last_index = n_total + taper_ticks + 1
         self.status[rs.S_DURATION] = self.duration_s
         self.status[rs.S_TAPER] = 1.0
         self.set_state(rs.RUNNING, f"{self.profile.config.kind} profile for {self.duration_s:g} s")
@@ -238,7 +240,7 @@ class RealTimeLoop:
                     u = d.level
                 act = self.check_limits(values, t)
                 action = act if act is not None else action
-                truth_i = min(k, n_total)
+                truth_i = min(k, last_index)
                 w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
                 self.blocks["signals"].add((t_sample, *values, setpoints.frequency_hz[truth_i],
                                             w * setpoints.amplitude_m[truth_i], w * setpoints.setpoint_m[truth_i],
@@ -260,7 +262,7 @@ class RealTimeLoop:
                 taper_from = k
                 self.set_state(rs.STOPPING, "profile finished")
             # write
-            index = hold_index if hold else min(k, n_total)
+            index = hold_index if hold else min(k, last_index)
             weight = 1.0 if taper_from is None else max(0.0, 1.0 - (k - taper_from) / taper_ticks)
             self.status[rs.S_TAPER] = weight
             self.backend.command(u, float(setpoints.setpoint_m[index]) * weight, True)

@@ -140,8 +140,14 @@ class Supervisor:
         self.rings = rings
         self.roles["logger"].start()
         self.start_viewer()
-        if not (self.logger_ready.wait(60) and self.viewer_ready.wait(60)):
-            raise RuntimeError("the logger or the viewer did not start")
+        deadline = time.monotonic() + 60
+        while not (self.logger_ready.is_set() and self.viewer_ready.is_set()):
+            if not rt.is_alive():  # e.g. arming failed: say why, not that the others did not start
+                self._take_report(timeout_s=2.0)
+                raise RuntimeError(self.report.get("fault") or f"the real-time process ended (exit {rt.exitcode})")
+            if time.monotonic() > deadline or not self.roles["logger"].is_alive():
+                raise RuntimeError("the logger or the viewer did not start")
+            time.sleep(0.02)
         self.go.set()
         self.write_status()
 
