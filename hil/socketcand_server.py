@@ -16,12 +16,18 @@ from dataclasses import dataclass, field
 MAX_PENDING = 4096  # characters kept from a client that sends no closing '>'
 
 
+# python-can's client reads the answer to `< rawmode >` with one recv() and wants exactly `< ok >`:
+# frames sent right behind it would arrive in the same read, so they wait this long after the ok
+RAW_GRACE_S = 0.05
+
+
 @dataclass
 class _Client:
     sock: socket.socket
     state: str = "greeted"  # greeted -> open -> raw
     buffer: str = ""
     out: bytearray = field(default_factory=bytearray)
+    raw_since: float = 0.0
 
 
 @dataclass
@@ -125,6 +131,7 @@ class SocketcandServer:
                 self._reply(client, "< ok >")
             elif client.state == "open" and words == ["rawmode"]:
                 client.state = "raw"
+                client.raw_since = time.monotonic()
                 self._reply(client, "< ok >")
             elif client.state == "raw" and words[:1] == ["send"] and len(words) >= 3:
                 try:
@@ -150,8 +157,9 @@ class SocketcandServer:
 
     def _relay(self, can_id: int, data: bytes, exclude: _Client | None) -> None:
         text = self._format(can_id, data).encode("ascii")
+        now = time.monotonic()
         for client in self.clients:
-            if client is not exclude and client.state == "raw":
+            if client is not exclude and client.state == "raw" and now - client.raw_since >= RAW_GRACE_S:
                 client.out += text
                 self._flush(client)
 

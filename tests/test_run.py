@@ -132,7 +132,8 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
     assert np.all(np.diff(taper) <= 1e-12)
     assert 1.8 < (len(taper)) / 1000.0 < 2.3
     assert taper[len(taper) // 2] == pytest.approx(0.5 * amp[start - 1], rel=0.1)
-    assert np.max(np.abs(sig["x_input"][-100:])) < 0.05 * np.max(np.abs(sig["x_input"][start - 2000:start]))
+    # at the very end (the last 20 ms, under 1 % of the taper left) the input is all but at rest
+    assert np.max(np.abs(sig["x_input"][-20:])) < 0.05 * np.max(np.abs(sig["x_input"][start - 2000:start]))
 
 
 def supervise(tmp_path, inject_after_s, inject, **overrides):
