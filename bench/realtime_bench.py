@@ -1,5 +1,6 @@
 """Benchmark: a real-time session on mock hardware at 1 kHz with logger and viewer running.
 
+The viewer role runs with its .rrd sink, and its CPU share is measured too (target <= 15 %).
 End-to-end latency from a frame's arrival to the CAN command that follows it (p50, p99, p99.9), the
 loop's lateness against a bare clock_nanosleep loop measured in the same run (same scheduling
 settings), and the overrun rate. Targets: latency p99 <= 1 ms, lateness p99 <= 1.5 x the bare
@@ -51,6 +52,8 @@ def run(config, quick: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         result = run_session(cfg, Path(tmp) / "bench")
     report = result.report
+    counters = result.status.get("counters", {})
+    viewer_share = counters.get("viewer_cpu_s", 0.0) / max(counters.get("viewer_wall_s", 0.0), 1e-9)
     lat = np.asarray(report.get("latency_s", []))
     late = np.asarray(report.get("lateness_s", []))
     ticks = max(1, int(report.get("ticks", 1)))
@@ -66,7 +69,10 @@ def run(config, quick: bool = False) -> dict:
         "overrun_rate": report.get("overruns", 0) / ticks,
         "skipped_ticks": report.get("skipped_ticks", 0),
         "ticks": ticks,
-        "targets": {"latency_p99_s": 1e-3, "lateness_ratio_p99": 1.5, "overrun_rate": 0.005},
+        # the viewer role logging 5 signals + truth + estimates + command + timing at 1 kHz to an .rrd
+        "viewer_cpu_share": viewer_share,
+        "targets": {"latency_p99_s": 1e-3, "lateness_ratio_p99": 1.5, "overrun_rate": 0.005,
+                    "viewer_cpu_share": 0.15},
     }
     row["lateness_ratio_p99"] = row["lateness_s"]["p99"] / row["bare_lateness_s"]["p99"]
     return row

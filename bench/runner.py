@@ -79,6 +79,8 @@ def _rt_table(r: dict) -> Table:
     t.add_row("bare clock_nanosleep loop lateness (ms)", *(f"{ms * bare[q]:.3f}" for q in ("p50", "p99", "p99.9")), "")
     t.add_row("overruns", f"{100 * r['overrun_rate']:.2f} %", f"{r['skipped_ticks']} ticks skipped", "",
               "<= 0.5 %")
+    t.add_row("viewer role CPU (Rerun .rrd sink, 25 batches/s)", f"{100 * r['viewer_cpu_share']:.1f} %", "", "",
+              "<= 15 % of a core")
     if r["fault"]:
         t.add_row("session fault", r["fault"], "", "", "")
     return t

@@ -18,7 +18,7 @@ RINGS = {"signals": SIGNAL_RING, "estimates": ESTIMATE_RING, "control": CONTROL_
 # slots of the shared status array (float64), written by the roles, read by the supervisor
 (S_STATE, S_SAMPLES, S_OVERRUNS, S_BAD_FRAMES, S_FRAMES_MISSED, S_FREQUENCY, S_AMPLITUDE, S_DAMPING,
  S_LATENCY_P99, S_ELAPSED, S_DURATION, S_LATENESS_P99, S_TICKS, S_MAX_CONSECUTIVE, S_LOGGER_LOST,
- S_LOGGER_ROWS, S_VIEWER_BLOCKS, S_VALID, S_SKIPPED, S_TAPER) = range(20)
+ S_LOGGER_ROWS, S_VIEWER_BLOCKS, S_VALID, S_SKIPPED, S_TAPER, S_VIEWER_CPU, S_VIEWER_WALL) = range(22)
 STATUS_SLOTS = 24
 
 # exit codes of the real-time process

@@ -91,7 +91,8 @@ class Supervisor:
             "counters": {"samples": int(s[rs.S_SAMPLES]), "overruns": int(s[rs.S_OVERRUNS]),
                          "skipped_ticks": int(s[rs.S_SKIPPED]), "bad_frames": int(s[rs.S_BAD_FRAMES]),
                          "frames_missed": int(s[rs.S_FRAMES_MISSED]), "lost_ring_blocks": int(s[rs.S_LOGGER_LOST]),
-                         "rows_logged": int(s[rs.S_LOGGER_ROWS]), "viewer_blocks": int(s[rs.S_VIEWER_BLOCKS])},
+                         "rows_logged": int(s[rs.S_LOGGER_ROWS]), "viewer_blocks": int(s[rs.S_VIEWER_BLOCKS]),
+                         "viewer_cpu_s": float(s[rs.S_VIEWER_CPU]), "viewer_wall_s": float(s[rs.S_VIEWER_WALL])},
             "estimates": {"frequency_hz": num(s[rs.S_FREQUENCY]), "amplitude": num(s[rs.S_AMPLITUDE]),
                           "valid": bool(s[rs.S_VALID]), "damping": num(s[rs.S_DAMPING])},
             "timing": {"latency_p99_s": num(s[rs.S_LATENCY_P99]), "lateness_p99_s": num(s[rs.S_LATENESS_P99]),
@@ -158,7 +159,8 @@ class Supervisor:
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer",
             args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
-                  self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events))
+                  self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
+                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL)))
         self.roles["viewer"].start()
 
     def request_stop(self, *_):

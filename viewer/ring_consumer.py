@@ -22,7 +22,10 @@ def _rows(blocks):
 
 
 def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_path: str | None = None,
-         recording_id: str | None = None, amplitude_gate: float = 0.0, ready_event=None, events=None) -> None:
+         recording_id: str | None = None, amplitude_gate: float = 0.0, ready_event=None, events=None,
+         cpu_slots: tuple[int, int] | None = None) -> None:
+    """`slot` receives the blocks consumed; `cpu_slots` (cpu, wall) the CPU seconds this role used
+    since its set-up and the wall seconds over which it did (the viewer's cost, for the benchmark)."""
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
     dash = None
     if rrd_path is not None:
@@ -35,6 +38,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     blocks = 0
     last_gain = 0.0
     last_t = 0.0
+    cpu0, wall0 = time.process_time(), time.monotonic()
     try:
         while not stop_event.is_set():
             t0 = time.monotonic()
@@ -48,6 +52,9 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
                     dash.publish_gain(last_t)
                     last_gain = now
             status[slot] = blocks
+            if cpu_slots is not None:
+                status[cpu_slots[0]] = time.process_time() - cpu0
+                status[cpu_slots[1]] = time.monotonic() - wall0
             time.sleep(max(0.0, BATCH_PERIOD_S - (time.monotonic() - t0)))
         if dash is not None:  # what is left when the session ends
             last_t = _log(dash, {name: c.pop() for name, c in consumers.items()}, columns) or last_t
