@@ -199,6 +199,11 @@ class RealTimeLoop:
         self.status[rs.S_DURATION] = self.duration_s
         self.status[rs.S_TAPER] = 1.0
         self.set_state(rs.RUNNING, f"{self.profile.config.kind} profile for {self.duration_s:g} s")
+        # the session's samples start now: what queued while arming and waiting for the logger and
+        # the viewer is at-rest data from before it (read and set aside, not logged)
+        for _ in range(1000):
+            if not len(self.backend.read(0.0).sequence):
+                break
         self.t_start = time.monotonic()
         self.last_frame = self.t_start
         u = 0.0
