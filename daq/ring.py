@@ -139,6 +139,15 @@ class RingConsumer:
             self.read += 1
         return out
 
+    def pop_rows(self) -> np.ndarray:
+        """The unread blocks as one array of rows, without the unused rows of partly filled blocks
+        (by convention their first column, the time, is NaN)."""
+        blocks = self.pop()
+        if not blocks:
+            return np.empty((0, self.layout.n_cols))
+        rows = np.vstack(blocks)
+        return rows[np.isfinite(rows[:, 0])]
+
     def close(self) -> None:
         del self.header, self.stamps, self.data
         self.shm.close()

@@ -18,13 +18,6 @@ from . import rt_shared as rs
 from .lockstep import software_version
 
 
-def _rows(blocks: list[np.ndarray]) -> np.ndarray:
-    if not blocks:
-        return np.empty((0, 0))
-    rows = np.vstack(blocks)
-    return rows[np.isfinite(rows[:, 0])]  # unused rows of a block carry time NaN
-
-
 def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
          truth_ring: str | None, truth_columns: tuple | None, status, events, done_event,
          recording_id: str = "", ready_event=None, viewer_events=None) -> None:
@@ -59,7 +52,7 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
                         viewer_events.put_nowait((t, level, source, message))
                     except Exception:  # noqa: BLE001 - the viewer may lose events, the file may not
                         pass
-            sig = _rows(consumers["signals"].pop())
+            sig = consumers["signals"].pop_rows()
             if sig.size:
                 cols = rs.SIGNAL_RING
                 writer.append("signals", **{name: sig[:, cols.index(name)] for name in
@@ -70,15 +63,15 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
                 if truth:
                     truth_inputs.append(sig[:, [cols.index("truth_frequency_hz"), cols.index("truth_amplitude_m"),
                                                 cols.index("setpoint_m")]])
-            est = _rows(consumers["estimates"].pop())
+            est = consumers["estimates"].pop_rows()
             if est.size:
                 writer.append("estimates", time=est[:, 0], frequency_hz=est[:, 1], amplitude=est[:, 2],
                               valid=est[:, 3] > 0.5)
-            ctl = _rows(consumers["control"].pop())
+            ctl = consumers["control"].pop_rows()
             if ctl.size:
                 writer.append("control", time=ctl[:, 0], damping=ctl[:, 1], criterion=ctl[:, 2].astype(np.uint8),
                               mode=ctl[:, 3].astype(np.uint8))
-            tim = _rows(consumers["timing"].pop())
+            tim = consumers["timing"].pop_rows()
             if tim.size:
                 writer.append("timing", time=tim[:, 0], latency_s=tim[:, 1], overrun=tim[:, 2] > 0.5)
             if truth:

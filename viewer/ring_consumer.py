@@ -6,19 +6,10 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from daq.ring import RingConsumer
 
 BATCH_PERIOD_S = 0.04  # 25 batches a second
-
-
-def _rows(blocks):
-    if not blocks:
-        return None
-    rows = np.vstack(blocks)
-    rows = rows[np.isfinite(rows[:, 0])]
-    return rows if len(rows) else None
+BLOCK_ROWS = 100  # rows per ring block, for the count of blocks consumed
 
 
 def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_path: str | None = None,
@@ -42,8 +33,8 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     try:
         while not stop_event.is_set():
             t0 = time.monotonic()
-            popped = {name: c.pop() for name, c in consumers.items()}
-            blocks += sum(len(b) for b in popped.values())
+            popped = {name: c.pop_rows() for name, c in consumers.items()}
+            blocks += sum(len(rows) for rows in popped.values()) // BLOCK_ROWS
             if dash is not None:
                 last_t = _log(dash, popped, columns) or last_t
                 _events(dash, events)
@@ -57,7 +48,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
                 status[cpu_slots[1]] = time.monotonic() - wall0
             time.sleep(max(0.0, BATCH_PERIOD_S - (time.monotonic() - t0)))
         if dash is not None:  # what is left when the session ends
-            last_t = _log(dash, {name: c.pop() for name, c in consumers.items()}, columns) or last_t
+            last_t = _log(dash, {name: c.pop_rows() for name, c in consumers.items()}, columns) or last_t
             _events(dash, events)
             dash.publish_gain(last_t)
     finally:
@@ -84,24 +75,24 @@ def _events(dash, events) -> None:
 def _log(dash, popped: dict, columns: dict) -> float | None:
     """Log what was popped; returns the latest sample time seen."""
     latest = None
-    est = _rows(popped.get("estimates"))
-    if est is not None:
+    est = popped.get("estimates")
+    if est is not None and len(est):
         c = columns["estimates"]
         dash.estimates(est[:, c.index("time")], est[:, c.index("frequency_hz")], est[:, c.index("amplitude")],
                        est[:, c.index("valid")] > 0.5)
-    sig = _rows(popped.get("signals"))
-    if sig is not None:
+    sig = popped.get("signals")
+    if sig is not None and len(sig):
         c = columns["signals"]
         t = sig[:, c.index("time")]
         dash.signals(t, {n: sig[:, c.index(n)] for n in ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")})
         dash.truth(t, sig[:, c.index("truth_frequency_hz")], sig[:, c.index("truth_amplitude_m")])
         latest = float(t[-1])
-    ctl = _rows(popped.get("control"))
-    if ctl is not None:
+    ctl = popped.get("control")
+    if ctl is not None and len(ctl):
         c = columns["control"]
         dash.control(ctl[:, c.index("time")], ctl[:, c.index("damping")])
-    tim = _rows(popped.get("timing"))
-    if tim is not None:
+    tim = popped.get("timing")
+    if tim is not None and len(tim):
         c = columns["timing"]
         dash.timing(tim[:, c.index("time")], tim[:, c.index("latency_s")], tim[:, c.index("overrun")] > 0.5)
     return latest
