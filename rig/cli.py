@@ -52,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--damping", help="strategy (default: the configuration's run.damping, adaptive)")
     p.add_argument("--out", default="session", metavar="DIR", help="session directory (default ./session)")
     p.add_argument("--viewer", choices=("none", "rrd", "serve"), default="rrd",
-                   help="rrd: the live dashboard recorded to DIR/session.rrd (default); none; "
-                        "serve is not built yet")
+                   help="rrd: the live dashboard recorded to DIR/session.rrd (default); serve: also a web "
+                        "viewer on 127.0.0.1 (its URL is printed); none")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sim", help="a lockstep session (plant and damping stepped together, no clock)")
@@ -173,16 +173,13 @@ def cmd_run(args) -> int:
     if args.damping:
         overrides.append(f'run.damping="{args.damping}"')
     config = load_config(args.config, overrides, profile=args.profile, duration_s=args.duration)
-    if args.viewer == "serve":
-        raise UsageError("--viewer serve (a viewer on 127.0.0.1) is not built yet; use --viewer rrd and open "
-                         "DIR/session.rrd with the rerun viewer")
     result = run_session(config, Path(args.out), err_console, args.viewer)
     status = result.status
     table = Table(title=f"real-time session: {result.state}", show_header=False)
     c = status.get("counters", {})
     tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
-            *([("live dashboard", str(result.out_dir / "session.rrd"))] if args.viewer == "rrd" else []),
+            *([("live dashboard", str(result.out_dir / "session.rrd"))] if args.viewer != "none" else []),
             ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
                                                                             f"{c.get('skipped_ticks')}"),
             ("bad frames / frames missed", f"{c.get('bad_frames')} / {c.get('frames_missed')}"),

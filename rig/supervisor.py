@@ -69,6 +69,7 @@ class Supervisor:
         self.logger_ready = self.ctx.Event()
         self.viewer_ready = self.ctx.Event()
         self.emulator: EmulatorProcess | None = None
+        self.web = None  # the web viewer of --viewer serve
         self.roles: dict[str, mp.Process] = {}
         self.fault: str | None = None
         self.report: dict = {}
@@ -80,6 +81,8 @@ class Supervisor:
         pids = {"supervisor": os.getpid()}
         if self.emulator is not None:
             pids["emulator"] = self.emulator.process.pid
+        if self.web is not None:
+            pids["web_viewer"] = self.web.process.pid
         for name, proc in self.roles.items():
             pids[name] = proc.pid
         def num(x):
@@ -120,6 +123,11 @@ class Supervisor:
             self.emulator = EmulatorProcess(self.config.to_toml())
             endpoints = self.emulator.endpoints
             truth_ring, truth_columns = endpoints["truth_ring"], tuple(endpoints["truth_columns"])
+        if self.viewer_mode == "serve":
+            from viewer.web_viewer import start_web_viewer
+
+            self.web = start_web_viewer()
+            self.console.print(f"live dashboard: {self.web.url}", markup=False, highlight=False)
         ready_parent, ready_child = self.ctx.Pipe()
         self.results = self.ctx.Queue()
         toml = self.config.to_toml()
@@ -137,7 +145,7 @@ class Supervisor:
             target=logger_role.main, name="rig-logger",
             args=(str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
                   rings, truth_ring, truth_columns, self.status, self.events, self.logger_done, self.recording_id,
-                  self.logger_ready, self.viewer_events if self.viewer_mode == "rrd" else None))
+                  self.logger_ready, self.viewer_events if self.viewer_mode != "none" else None))
         self.rings = rings
         self.roles["logger"].start()
         self.start_viewer()
@@ -153,14 +161,14 @@ class Supervisor:
         self.write_status()
 
     def start_viewer(self) -> None:
-        rrd = str(self.out_dir / "session.rrd") if self.viewer_mode == "rrd" else None
+        rrd = str(self.out_dir / "session.rrd") if self.viewer_mode in ("rrd", "serve") else None
         if rrd and self.viewer_restarts:
             rrd = str(self.out_dir / f"session.{self.viewer_restarts}.rrd")  # a restarted viewer: its own file
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer",
             args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
                   self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
-                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL)))
+                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else None))
         self.roles["viewer"].start()
 
     def request_stop(self, *_):
@@ -232,6 +240,8 @@ class Supervisor:
                     proc.join(5)
         if self.emulator is not None:
             self.emulator.stop()
+        if self.web is not None:
+            self.web.stop()
         self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED
         self.write_status()
 

@@ -137,9 +137,16 @@ class DashboardLogger:
         self.rec.log("/gain/defl_tyre", rr.BarChart(self.gain.gains(), abscissa=self.gain.centres_hz()))
 
 
-def open_recording(recording_id: str, rrd_path: str | None = None) -> rr.RecordingStream:
-    """One application id for the project, one recording id per session (shared by every process)."""
+def open_recording(recording_id: str, rrd_path: str | None = None, grpc_url: str | None = None
+                   ) -> rr.RecordingStream:
+    """One application id for the project, one recording id per session (shared by every process);
+    to an .rrd file, to a viewer's gRPC proxy, or both."""
     rec = rr.RecordingStream("rig-session", recording_id=recording_id)
+    sinks = []
+    if grpc_url is not None:
+        sinks.append(rr.GrpcSink(grpc_url))
     if rrd_path is not None:
-        rec.save(rrd_path)
+        sinks.append(rr.FileSink(rrd_path))
+    if sinks:
+        rec.set_sinks(*sinks)
     return rec

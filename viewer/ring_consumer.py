@@ -14,7 +14,7 @@ BLOCK_ROWS = 100  # rows per ring block, for the count of blocks consumed
 
 def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_path: str | None = None,
          recording_id: str | None = None, amplitude_gate: float = 0.0, ready_event=None, events=None,
-         cpu_slots: tuple[int, int] | None = None) -> None:
+         cpu_slots: tuple[int, int] | None = None, grpc_url: str | None = None) -> None:
     """`slot` receives the blocks consumed; `cpu_slots` (cpu, wall) the CPU seconds this role used
     since its set-up and the wall seconds over which it did (the viewer's cost, for the benchmark)."""
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
@@ -22,7 +22,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     if rrd_path is not None:
         from .dashboard import DashboardLogger, open_recording
 
-        rec = open_recording(recording_id, rrd_path)
+        rec = open_recording(recording_id, rrd_path, grpc_url)
         dash = DashboardLogger(rec, amplitude_gate)
     if ready_event is not None:
         ready_event.set()  # set up (rerun imported, sink open): the session may start

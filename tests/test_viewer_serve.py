@@ -1,0 +1,83 @@
+"""`--viewer serve`: every listening socket of the session is on 127.0.0.1, and the web viewer answers."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+import urllib.request
+
+import psutil
+import pytest
+
+from rig.config import load_config
+from rig.supervisor import Supervisor
+
+from .conftest import CONFIGS
+
+pytestmark = pytest.mark.timeout(150)
+
+
+def listening(pid):
+    try:
+        proc = psutil.Process(pid)
+        procs = [proc, *proc.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return []
+    out = []
+    for p in procs:
+        try:
+            out += [c.laddr for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def serve_session(tmp_path, check):
+    config = load_config(CONFIGS / "mock.toml", duration_s=6.0)
+    sup = Supervisor(config, tmp_path / "s", viewer="serve")
+    sup.start()
+    try:
+        t0 = time.monotonic()
+        while sup.status_dict()["state"] != "running" and time.monotonic() - t0 < 60:
+            time.sleep(0.1)
+        pids = sup.status_dict()["pid"]
+        assert "web_viewer" in pids
+        sockets = [addr for pid in pids.values() for addr in listening(pid)]
+        assert sockets, "nothing listens at all"
+        assert all(addr.ip == "127.0.0.1" for addr in sockets), sockets
+        ports = {addr.port for addr in sockets}
+        assert sup.web.web_port in ports and sup.web.grpc_port in ports
+        assert sup.emulator.endpoints["can_port"] in ports
+        with urllib.request.urlopen(f"http://127.0.0.1:{sup.web.web_port}/", timeout=5) as r:
+            assert r.status == 200
+            assert b"rerun" in r.read().lower()
+        check(sup)
+        sup.watch(None, lambda: None)
+    finally:
+        sup.finish()
+    assert sup.fault is None
+    assert (tmp_path / "s" / "session.rrd").stat().st_size > 10_000
+    assert sup.web.process.poll() is not None  # stopped with the session
+
+
+def test_serve_binds_loopback_only_and_the_page_answers(tmp_path):
+    serve_session(tmp_path, lambda sup: None)
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="the screenshot needs Debian's chromium (apt-get install chromium), "
+                                             "which this machine does not have")
+def test_headless_chromium_shows_the_dashboard(tmp_path):
+    shot = tmp_path / "viewer.png"
+
+    def screenshot(sup):
+        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                        "--disable-component-update", "--disable-sync", "--no-first-run",
+                        f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1280,800",
+                        "--virtual-time-budget=8000", sup.web.url], capture_output=True, timeout=90)
+
+    serve_session(tmp_path, screenshot)
+    assert shot.exists() and shot.stat().st_size > 5000

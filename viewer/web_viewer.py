@@ -1,0 +1,79 @@
+"""`--viewer serve`: the Rerun web viewer and its gRPC proxy, bound to 127.0.0.1 only.
+
+Rerun's own `serve_grpc()` / `serve_web_viewer()` listen on 0.0.0.0; the `rerun` command line takes
+`--bind`, so the viewer is that program, started here with loopback addresses and free ports. The
+viewer role then streams to the proxy (and keeps writing session.rrd beside it)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+
+LOOPBACK = "127.0.0.1"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind((LOOPBACK, 0))
+        return s.getsockname()[1]
+
+
+def rerun_executable() -> str:
+    beside = Path(sys.executable).parent / "rerun"
+    found = str(beside) if beside.exists() else shutil.which("rerun")
+    if not found:
+        raise FileNotFoundError("the rerun program (from rerun-sdk) is not installed")
+    return found
+
+
+@dataclass
+class WebViewer:
+    process: subprocess.Popen
+    grpc_port: int
+    web_port: int
+
+    @property
+    def grpc_url(self) -> str:
+        return f"rerun+http://{LOOPBACK}:{self.grpc_port}/proxy"
+
+    @property
+    def url(self) -> str:
+        """What the operator opens in a browser."""
+        return f"http://{LOOPBACK}:{self.web_port}/?url=rerun%2Bhttp://{LOOPBACK}:{self.grpc_port}/proxy"
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5)
+
+
+def start_web_viewer(timeout_s: float = 30.0) -> WebViewer:
+    grpc_port, web_port = _free_port(), _free_port()
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}  # no network here: no usage reports
+    proc = subprocess.Popen([rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--port", str(grpc_port),
+                             "--web-viewer-port", str(web_port), "--hide-welcome-screen"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env)
+    viewer = WebViewer(proc, grpc_port, web_port)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the rerun web viewer exited at start (status {proc.returncode})")
+        try:
+            with urllib.request.urlopen(f"http://{LOOPBACK}:{web_port}/", timeout=1) as r:
+                if r.status == 200:
+                    return viewer
+        except OSError:
+            time.sleep(0.2)
+    viewer.stop()
+    raise RuntimeError("the rerun web viewer did not answer in time")
