@@ -51,9 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="session length in s (default: the profile's)")
     p.add_argument("--damping", help="strategy (default: the configuration's run.damping, adaptive)")
     p.add_argument("--out", default="session", metavar="DIR", help="session directory (default ./session)")
-    p.add_argument("--viewer", choices=("none", "rrd", "serve"), default="rrd",
+    p.add_argument("--viewer", choices=("none", "rrd", "serve", "connect"), default="rrd",
                    help="rrd: the live dashboard recorded to DIR/session.rrd (default); serve: also a web "
-                        "viewer on 127.0.0.1 (its URL is printed); none")
+                        "viewer on 127.0.0.1 (its URL is printed); connect: also to the viewer at --viewer-url; none")
+    p.add_argument("--viewer-url", metavar="URL", help="with --viewer connect: e.g. rerun+http://127.0.0.1:9876/proxy")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sim", help="a lockstep session (plant and damping stepped together, no clock)")
@@ -173,7 +174,11 @@ def cmd_run(args) -> int:
     if args.damping:
         overrides.append(f'run.damping="{args.damping}"')
     config = load_config(args.config, overrides, profile=args.profile, duration_s=args.duration)
-    result = run_session(config, Path(args.out), err_console, args.viewer)
+    if args.viewer == "connect" and not (args.viewer_url or "").startswith(("rerun+http://", "rerun+https://")):
+        raise UsageError("--viewer connect needs --viewer-url rerun+http://HOST:PORT/proxy")
+    if args.viewer_url and args.viewer != "connect":
+        raise UsageError("--viewer-url goes with --viewer connect")
+    result = run_session(config, Path(args.out), err_console, args.viewer, args.viewer_url)
     status = result.status
     table = Table(title=f"real-time session: {result.state}", show_header=False)
     c = status.get("counters", {})

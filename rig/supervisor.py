@@ -49,9 +49,11 @@ class RunResult:
 
 
 class Supervisor:
-    def __init__(self, config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd"):
+    def __init__(self, config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd",
+                 viewer_url: str | None = None):
         self.config = config
         self.viewer_mode = viewer
+        self.viewer_url = viewer_url  # --viewer connect: a viewer already running
         self.recording_id = str(uuid.uuid4())  # one per session, shared by every process that logs
         self.viewer_restarts = 0
         self.out_dir = Path(out_dir)
@@ -161,14 +163,14 @@ class Supervisor:
         self.write_status()
 
     def start_viewer(self) -> None:
-        rrd = str(self.out_dir / "session.rrd") if self.viewer_mode in ("rrd", "serve") else None
+        rrd = str(self.out_dir / "session.rrd") if self.viewer_mode in ("rrd", "serve", "connect") else None
         if rrd and self.viewer_restarts:
             rrd = str(self.out_dir / f"session.{self.viewer_restarts}.rrd")  # a restarted viewer: its own file
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer",
             args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
                   self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
-                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else None))
+                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else self.viewer_url))
         self.roles["viewer"].start()
 
     def request_stop(self, *_):
@@ -265,8 +267,9 @@ def _view(sup: Supervisor):
     return t
 
 
-def run_session(config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd") -> RunResult:
-    sup = Supervisor(config, out_dir, console, viewer)
+def run_session(config: Config, out_dir: Path, console: Console | None = None, viewer: str = "rrd",
+                viewer_url: str | None = None) -> RunResult:
+    sup = Supervisor(config, out_dir, console, viewer, viewer_url)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGINT, sup.request_stop)
     signal.signal(signal.SIGTERM, sup.request_stop)

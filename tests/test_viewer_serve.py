@@ -81,3 +81,20 @@ def test_headless_chromium_shows_the_dashboard(tmp_path):
 
     serve_session(tmp_path, screenshot)
     assert shot.exists() and shot.stat().st_size > 5000
+
+
+def test_connect_streams_to_a_viewer_already_running(tmp_path, capsys):
+    from rig.cli import main
+    from viewer.web_viewer import start_web_viewer
+
+    web = start_web_viewer()  # "a viewer already running"
+    try:
+        out = tmp_path / "s"
+        assert main(["run", "--out", str(out), "--duration", "2", "--viewer", "connect",
+                     "--viewer-url", web.grpc_url]) == 0
+        assert (out / "session.rrd").stat().st_size > 10_000
+        assert web.process.poll() is None  # the session leaves someone else's viewer running
+    finally:
+        web.stop()
+    assert main(["run", "--out", str(tmp_path / "t"), "--viewer", "connect"]) == 2
+    assert "--viewer-url" in capsys.readouterr().err
