@@ -276,8 +276,6 @@ def _main(config_toml: str, ready, control) -> None:
     """Process entry: build from the resolved configuration, report the endpoints, run until told."""
     import tomllib
 
-    from .profiles import PROFILE_KINDS  # noqa: F401 - the config classes this process may rebuild
-
     data = tomllib.loads(config_toml)
     plant = _dataclass_from(PlantConfig, data.get("plant", {}))
     emulator = _dataclass_from(EmulatorConfig, data.get("emulator", {}))

@@ -368,7 +368,7 @@ def _step_progress(message: str) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from .study import calibrate, calibration_toml, stepped_config
+    from .study import calibrate, calibration_toml
 
     if args.settle < 0:
         raise UsageError(f"--settle must be >= 0 s, got {args.settle}")
@@ -377,9 +377,8 @@ def cmd_calibrate(args) -> int:
     out = Path(args.out)
     sessions = out.with_name(out.stem + "-sessions")
     result = calibrate(config, sessions, args.frequencies, args.settle, args.measure, _step_progress)
-    amplitude = stepped_config(config, result.frequencies_hz, args.settle, args.measure).profile.amplitude_m
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(calibration_toml(config, result, amplitude))
+    out.write_text(calibration_toml(config, result))
     table = Table(title="measured switching points (crossovers of min and max damping)")
     table.add_column("criterion")
     table.add_column("points (Hz)")

@@ -45,13 +45,18 @@ class SwitchingPoints:
     source: str  # "computed", "config" or "calibrated"
 
 
+def computed_points(linear_plant, criterion: str) -> SwitchingPoints:
+    """The linearised plant's min/max crossovers and the setting below the first."""
+    table = switching_table(linear_plant, criterion)
+    return SwitchingPoints(crossovers_hz(linear_plant, criterion), table[0]["setting"], "computed")
+
+
 def switching_points(controller: ControllerConfig, criterion: str, linear_plant) -> SwitchingPoints:
     """The points the policy switches at, for a criterion, from where the configuration says."""
     sw = controller.switching
     if sw.source == "config":
         return SwitchingPoints(list(getattr(sw, f"{criterion}_hz")), getattr(sw, f"{criterion}_first"), "config")
-    table = switching_table(linear_plant, criterion)
-    return SwitchingPoints(crossovers_hz(linear_plant, criterion), table[0]["setting"], "computed")
+    return computed_points(linear_plant, criterion)
 
 
 class ClosedLoopController:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from controller.linear import CRITERION_OUTPUT, crossovers_hz, switching_table
+from controller.linear import CRITERION_OUTPUT, crossovers_hz
 from daq.session import open_session, read_group
 from hil.profiles import (
     MultisineProfileConfig,
@@ -26,7 +26,7 @@ from hil.profiles import (
 )
 from viewer.gains import GAIN_OUTPUTS, Step, StepGain, stepped_sine_gains
 
-from .closed_loop import SwitchingPoints
+from .closed_loop import SwitchingPoints, computed_points
 from .config import Config
 from .lockstep import SimSummary, run_lockstep
 from .strategies import linearised, make_damping
@@ -87,6 +87,7 @@ class Calibration:
     gains_min: list[StepGain]
     gains_max: list[StepGain]
     summaries: dict[str, SimSummary]
+    amplitude_m: float  # the stepped sine's as configured (a step may be cut to what the vibrator can follow)
 
 
 def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | None = None,
@@ -110,10 +111,10 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
         pts, first = crossovers_from_gains(frequencies_hz, [abs(g.gains[out]) for g in gains["min"]],
                                            [abs(g.gains[out]) for g in gains["max"]])
         points[criterion] = SwitchingPoints(pts, first, "calibrated")
-    return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries)
+    return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m)
 
 
-def calibration_toml(config: Config, calibration: Calibration, amplitude_m: float) -> str:
+def calibration_toml(config: Config, calibration: Calibration) -> str:
     """The whole resolved configuration with the measured points in [controller.switching]: usable
     as it is with --config, or copy the table into another file."""
     data = config.to_dict()
@@ -123,7 +124,7 @@ def calibration_toml(config: Config, calibration: Calibration, amplitude_m: floa
         sw[f"{criterion}_first"] = pts.first
     data["controller"]["switching"] = sw
     header = (f"# rig calibrate, {dt.datetime.now(dt.UTC).isoformat(timespec='seconds')}: crossovers of the\n"
-              f"# min- and max-damping first-harmonic gains, stepped sine of {amplitude_m * 1000:g} mm at "
+              f"# min- and max-damping first-harmonic gains, stepped sine of {calibration.amplitude_m * 1000:g} mm at "
               f"{len(calibration.frequencies_hz)} steps\n# from {calibration.frequencies_hz[0]:g} to "
               f"{calibration.frequencies_hz[-1]:g} Hz. Use: rig sim --config THIS_FILE --damping adaptive\n")
     return header + tomli_w.dumps(data)
@@ -184,8 +185,7 @@ def run_study(config: Config, criterion: str, out_dir: Path, frequencies_hz: lis
               progress: Progress | None = None) -> StudyResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     lp = linearised(config.plant)
-    computed = SwitchingPoints(crossovers_hz(lp, criterion), switching_table(lp, criterion)[0]["setting"],
-                               "computed")
+    computed = computed_points(lp, criterion)
     if frequencies_hz is None:
         frequencies_hz = frequency_grid(computed.points_hz)
     calibration = calibrate(config, out_dir, frequencies_hz, settle_s, measure_s, progress)
