@@ -169,9 +169,11 @@ class SessionWriter:
         """Write what is buffered and close the file."""
         if self.closed:
             return
-        self.flush()
-        self.file.close()
-        self.closed = True
+        try:
+            self.flush()
+        finally:  # a failed last write (disk full) still closes the file on what was flushed before
+            self.closed = True
+            self.file.close()
 
     def __enter__(self) -> SessionWriter:
         return self

@@ -7,12 +7,14 @@ ones. The loop runs at the sample rate on absolute deadlines (no drift); when it
 the plant through every sample it owes (the physical world does not wait) and counts the lateness.
 
 Fault injection, from tests through `EmulatorProcess.inject(...)`: drop / corrupt a fraction of the
-serial frames, stall the stream, stop answering on CAN, set damper fault flags, raise the vibrator
+serial frames or flip their bits at a bit-error rate, stall the stream, run the board's clock fast or
+slow, stop answering on CAN, set damper fault flags, raise the vibrator
 interlock, add sensor noise and offsets.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import time
@@ -24,6 +26,7 @@ import numpy as np
 
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS, CanCodec
 from daq.config import DaqConfig
+from daq.parent import ParentWatch
 from daq.ring import RingProducer
 from daq.serial_frames import (
     CMD_SET_RATE,
@@ -77,6 +80,8 @@ class EmulatorConfig:
 class Faults:
     drop_fraction: float = 0.0
     corrupt_fraction: float = 0.0
+    bit_error_rate: float = 0.0  # every bit of every frame on the wire flips with this probability
+    rate_scale: float = 1.0  # the board's sample clock runs this much fast (>1) or slow (<1)
     delay_s: float = 0.0  # every frame leaves this much later (a slow link, a busy board)
     stall: bool = False
     can_silent: bool = False
@@ -112,6 +117,7 @@ class Emulator:
         self.streaming = False
         self.sequence = 0
         self.sample = 0
+        self.rate_phase = 0.0
         self.command_buffer = bytearray()
         self.counters = {"frames_sent": 0, "frames_dropped": 0, "frames_corrupted": 0, "pty_full": 0,
                          "late_wakeups": 0, "samples_caught_up": 0}
@@ -205,28 +211,12 @@ class Emulator:
         self.truth_block[i, 4:] = row
         if i == TRUTH_BLOCK_ROWS - 1:
             self.truth.push(self.truth_block)
+        self.rate_phase += self.faults.rate_scale
+        frames_due = int(self.rate_phase)
+        self.rate_phase -= frames_due
         if self.streaming and not self.faults.stall:
-            values = np.zeros(6)
-            values[:5] = row[list(SIGNAL_COLUMNS)]
-            noise = self.faults.noise_std
-            if any(noise):
-                values += self.rng.normal(0.0, 1.0, 6) * np.asarray(noise)
-            values += np.asarray(self.faults.offset)
-            frame = encode_frame(self.sequence, int(round(self.sample * self.dt * 1e6)),
-                                 self.scaling.to_counts(values[None, :])[0])
-            self.sequence = (self.sequence + 1) & 0xFFFFFFFF  # a dropped frame leaves a sequence gap
-            if self.faults.drop_fraction and self.rng.random() < self.faults.drop_fraction:
-                self.counters["frames_dropped"] += 1
-            else:
-                if self.faults.corrupt_fraction and self.rng.random() < self.faults.corrupt_fraction:
-                    b = bytearray(frame)
-                    b[int(self.rng.integers(2, len(b)))] ^= 1 << int(self.rng.integers(0, 8))
-                    frame = bytes(b)
-                    self.counters["frames_corrupted"] += 1
-                if self.faults.delay_s > 0 or self.delayed:
-                    self.delayed.append((now_s + self.faults.delay_s, frame))
-                elif self._write(frame):
-                    self.counters["frames_sent"] += 1
+            for _ in range(frames_due):
+                self._send_sample(row, now_s)
         while self.delayed and self.delayed[0][0] <= now_s:
             if self._write(self.delayed.popleft()[1]):
                 self.counters["frames_sent"] += 1
@@ -238,11 +228,55 @@ class Emulator:
             self.server.send(self.codec.frame_id(VIB_STATUS),
                              self.vibrator.status_frame(now_s, float(state[pk.S_X_VIB])))
 
+    def _send_sample(self, row: np.ndarray, now_s: float) -> None:
+        """One frame of the board: the sensors now, numbered, with the faults injected on the way."""
+        values = np.zeros(6)
+        values[:5] = row[list(SIGNAL_COLUMNS)]
+        noise = self.faults.noise_std
+        if any(noise):
+            values += self.rng.normal(0.0, 1.0, 6) * np.asarray(noise)
+        values += np.asarray(self.faults.offset)
+        frame = encode_frame(self.sequence, int(round(self.sample * self.dt * 1e6)),
+                             self.scaling.to_counts(values[None, :])[0])
+        self.sequence = (self.sequence + 1) & 0xFFFFFFFF  # a dropped frame leaves a sequence gap
+        if self.faults.drop_fraction and self.rng.random() < self.faults.drop_fraction:
+            self.counters["frames_dropped"] += 1
+        else:
+            if self.faults.corrupt_fraction and self.rng.random() < self.faults.corrupt_fraction:
+                b = bytearray(frame)
+                b[int(self.rng.integers(2, len(b)))] ^= 1 << int(self.rng.integers(0, 8))
+                frame = bytes(b)
+                self.counters["frames_corrupted"] += 1
+            if self.faults.bit_error_rate:
+                frame = self._flip_bits(frame, self.faults.bit_error_rate)
+            if self.faults.delay_s > 0 or self.delayed:
+                self.delayed.append((now_s + self.faults.delay_s, frame))
+            elif self._write(frame):
+                self.counters["frames_sent"] += 1
+
+    def _flip_bits(self, frame: bytes, ber: float) -> bytes:
+        n = int(self.rng.binomial(8 * len(frame), ber))
+        if not n:
+            return frame
+        b = bytearray(frame)
+        for bit in self.rng.choice(8 * len(frame), size=n, replace=False):
+            b[bit >> 3] ^= 1 << (bit & 7)
+        self.counters["frames_corrupted"] += 1
+        return bytes(b)
+
     # --- the loop ------------------------------------------------------------------------------
-    def run(self, duration_s: float | None = None) -> None:
+    def run(self, duration_s: float | None = None, orphan_grace_s: float = 15.0) -> None:
+        """`orphan_grace_s`: how long the hardware lives on once the supervisor is gone (killed
+        outright), so the real-time process can still taper and command the safe states."""
         start = time.monotonic()
         k = 0
+        parent = ParentWatch()
+        end_at = math.inf
         while self.running:
+            if k % 500 == 0 and end_at == math.inf and parent.gone():
+                end_at = time.monotonic() + orphan_grace_s
+            if time.monotonic() > end_at:
+                break
             deadline = start + (k + 1) * self.dt
             now = time.monotonic()
             if deadline > now:
@@ -284,7 +318,7 @@ def _main(config_toml: str, ready, control) -> None:
     emu = Emulator(plant, emulator, daq, rate, control)
     ready.send(emu.endpoints)
     try:
-        emu.run()
+        emu.run(orphan_grace_s=float(data.get("run", {}).get("taper_s", 2.0)) + 10.0)
     finally:
         try:
             ready.send({"counters": emu.counters})

@@ -6,16 +6,20 @@ from __future__ import annotations
 
 import math
 import queue
+import re
 import time
 
 import numpy as np
 
 from daq.channels import TRUTH_STATES
+from daq.parent import ParentWatch
 from daq.ring import RingConsumer
 from daq.session import SessionWriter
 
 from . import rt_shared as rs
 from .lockstep import software_version
+
+ORPHAN_TIMEOUT_S = 90.0  # the longest taper and then some
 
 
 def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
@@ -28,6 +32,9 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
     rows_written = 0
     lost_reported = 0
     first_sequence = None  # truth rows before the session's first sample are not the session's
+    parent = ParentWatch()
+    orphaned_at = None  # the supervisor is gone: log until the real-time process has ended, then close
+    ended_at = 0.0
     writer = SessionWriter(out_path, mode="realtime", backend=backend, sample_rate_hz=sample_rate_hz,
                            config_toml=config_toml, software_version=software_version(),
                            truth_states=TRUTH_STATES if truth else None, chunk_rows=4096,
@@ -41,6 +48,15 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
         while True:
             if done_event.is_set():
                 finishing = True  # one more pass drains what is left
+            if orphaned_at is None and parent.gone():
+                orphaned_at = time.monotonic()
+                writer.event(math.nan, "fault", "logger", "the supervisor is gone: logging until the session ends")
+            if orphaned_at is not None and not ended_at:
+                rt_ended = int(status[rs.S_STATE]) in (rs.CLOSED, rs.FAULT)
+                if rt_ended or time.monotonic() - orphaned_at > ORPHAN_TIMEOUT_S:
+                    ended_at = time.monotonic()
+            if ended_at and time.monotonic() - ended_at > 0.5:  # the real-time process's last blocks
+                finishing = True
             while True:
                 try:
                     t, level, source, message = events.get_nowait()
@@ -101,9 +117,25 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
             if finishing:
                 break
             time.sleep(0.02)
+    except OSError as exc:  # disk full, file too large, I/O error: say which, keep what was flushed
+        status[rs.S_LOGGER_ERRNO] = write_errno(exc)
+        raise
     finally:
-        writer.close()
         for c in consumers.values():
             c.close()
         if truth:
             truth.close()
+        try:
+            writer.close()
+        except Exception:
+            if not status[rs.S_LOGGER_ERRNO]:
+                raise
+            # after a failed write the file holds what its last flush wrote
+
+
+def write_errno(exc: OSError) -> int:
+    """The errno of a failed write; HDF5 often has it only in its message ("errno = 28")."""
+    if exc.errno:
+        return int(exc.errno)
+    m = re.search(r"errno = (\d+)", str(exc))
+    return int(m.group(1)) if m else -1

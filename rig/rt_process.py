@@ -27,6 +27,7 @@ from controller.identifier import estimate_step
 from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
+from daq.parent import ParentWatch
 from daq.ring import RingProducer
 from hil.profiles import make_profile
 
@@ -88,6 +89,8 @@ class RealTimeLoop:
         self.lateness = np.full(capacity, np.nan)
         self.n_lat = 0
         self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
+        self.link_window: tuple[float, int, int] | None = None  # (since, frames, frames missed) for check_link
+        self.parent = ParentWatch()  # the supervisor: if it goes, the session stops by itself
 
     # --- small helpers ---------------------------------------------------------------------
     def event(self, level: str, message: str, t: float | None = None) -> None:
@@ -161,6 +164,26 @@ class RealTimeLoop:
         vstat = self.backend.can.status.get(VIB_STATUS)
         if vstat is not None and vstat.values["interlock"]:
             raise Fault("vibrator interlock")
+
+    def check_link(self, now: float) -> None:
+        """Once a second: the sensor link's losses and the rate at which the board's sequence advances."""
+        c = self.backend.board.decoder.counters
+        if self.link_window is None:
+            self.link_window = (now, c.frames, c.frames_missed)
+            return
+        since, frames0, missed0 = self.link_window
+        window = now - since
+        if window < 1.0:
+            return
+        self.link_window = (now, c.frames, c.frames_missed)
+        got, missed = c.frames - frames0, c.frames_missed - missed0
+        sent = got + missed  # the board numbers every frame it sends: gaps are what never arrived whole
+        if sent and missed / sent > self.config.run.max_frame_loss:
+            raise Fault(f"sensor link: {100 * missed / sent:.1f} % of frames lost or corrupt over the last "
+                        f"{window:.1f} s (limit {100 * self.config.run.max_frame_loss:g} %)")
+        rate = sent / window
+        if abs(rate - self.fs) > 0.1 * self.fs:
+            raise Fault(f"wrong rate: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
 
     def check_limits(self, values: np.ndarray, t: float) -> str | None:
         """Persistence-filtered limit detectors; returns the strongest action due."""
@@ -254,6 +277,7 @@ class RealTimeLoop:
             t_decide_end = time.monotonic()
             # safety
             self.check_devices(t_decide_end)
+            self.check_link(t_decide_end)
             if action == "tapered_stop" and taper_from is None:
                 taper_from = k
                 self.set_state(rs.STOPPING, "limit exceeded: tapered stop")
@@ -263,6 +287,10 @@ class RealTimeLoop:
             if self.stop_event.is_set() and taper_from is None:
                 taper_from = k
                 self.set_state(rs.STOPPING, "stop requested: tapered stop")
+            if k % 100 == 0 and taper_from is None and self.parent.gone():
+                taper_from = k
+                self.stop_event.set()  # the logger and the viewer see the session end too
+                self.set_state(rs.STOPPING, "the supervisor is gone: tapered stop")
             if k >= n_total and taper_from is None:
                 taper_from = k
                 self.set_state(rs.STOPPING, "profile finished")

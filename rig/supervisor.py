@@ -11,6 +11,7 @@ session is stopped (nothing may run unrecorded).
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import multiprocessing as mp
@@ -197,7 +198,7 @@ class Supervisor:
             # put on a queue has been read (its feeder thread waits on the pipe)
             self._take_report()
             if not self.roles["logger"].is_alive() and not self.stop_event.is_set():
-                self.fault = self.fault or f"the logger died (exit {self.roles['logger'].exitcode})"
+                self.fault = self.fault or self._logger_fault()
                 self.event("fault", self.fault + ": stopping the session")
                 self.stop_event.set()
             viewer = self.roles["viewer"]
@@ -223,6 +224,15 @@ class Supervisor:
                 reason = f"the real-time process died (signal {-code}); the devices' watchdogs took over"
             self.fault = self.fault or reason or f"the real-time process ended with exit {code}"
             self.event("fault", self.fault)
+
+    def _logger_fault(self) -> str:
+        code = int(self.status[rs.S_LOGGER_ERRNO])
+        if code > 0:
+            name = errno.errorcode.get(code, str(code))
+            return f"the logger could not write {self.session_path}: {os.strerror(code)} ({name})"
+        if code < 0:
+            return f"the logger could not write {self.session_path}"
+        return f"the logger died (exit {self.roles['logger'].exitcode})"
 
     def _take_report(self, timeout_s: float = 0.0) -> None:
         try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 
+from daq.parent import ParentWatch
 from daq.ring import RingConsumer
 
 BATCH_PERIOD_S = 0.04  # 25 batches a second
@@ -18,6 +19,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     """`slot` receives the blocks consumed; `cpu_slots` (cpu, wall) the CPU seconds this role used
     since its set-up and the wall seconds over which it did (the viewer's cost, for the benchmark)."""
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
+    parent = ParentWatch()  # the live view ends with its supervisor; the session file is the logger's
     dash = None
     if rrd_path is not None:
         from .dashboard import DashboardLogger, open_recording
@@ -31,7 +33,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     last_t = 0.0
     cpu0, wall0 = time.process_time(), time.monotonic()
     try:
-        while not stop_event.is_set():
+        while not stop_event.is_set() and not parent.gone():
             t0 = time.monotonic()
             popped = {name: c.pop_rows() for name, c in consumers.items()}
             blocks += sum(len(rows) for rows in popped.values()) // BLOCK_ROWS
