@@ -187,8 +187,14 @@ class Emulator:
     def _control(self) -> None:
         if self.control is None:
             return
-        while self.control.poll():
-            msg = self.control.recv()
+        while True:
+            try:
+                if not self.control.poll():
+                    return
+                msg = self.control.recv()
+            except (EOFError, OSError):  # whoever controlled us is gone: run out the orphan's grace time
+                self.control = None
+                return
             if msg.get("stop"):
                 self.running = False
             for key, value in msg.items():
@@ -273,7 +279,7 @@ class Emulator:
         parent = ParentWatch()
         end_at = math.inf
         while self.running:
-            if k % 500 == 0 and end_at == math.inf and parent.gone():
+            if k % 100 == 0 and end_at == math.inf and parent.gone():
                 end_at = time.monotonic() + orphan_grace_s
             if time.monotonic() > end_at:
                 break

@@ -1,5 +1,5 @@
 """The logger role: consumes the real-time process's rings (and the emulator's truth) into the session
-file, in SWMR mode, flushed every second. A slow disk makes it lose ring blocks (counted in the
+file, in SWMR mode, flushed twice a second. A slow disk makes it lose ring blocks (counted in the
 status and in /events), never delays a command."""
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from . import rt_shared as rs
 from .lockstep import software_version
 
 ORPHAN_TIMEOUT_S = 90.0  # the longest taper and then some
+FLUSH_INTERVAL_S = 0.5  # a crash of any role loses at most this much of the file (plus a loop)
 
 
 def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
@@ -38,6 +39,7 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
     writer = SessionWriter(out_path, mode="realtime", backend=backend, sample_rate_hz=sample_rate_hz,
                            config_toml=config_toml, software_version=software_version(),
                            truth_states=TRUTH_STATES if truth else None, chunk_rows=4096,
+                           flush_interval_s=FLUSH_INTERVAL_S,
                            extra_attrs={"recording_id": recording_id})
     if viewer_events is not None:
         viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading

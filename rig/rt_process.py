@@ -228,6 +228,7 @@ class RealTimeLoop:
             if not len(self.backend.read(0.0).sequence):
                 break
         self.t_start = time.monotonic()
+        self.status[rs.S_T_START] = self.t_start
         self.last_frame = self.t_start
         u = 0.0
         f = amp = math.nan

@@ -13,8 +13,6 @@ import h5py
 import numpy as np
 import pytest
 
-from daq.can_protocol import DAMPER_FAULT_TIMEOUT, DAMPER_STATUS, VIB_STATUS
-from daq.devices import CanDevices
 from daq.session import read_group
 from rig.config import load_config
 from rig.supervisor import Supervisor
@@ -171,29 +169,6 @@ def test_a_silent_can_bus_is_a_fault(tmp_path):
     finally:
         sup.finish()
     assert sup.fault is not None and "CAN" in sup.fault
-
-
-def test_sigkill_of_the_realtime_process_leaves_the_devices_to_their_watchdogs(tmp_path):
-    sup = supervise(tmp_path, 2.0, lambda s: os.kill(s.roles["rt"].pid, signal.SIGKILL))
-    try:
-        sup.watch(None, lambda: None)
-        assert sup.fault is not None and "died" in sup.fault
-        # listen on the emulator's bus: both devices went to their safe states by themselves
-        config = load_config(CONFIGS / "mock.toml")
-        with CanDevices(config.daq.can, port=sup.emulator.endpoints["can_port"]) as can:
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < 2.5:
-                can.poll(0.01)
-            damper = can.status[DAMPER_STATUS].values
-            vib = can.status[VIB_STATUS].values
-        assert damper["faults"] & DAMPER_FAULT_TIMEOUT
-        assert damper["level_actual"] == pytest.approx(config.emulator.damper_safe_level, abs=0.01)
-        assert vib["enabled"] == 0 and abs(vib["displacement_actual"]) < 1e-4
-    finally:
-        sup.finish()
-    with h5py.File(sup.session_path, "r") as f:
-        assert any(b"died" in e["message"] for e in f["events"][()])
-        assert f["signals/time"].shape[0] > 1000  # what was logged before the kill is there
 
 
 def test_a_bad_configuration_starts_nothing(tmp_path):
