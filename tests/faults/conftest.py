@@ -11,9 +11,11 @@ def pytest_terminal_summary(terminalreporter):
     tr = terminalreporter
     tr.section("faults: time to the safe state and data kept")
     tr.write_line(f"{'case':<44} {'detected':>10} {'safe state':>11} {'data kept':>34}  outcome")
+    def seconds(r, key):
+        v = r.get(key)
+        return "-" if v is None else f"{v:.3f} s"
+
     for r in RESULTS:
-        def s(key):
-            v = r.get(key)
-            return "-" if v is None else f"{v:.3f} s"
-        tr.write_line(f"{r['case']:<44} {s('detected_s'):>10} {s('safe_s'):>11} {r.get('kept', '-'):>34}  "
+        tr.write_line(f"{r['case']:<44} {seconds(r, 'detected_s'):>10} {seconds(r, 'safe_s'):>11} "
+                      f"{r.get('kept', '-'):>34}  "
                       f"{r.get('outcome', '')}")
