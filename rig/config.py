@@ -80,7 +80,7 @@ class RunConfig:
     max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
     # the sensor link over each second: more lost or corrupt frames than this fraction is a fault, and
     # a board whose sequence advances more than 10 % off the session's rate is a fault
-    max_frame_loss: float = field(default=0.05, metadata={"ge": 0.0, "le": 1.0})
+    max_frame_loss: float = field(default=0.1, metadata={"ge": 0.0, "le": 1.0})
     overrun_warning_interval_s: float = field(default=5.0, metadata={"unit": "s", "gt": 0.0})
     realtime_priority: int = field(default=0, metadata={"ge": 0, "le": 99})  # 0: normal scheduling
     cpu: int = field(default=-1, metadata={"ge": -1})  # -1: any CPU

@@ -64,6 +64,9 @@ class RingBlock:
             self.n = 0
 
 
+MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
+
+
 class RealTimeLoop:
     def __init__(self, config, endpoints: dict, status, events, stop_event):
         self.config = config
@@ -239,6 +242,7 @@ class RealTimeLoop:
         consecutive = 0
         hold_index = 0
         board_t0 = None  # the sample clock: the board's time of the session's first sample
+        last_seq, last_a_wheel = None, 0.0  # the last frame the identifier saw
         while True:
             deadline = self.t_start + k * self.dt
             sleep_until(deadline)
@@ -261,6 +265,16 @@ class RealTimeLoop:
                 t_sample = float(block.board_time_s[i]) - board_t0
                 a0 = time.perf_counter()
                 if closed_loop:
+                    seq = int(block.sequence[i])
+                    gap = (seq - last_seq - 1) & 0xFFFFFFFF if last_seq is not None else 0
+                    if 0 < gap <= MAX_GAP_FILL:
+                        # frames lost on the link: the identifier counts time in samples, so it gets
+                        # the missing ones interpolated (the file keeps only what was measured)
+                        for j in range(1, gap + 1):
+                            w = j / (gap + 1)
+                            estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
+                                          (1.0 - w) * last_a_wheel + w * values[1])
+                    last_seq, last_a_wheel = seq, values[1]
                     f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
                                                   values[1])
                     t_ident += time.perf_counter() - a0

@@ -109,10 +109,12 @@ class Session:
         self.injected_at = time.monotonic()
         action(self.sup)
 
-    def watch(self) -> None:
+    def watch(self, before_finish=None) -> None:
         try:
             self.sup.watch(None, lambda: None)
         finally:
+            if before_finish is not None:
+                before_finish(self.sup)
             time.sleep(0.3)  # the last status frames
             self.sup.finish()
             if self.bus is not None:
@@ -171,8 +173,8 @@ class SessionFile:
     def messages(self, level: str | None = None) -> list[str]:
         return [m for _, lv, _, m in self.events if level is None or lv == level]
 
-    def first_time(self, level: str) -> float:
-        return next(t for t, lv, _, _ in self.events if lv == level)
+    def first_fault(self) -> tuple[float, str]:
+        return next((t, m) for t, lv, _, m in self.events if lv == "fault")
 
 
 def read_session(path: Path) -> SessionFile:

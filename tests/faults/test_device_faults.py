@@ -1,0 +1,48 @@
+"""The devices on CAN: a silent bus, the damper's fault flag, the vibrator's interlock. Each is a safe
+stop, said in /events; the devices are found in their safe states."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from .harness import read_session, record, start_session
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_a_silent_can_bus(tmp_path):
+    s = start_session(tmp_path, duration_s=20.0)
+    time.sleep(1.5)
+    s.inject(lambda sup: sup.emulator.inject(can_silent=True))
+    s.watch(before_finish=lambda sup: sup.emulator.inject(can_silent=False))  # then look at the devices
+    assert s.sup.fault is not None and "CAN: no" in s.sup.fault
+    f = read_session(s.sup.session_path)
+    t_fault, message = f.first_fault()
+    detected = t_fault - s.injected_session_time
+    timeout = max(s.sup.config.daq.can.status_timeout_s, 0.05)
+    assert timeout - 0.03 < detected < timeout + 0.1
+    assert s.bus.is_safe(s.bus.samples[-1])  # when the bus came back: safe level, vibrator disabled
+    record("CAN silence", detected_s=detected, kept=f"{len(f.signals['time'])} rows to the fault",
+           outcome="safe states found when the bus returned")
+
+
+@pytest.mark.parametrize("case,inject,expect", [
+    ("damper fault flag (overcurrent)", {"damper_faults": 0x02}, "damper ECU reports fault flags 0x02"),
+    ("vibrator interlock", {"interlock": True}, "vibrator interlock"),
+])
+def test_a_device_reporting_a_fault(tmp_path, case, inject, expect):
+    s = start_session(tmp_path, duration_s=20.0)
+    time.sleep(1.5)
+    s.inject(lambda sup: sup.emulator.inject(**inject))
+    s.watch()
+    assert s.sup.fault is not None and expect in s.sup.fault
+    f = read_session(s.sup.session_path)
+    t_fault, message = f.first_fault()
+    detected = t_fault - s.injected_session_time
+    assert detected < 0.1  # the next status frame (every 10 ms)
+    safe = s.bus.safe_after(s.injected_at)
+    assert safe is not None and safe < 0.5
+    record(case, detected_s=detected, safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault",
+           outcome=message[:48])
