@@ -119,9 +119,9 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
             if finishing:
                 break
             time.sleep(0.02)
-    except OSError as exc:  # disk full, file too large, I/O error: say which, keep what was flushed
-        status[rs.S_LOGGER_ERRNO] = write_errno(exc)
-        raise
+    except (OSError, RuntimeError) as exc:  # disk full, file too large, I/O error (h5py raises either)
+        status[rs.S_LOGGER_ERRNO] = write_errno(exc)  # the supervisor says it and stops the session
+        raise SystemExit(1) from None
     finally:
         for c in consumers.values():
             c.close()
@@ -135,9 +135,9 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
             # after a failed write the file holds what its last flush wrote
 
 
-def write_errno(exc: OSError) -> int:
+def write_errno(exc: Exception) -> int:
     """The errno of a failed write; HDF5 often has it only in its message ("errno = 28")."""
-    if exc.errno:
+    if getattr(exc, "errno", None):
         return int(exc.errno)
     m = re.search(r"errno = (\d+)", str(exc))
     return int(m.group(1)) if m else -1

@@ -77,6 +77,7 @@ class Supervisor:
         self.fault: str | None = None
         self.report: dict = {}
         self.interrupted = 0
+        self.status_write_failed = False
 
     # --- status.json --------------------------------------------------------------------------
     def status_dict(self) -> dict:
@@ -109,8 +110,14 @@ class Supervisor:
 
     def write_status(self) -> None:
         tmp = self.status_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.status_dict(), indent=1))
-        os.replace(tmp, self.status_path)  # atomic: a reader never sees half a file
+        try:
+            tmp.write_text(json.dumps(self.status_dict(), indent=1))
+            os.replace(tmp, self.status_path)  # atomic: a reader never sees half a file
+        except OSError as exc:  # a full disk: the session is stopped by the logger's error, not by this
+            tmp.unlink(missing_ok=True)
+            if not self.status_write_failed:
+                self.status_write_failed = True
+                self.event("warning", f"cannot write {self.status_path}: {exc.strerror or exc}")
 
     def event(self, level: str, message: str) -> None:
         self.events.put((float(self.status[rs.S_ELAPSED]), level, "supervisor", message))
@@ -240,6 +247,17 @@ class Supervisor:
         except queue.Empty:
             pass
 
+    def abort(self, why: str) -> None:
+        """The supervisor itself failed: stop the session the safe way (a taper), then end the roles."""
+        self.fault = self.fault or why
+        self.stop_event.set()
+        rt = self.roles.get("rt")
+        if rt is not None:
+            rt.join(self.config.run.taper_s + 5.0)
+            if rt.is_alive():
+                rt.kill()  # the devices' watchdogs take over
+                rt.join(5)
+
     def finish(self) -> None:
         self.logger_done.set()
         self.viewer_stop.set()
@@ -293,12 +311,14 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
                     proc.kill()
             sup.finish()
             return RunResult(1, "fault", sup.fault, sup.out_dir, sup.session_path)
-        use_live = sup.console.is_terminal
-        if use_live:
-            with Live(_view(sup), console=sup.console, refresh_per_second=4, transient=True) as live:
-                sup.watch(live, lambda: _view(sup))
-        else:
-            sup.watch(None, lambda: None)
+        try:
+            if sup.console.is_terminal:
+                with Live(_view(sup), console=sup.console, refresh_per_second=4, transient=True) as live:
+                    sup.watch(live, lambda: _view(sup))
+            else:
+                sup.watch(None, lambda: None)
+        except Exception as exc:  # noqa: BLE001 - whatever broke here, the session still stops safely
+            sup.abort(f"the supervisor failed: {type(exc).__name__}: {exc}")
         sup.finish()
     finally:
         for sig, handler in previous.items():

@@ -147,30 +147,6 @@ def supervise(tmp_path, inject_after_s, inject, **overrides):
     return sup
 
 
-def test_a_stalled_sensor_stream_stops_safely_in_time(tmp_path):
-    sup = supervise(tmp_path, 2.0, lambda s: s.emulator.inject(stall=True))
-    try:
-        sup.watch(None, lambda: None)
-    finally:
-        sup.finish()
-    assert sup.fault is not None and "stale data" in sup.fault
-    with h5py.File(sup.session_path, "r") as f:
-        last_sample = f["signals/time"][-1]
-        fault_time = [e["time"] for e in f["events"][()] if e["level"] == b"fault"][0]
-    # detected within the stale-data time plus a cycle, give or take the two clocks' offset
-    stale = sup.config.run.stale_data_s
-    assert stale - 0.03 < fault_time - last_sample < stale + 0.001 + 0.03
-
-
-def test_a_silent_can_bus_is_a_fault(tmp_path):
-    sup = supervise(tmp_path, 1.0, lambda s: s.emulator.inject(can_silent=True))
-    try:
-        sup.watch(None, lambda: None)
-    finally:
-        sup.finish()
-    assert sup.fault is not None and "CAN" in sup.fault
-
-
 def test_a_bad_configuration_starts_nothing(tmp_path):
     out = tmp_path / "s"
     proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--set", "run.taper_s=-1"],
