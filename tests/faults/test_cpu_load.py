@@ -1,0 +1,86 @@
+"""Both cores loaded by other processes. Under SCHED_FIFO the loop keeps its deadlines and counts the
+overruns it has; at normal priority against hogs that out-weigh it the consecutive-overrun fault trips
+at the configured count and the session stops safely."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+from daq.session import open_session, read_group
+
+from .harness import read_session, record, start_session
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@contextmanager
+def hogs(count: int, nice: int):
+    """Busy processes on every core; `nice` < 0 needs root and is skipped without it."""
+    def renice():
+        os.nice(nice)
+
+    procs = []
+    try:
+        for _ in range(count):
+            procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=renice,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+        time.sleep(0.3)
+        for p in procs:
+            if p.poll() is not None:
+                pytest.skip(f"cannot start a hog at nice {nice}: {p.stderr.read().decode().strip()[-200:]}")
+        yield lambda *_: stop(procs)
+    finally:
+        stop(procs)
+
+
+def stop(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+
+
+def overruns_in_file(path) -> int:
+    with open_session(path) as f:
+        return int(np.sum(read_group(f, "timing")["overrun"]))
+
+
+def test_loaded_cores_overruns_are_counted_and_the_session_completes(tmp_path):
+    cores = os.cpu_count() or 2
+    s = start_session(tmp_path, duration_s=8.0)
+    with hogs(2 * cores, 0) as unload:
+        s.watch(before_finish=unload)
+    status = s.sup.status_dict()
+    assert s.sup.fault is None, s.sup.fault
+    overruns = status["counters"]["overruns"]
+    assert overruns == overruns_in_file(s.sup.session_path)  # every one in the file, as counted
+    ticks = s.sup.report["ticks"]
+    record(f"{2 * cores} hogs at nice 0, loop SCHED_FIFO",
+           kept=f"{overruns} overruns / {ticks} ticks ({100 * overruns / ticks:.2f} %)", outcome="completes")
+
+
+def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
+    cores = os.cpu_count() or 2
+    limit = 5
+    # normal scheduling, and stale data and silent devices only after a second (the emulator starves
+    # too), so it is the overrun count that trips
+    s = start_session(tmp_path, "run.realtime_priority=0", f"run.max_consecutive_overruns={limit}",
+                      "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0", duration_s=20.0)
+    s.injected_at = time.monotonic()
+    with hogs(cores, -20) as unload:
+        s.watch(before_finish=unload)
+    assert s.sup.fault is not None and f"consecutive overruns (limit {limit})" in s.sup.fault, s.sup.fault
+    assert f"{limit + 1} consecutive" in s.sup.fault  # trips on the first count past the limit
+    f = read_session(s.sup.session_path)
+    t_fault, message = f.first_fault()
+    safe = s.bus.safe_after(s.injected_at + t_fault - s.injected_session_time)
+    assert safe is not None and safe < 1.0
+    record(f"{cores} hogs at nice -20, loop at normal priority", detected_s=t_fault - s.injected_session_time,
+           safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])
