@@ -285,6 +285,9 @@ def _where(key: str, sources: dict[str, str], default: str) -> str:
     while probe:
         if probe in sources:
             return sources[probe]
+        if probe.endswith("]"):  # an entry of a list of tables: the list's own source
+            probe = probe.rpartition("[")[0]
+            continue
         probe = probe.rpartition(".")[0]
     below = [src for k, src in sources.items() if k.startswith(key + ".")]
     return below[-1] if below else default
