@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -126,6 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("fuzz", help="fuzz the frame decoder, the CAN path and the config loader; prints what it found")
+    p.add_argument("--inputs", type=int, default=1_000_000, help="inputs in all, shared by the targets (default 10^6)")
+    p.add_argument("--target", action="append", choices=("serial", "can", "config"),
+                   help="a target to fuzz (repeatable; default all)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes (default: one per CPU)")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed: a finding is reproducible by it")
+    p.add_argument("--json", dest="json_path", metavar="FILE", help="write the counts and findings as JSON")
+    p.set_defaults(func=cmd_fuzz)
     return parser
 
 
@@ -472,6 +483,76 @@ def cmd_bench(args) -> int:
         Path(args.json_path).write_text(json.dumps(results, indent=2))
         console.print(f"wrote {args.json_path}")
     return 0
+
+
+# --- rig fuzz ------------------------------------------------------------------------------------
+
+FUZZ_CHUNK = 5000  # inputs per task: the progress bar's step and a finding's seed granularity
+
+
+def cmd_fuzz(args) -> int:
+    import multiprocessing as mp
+    from collections import Counter
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from .fuzz import TARGETS
+
+    if args.inputs < 1 or args.jobs < 1:
+        raise UsageError("--inputs and --jobs must be at least 1")
+    names = args.target or list(TARGETS)
+    per_target = -(-args.inputs // len(names))
+    tasks = []
+    for t, name in enumerate(names):
+        for k, start in enumerate(range(0, per_target, FUZZ_CHUNK)):
+            tasks.append((name, min(FUZZ_CHUNK, per_target - start), args.seed * 1_000_000 + t * 10_000 + k))
+    stats = {name: Counter() for name in names}
+    findings: dict[str, dict[str, list]] = {name: {} for name in names}
+    seconds = dict.fromkeys(names, 0.0)
+    started = time.perf_counter()
+    with Progress(TextColumn("fuzzing {task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[found]} findings"), TimeRemainingColumn(), console=err_console) as bar:
+        task = bar.add_task(", ".join(names), total=per_target * len(names), found=0)
+        with mp.get_context("spawn").Pool(args.jobs) as pool:
+            for name, (s, f), took in pool.imap_unordered(_fuzz_task, tasks):
+                stats[name].update(s)
+                seconds[name] += took
+                for key, (count, example) in f.items():
+                    entry = findings[name].setdefault(key, [0, example])
+                    entry[0] += count
+                bar.update(task, advance=s["inputs"], found=sum(len(v) for v in findings.values()))
+    wall = time.perf_counter() - started
+    table = Table(title=f"rig fuzz: {sum(s['inputs'] for s in stats.values()):,} inputs in {wall:.0f} s "
+                        f"({args.jobs} processes, seed {args.seed})")
+    for col in ("target", "what it tried", "inputs", "inputs/s", "what it counted", "findings"):
+        table.add_column(col, justify="right" if col in ("inputs", "inputs/s", "findings") else "left")
+    for name in names:
+        s = stats[name]
+        counted = ", ".join(f"{k} {v:,}" for k, v in sorted(s.items()) if k != "inputs")
+        table.add_row(name, TARGETS[name].what, f"{s['inputs']:,}", f"{s['inputs'] / max(seconds[name], 1e-9):,.0f}",
+                      counted, str(len(findings[name])))
+    console.print(table)
+    for name in names:
+        for key, (count, example) in findings[name].items():
+            console.print(f"[bold red]finding[/] in {name} ({count} inputs): {key}\n  first: {example}",
+                          markup=True, highlight=False)
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps({
+            "inputs": args.inputs, "seed": args.seed, "jobs": args.jobs, "wall_s": wall,
+            "targets": {n: {"stats": dict(stats[n]), "cpu_s": seconds[n],
+                            "findings": [{"error": k, "count": c, "example": e} for k, (c, e) in findings[n].items()]}
+                        for n in names}}, indent=2))
+        console.print(f"wrote {args.json_path}")
+    return 1 if any(findings.values()) else 0
+
+
+def _fuzz_task(task):
+    from .fuzz import fuzz_chunk
+
+    name, n, chunk_seed = task
+    t0 = time.perf_counter()
+    stats, found = fuzz_chunk(name, n, chunk_seed)
+    return name, (stats, found), time.perf_counter() - t0
 
 
 if __name__ == "__main__":

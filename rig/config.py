@@ -367,7 +367,7 @@ def _build(cls: Any, data: Any, prefix: str, sources: dict[str, str], default_so
         raise ConfigError(where, prefix, f"expected a table, got {data!r}")
     if isinstance(cls, dict):  # a tagged union: the `kind` key picks the class
         kind = data.get("kind")
-        if kind not in cls:
+        if not isinstance(kind, str) or kind not in cls:  # a list or a table is no kind either
             raise ConfigError(_where(f"{prefix}.kind", sources, default_source), f"{prefix}.kind",
                               f"expected one of {sorted(cls)}, got {kind!r}")
         cls = cls[kind]

@@ -67,6 +67,7 @@ BAD_OVERRIDES = [
     ("session.sample_rate_hz=-1000", "session.sample_rate_hz", ">= 50"),
     ("nosection.x=1", "nosection", "unknown section"),
     ("profile.kind=square", "profile.kind", "one of"),
+    ("profile.kind=[1]", "profile.kind", "one of"),  # found by rig fuzz: a list is no kind
     ("profile.frequencies_hz=[1.0,2.0,3.0]", "profile.frequencies_hz", "one value per entry of times_s"),
     ("profile.interpolation=cubic", "profile.interpolation", "one of 'linear', 'log'"),
     ("profile.times_s=[1.0,40.0]", "profile.times_s", "start at 0"),
