@@ -22,7 +22,7 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 bench: setup
-	$(BIN)/rig bench --json bench/results.json
+	$(BIN)/rig bench --json bench/results.json --markdown docs/benchmarks.md
 
 lint: setup
 	$(BIN)/ruff check .

@@ -45,7 +45,8 @@ class ReferencePlant:
                  per_sample: bool) -> np.ndarray:
         """Rows like the kernel's outputs (the first five: a_body, a_wheel, defl_susp, defl_tyre,
         x_input) at the end of each sample. `per_sample` restarts the solver at every sample (exact
-        treatment of the set-point's kinks, slow); otherwise it runs across samples with t_eval."""
+        treatment of the set-point's kinks, slow); otherwise it runs across samples with t_eval.
+        `command` may be a callable (i, previous output row) -> u, per sample: a closed loop."""
         dt = self.p[pk.P_DT]
         n = len(setpoint)
         t_knots = np.arange(-1, n) * dt
@@ -58,11 +59,14 @@ class ReferencePlant:
         stuck, slip_dir = True, 1.0
         out = np.zeros((n, 5))
         # segments of constant command (the command is held per sample)
-        switches = [0] + [i for i in range(1, n) if command[i] != command[i - 1]] + [n]
+        closed_loop = callable(command)
+        if closed_loop and not per_sample:
+            raise ValueError("a closed loop decides per sample: use per_sample=True")
+        switches = [0, n] if closed_loop else [0] + [i for i in range(1, n) if command[i] != command[i - 1]] + [n]
         bounds = ([(i, i + 1) for i in range(n)] if per_sample
                   else list(zip(switches[:-1], switches[1:], strict=True)))
         for i0, i1 in bounds:
-            u = float(np.clip(command[i0], 0.0, 1.0))
+            u = float(np.clip(command(i0, out[i0 - 1]) if closed_loop else command[i0], 0.0, 1.0))
             t = t_knots[i0]
             t_end = t_knots[i1]
             t_eval_all = t_knots[i0 + 1:i1 + 1]

@@ -1,6 +1,7 @@
 """Benchmark: a real-time session on mock hardware at 1 kHz with logger and viewer running.
 
-The viewer role runs with its .rrd sink, and its CPU share is measured too (target <= 15 %).
+The viewer role runs with its .rrd sink, and its CPU share is measured too (target <= 15 %); the same
+session without the viewer, in the same run, is its baseline for what it costs the loop.
 End-to-end latency from a frame's arrival to the CAN command that follows it (p50, p99, p99.9), the
 loop's lateness against a bare clock_nanosleep loop measured in the same run (same scheduling
 settings), and the overrun rate. Targets: latency p99 <= 1 ms, lateness p99 <= 1.5 x the bare
@@ -51,6 +52,10 @@ def run(config, quick: bool = False) -> dict:
     cfg = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=seconds))
     with tempfile.TemporaryDirectory() as tmp:
         result = run_session(cfg, Path(tmp) / "bench")
+        # the viewer's cost on the loop: the same session without it
+        quiet = run_session(cfg, Path(tmp) / "no-viewer", viewer="none")
+    q_lat = np.asarray(quiet.report.get("latency_s", []))
+    q_late = np.asarray(quiet.report.get("lateness_s", []))
     report = result.report
     counters = result.status.get("counters", {})
     viewer_share = counters.get("viewer_cpu_s", 0.0) / max(counters.get("viewer_wall_s", 0.0), 1e-9)
@@ -75,4 +80,8 @@ def run(config, quick: bool = False) -> dict:
                     "viewer_cpu_share": 0.15},
     }
     row["lateness_ratio_p99"] = row["lateness_s"]["p99"] / row["bare_lateness_s"]["p99"]
+    quiet_ticks = max(1, int(quiet.report.get("ticks", 1)))
+    row["without_viewer"] = {"latency_p99_s": _pct(q_lat, 99), "lateness_p99_s": _pct(q_late, 99),
+                             "overrun_rate": quiet.report.get("overruns", 0) / quiet_ticks, "fault": quiet.fault}
+    row["viewer_latency_ratio_p99"] = row["latency_s"]["p99"] / row["without_viewer"]["latency_p99_s"]
     return row

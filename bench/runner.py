@@ -8,13 +8,34 @@ import time
 
 from rich.table import Table
 
-from . import daq_bench, identifiers, plant_lockstep, realtime_bench
+from . import closed_loop_bench, daq_bench, identifiers, plant_lockstep, realtime_bench
 
 
 def machine() -> dict:
-    return {"python": platform.python_version(), "machine": platform.machine(),
+    info = {"python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "system": f"{platform.system()} {platform.release()}"}
+    try:
+        cpuinfo = open("/proc/cpuinfo").read()
+        info["cpu_model"] = next(line.split(":", 1)[1].strip() for line in cpuinfo.splitlines()
+                                 if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        kb = int(next(line.split()[1] for line in open("/proc/meminfo") if line.startswith("MemTotal")))
+        info["memory_gib"] = round(kb / 2**20, 1)
+    except (OSError, StopIteration, ValueError):
+        pass
+    from importlib.metadata import PackageNotFoundError, version
+
+    packages = {}
+    for name in ("numpy", "scipy", "numba", "h5py", "python-can", "rerun-sdk"):
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    info["packages"] = packages
+    return info
 
 
 def _plant_table(result: dict) -> Table:
@@ -53,6 +74,9 @@ def run_all(config, quick: bool, console) -> dict:
     console.print(f"best RMSE / CRLB at 20 dB: {best:.2f} (target <= 1.5); zero crossing settles in "
                   f"{max(zc['settle_periods'].values()):.2f} periods at worst (target <= 2); closed loop with it "
                   f"{zc_loop:.0f} x real time (target >= 1000)")
+    console.print("closed loop vs the same loop around solve_ivp ...")
+    loop = closed_loop_bench.run(config, quick=quick)
+    results["benchmarks"].append(loop)
     console.print("DAQ paths ...")
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
@@ -62,7 +86,115 @@ def run_all(config, quick: bool, console) -> dict:
     results["benchmarks"].append(rt)
     console.print(_rt_table(rt))
     results["elapsed_s"] = time.perf_counter() - started
+    results["summary"] = summary_rows(results)
+    console.print(summary_table(results))
     return results
+
+
+def _by_name(results: dict) -> dict:
+    return {b["benchmark"]: b for b in results["benchmarks"]}
+
+
+def summary_rows(results: dict) -> list[dict]:
+    """Every benchmark as one row: ours, the baseline measured in the same run, the ratio (how many
+    times better ours is), and the target."""
+    b = _by_name(results)
+    rows = []
+
+    def row(benchmark, measure, ours, baseline_name, baseline, ratio, target, met, ratio_text=None):
+        if ratio_text is None:
+            ratio_text = "-" if ratio is None or ratio != ratio else f"{_num(ratio)} x better"
+        rows.append({"benchmark": benchmark, "measure": measure, "ours": ours, "baseline_name": baseline_name,
+                     "baseline": baseline, "ratio": ratio, "ratio_text": ratio_text, "target": target,
+                     "met": bool(met)})
+
+    p = b["plant_lockstep"]
+    default = next(r for r in p["rows"] if r["kind"] == "kernel" and r["substeps"] == p["default_substeps"])
+    base = next(r for r in p["rows"] if r["name"] == p["baseline_compared"])
+    row("plant alone, lockstep", "x real time", default["realtime_factor"], base["name"], base["realtime_factor"],
+        p["speedup_vs_baseline"], ">= 2000 x real time, >= 50 x the baseline",
+        default["realtime_factor"] >= 2000 and p["speedup_vs_baseline"] >= 50)
+    c = b["closed_loop"]
+    row("closed loop, lockstep", "x real time", c["ours"]["realtime_factor"], c["baseline"]["name"],
+        c["baseline"]["realtime_factor"], c["speedup"], ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
+    ident = b["identifiers"]
+    crlb = ident["crlb_std_hz_0.5s"]
+    crlb20 = crlb.get(20, crlb.get("20"))
+    for r in ident["rows"]:
+        q = r["rmse_over_crlb"].get(20, r["rmse_over_crlb"].get("20"))
+        row(f"identifier {r['identifier']}", "frequency RMSE at 20 dB, 0.5 s (Hz)", q * crlb20, "Cramer-Rao bound",
+            crlb20, 1.0 / q, "RMSE <= 1.5 x CRLB (the best one)", q <= 1.5, ratio_text=f"{q:.2f} x the bound")
+    worst = max(ident["rows"], key=lambda r: r["us_per_sample"])
+    row("identifiers, cost", f"us per sample (worst: {worst['identifier']})", worst["us_per_sample"],
+        "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],
+        (1e6 / ident["sample_rate_hz"]) / worst["us_per_sample"], "<= 2 us per sample", worst["us_per_sample"] <= 2.0)
+    rt = b["realtime"]
+    row("real-time loop", "lateness p99 (ms)", 1e3 * rt["lateness_s"]["p99"], "bare clock_nanosleep loop",
+        1e3 * rt["bare_lateness_s"]["p99"], 1.0 / rt["lateness_ratio_p99"], "<= 1.5 x the bare loop",
+        rt["lateness_ratio_p99"] <= 1.5, ratio_text=f"{rt['lateness_ratio_p99']:.2f} x the bare loop")
+    wv = rt.get("without_viewer", {})
+    row("real-time loop", "latency p99, frame to CAN command (ms)", 1e3 * rt["latency_s"]["p99"],
+        "the same session without the viewer", 1e3 * wv.get("latency_p99_s", float("nan")),
+        None, "<= 1 ms", rt["latency_s"]["p99"] <= 1e-3,
+        ratio_text=f"{rt.get('viewer_latency_ratio_p99', float('nan')):.2f} x without the viewer")
+    row("real-time loop", "overruns (% of ticks)", 100 * rt["overrun_rate"], "the same session without the viewer",
+        100 * wv.get("overrun_rate", float("nan")), None, "<= 0.5 %", rt["overrun_rate"] <= 0.005)
+    row("viewer role", "CPU (% of a core)", 100 * rt["viewer_cpu_share"], None, None, None, "<= 15 % of a core",
+        rt["viewer_cpu_share"] <= 0.15)
+    d = b["daq"]
+    lg = d["logger"]
+    row("logger, 16 ch x 10 kHz SWMR", "CPU s per s of data", lg["whole_chunks"]["cpu_s_per_s_of_data"],
+        "per-block appends", lg["per_block_appends"]["cpu_s_per_s_of_data"], lg["cpu_ratio"], "<= 5 % of a core",
+        lg["whole_chunks"]["cpu_s_per_s_of_data"] <= 0.05)
+    rg = d["ring"]
+    row("ring between processes", "latency p99 (us)", rg["ring"]["p99_us"], "multiprocessing.Queue",
+        rg["queue"]["p99_us"], rg["p99_ratio"], "better than the queue", rg["p99_ratio"] > 1)
+    dec = d["decode"]
+    row("frame decoding", "frames per s", dec["frames_per_s_large_reads"], "frame by frame",
+        dec["frames_per_s_frame_by_frame"], dec["ratio"], ">= 20 kHz of frames", dec["frames_per_s_large_reads"] >= 2e4)
+    return rows
+
+
+def _num(x) -> str:
+    if x is None or (isinstance(x, float) and x != x):
+        return "-"
+    return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+
+def summary_table(results: dict) -> Table:
+    t = Table(title="rig bench: every benchmark beside its baseline, measured in the same run")
+    for c in ("benchmark", "measure", "ours", "baseline", "ratio", "target", "met"):
+        t.add_column(c, justify="right" if c in ("ours", "ratio") else "left")
+    for r in results["summary"]:
+        base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
+        t.add_row(r["benchmark"], r["measure"], _num(r["ours"]), base, r["ratio_text"], r["target"],
+                  "yes" if r["met"] else "NO")
+    return t
+
+
+def markdown(results: dict, command: str) -> str:
+    """docs/benchmarks.md: the machine, the command, the one table."""
+    m = results["machine"]
+    lines = ["# Benchmarks", "",
+             f"Generated by `{command}` ({'quick' if results['quick'] else 'full'} run, "
+             f"{results['elapsed_s']:.0f} s); regenerate with the same command. Every row's baseline was measured "
+             "in the same run on the same machine.", "",
+             "## Machine", "",
+             f"- CPU: {m.get('cpu_model', m['processor'])}, {m['cpus']} logical CPUs ({m['machine']})",
+             f"- Memory: {m.get('memory_gib', '?')} GiB",
+             f"- System: {m['system']}",
+             f"- Python {m['python']}; " + ", ".join(f"{k} {v}" for k, v in m.get("packages", {}).items()), "",
+             "## Results", "",
+             "| benchmark | measure | ours | baseline (same run) | ratio | target | met |",
+             "|---|---|---:|---|---:|---|---|"]
+    for r in results["summary"]:
+        base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
+        lines.append(f"| {r['benchmark']} | {r['measure']} | {_num(r['ours'])} | {base} | {r['ratio_text']} | "
+                     f"{r['target']} | "
+                     f"{'yes' if r['met'] else '**no**'} |")
+    lines += ["", "The detailed tables (every identifier at every noise level, settling, every kernel variant) "
+              "are printed by the same command and kept in its JSON output.", ""]
+    return "\n".join(lines)
 
 
 def _rt_table(r: dict) -> Table:

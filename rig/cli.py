@@ -127,7 +127,18 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--markdown", dest="markdown_path", metavar="FILE",
+                   help="write the table and the machine as Markdown (docs/benchmarks.md)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("soak", help="a long mock session: memory, overruns, ring losses and file growth per interval")
+    _common(p)
+    p.add_argument("--minutes", type=float, default=10.0, help="session length (default 10)")
+    p.add_argument("--interval-s", type=float, default=60.0, help="one row per this many seconds (default 60)")
+    p.add_argument("--out", default="soak", help="the session directory (default ./soak)")
+    p.add_argument("--viewer", choices=("rrd", "none"), default="rrd", help="with the viewer's .rrd sink (default)")
+    p.add_argument("--json", dest="json_path", metavar="FILE", help="write the rows and trends as JSON")
+    p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("fuzz", help="fuzz the frame decoder, the CAN path and the config loader; prints what it found")
     p.add_argument("--inputs", type=int, default=1_000_000, help="inputs in all, shared by the targets (default 10^6)")
@@ -482,7 +493,69 @@ def cmd_bench(args) -> int:
         Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json_path).write_text(json.dumps(results, indent=2))
         console.print(f"wrote {args.json_path}")
+    if args.markdown_path:
+        from bench.runner import markdown
+
+        command = "rig bench" + (" --quick" if args.quick else "") + f" --markdown {args.markdown_path}"
+        Path(args.markdown_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown_path).write_text(markdown(results, command))
+        console.print(f"wrote {args.markdown_path}")
     return 0
+
+
+# --- rig soak ------------------------------------------------------------------------------------
+
+def cmd_soak(args) -> int:
+    import dataclasses
+    import signal
+
+    from .soak import soak
+
+    if args.minutes <= 0 or args.interval_s <= 0:
+        raise UsageError("--minutes and --interval-s must be positive")
+    config = load_config(args.config, args.overrides)
+    roles = ("supervisor", "emulator", "rt", "logger", "viewer")
+
+    def show(row) -> None:
+        rss = "  ".join(f"{r} {row.rss_mib.get(r, float('nan')):6.1f}" for r in roles)
+        err_console.print(f"{row.elapsed_s / 60:5.1f} min  RSS MiB: {rss}  overruns {row.overruns}  "
+                          f"lost blocks {row.lost_ring_blocks}  file {row.session_mib:7.1f} MiB", highlight=False)
+
+    err_console.print(f"soak: {args.minutes:g} min mock session in {args.out}, a row every {args.interval_s:g} s "
+                      "(Ctrl-C stops it early, tapered)")
+    previous = signal.getsignal(signal.SIGINT)
+    holder = {}
+    signal.signal(signal.SIGINT, lambda *_: holder.get("stop", lambda: None)())
+    try:
+        result = soak(config, Path(args.out), args.minutes, args.interval_s, on_row=show, viewer=args.viewer,
+                      on_start=lambda sup: holder.update(stop=sup.request_stop))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    table = Table(title=f"rig soak: {args.minutes:g} min on mock hardware"
+                        + (f" — FAULT: {result.fault}" if result.fault else ""))
+    for col in ("min", *(f"RSS {r} (MiB)" for r in roles), "overruns", "lost ring blocks", "frames missed",
+                "session.h5 (MiB)", ".rrd (MiB)"):
+        table.add_column(col, justify="right")
+    for r in result.rows:
+        table.add_row(f"{r.elapsed_s / 60:.1f}", *(f"{r.rss_mib.get(x, float('nan')):.1f}" for x in roles),
+                      str(r.overruns), str(r.lost_ring_blocks), str(r.frames_missed), f"{r.session_mib:.1f}",
+                      f"{r.rrd_mib:.1f}")
+    console.print(table)
+    trends = result.trends()
+    if trends:
+        rss = ", ".join(f"{k} {v:+.2f}" for k, v in trends["rss_mib_per_min"].items())
+        first, second = trends["overruns_per_min_first_half_vs_second"]
+        console.print(f"trends per minute (after the first interval): RSS MiB {rss}; overruns "
+                      f"{trends['overruns_per_min']:.1f} (per interval: first half {first:.1f}, second half "
+                      f"{second:.1f}); session.h5 "
+                      f"{trends['session_mib_per_min']:.2f} MiB, .rrd {trends['rrd_mib_per_min']:.2f} MiB; "
+                      f"ring blocks lost in all: {trends['lost_ring_blocks']}", highlight=False)
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps({"minutes": args.minutes, "interval_s": args.interval_s,
+                                                    "fault": result.fault, "trends": trends,
+                                                    "rows": [dataclasses.asdict(r) for r in result.rows]}, indent=2))
+        console.print(f"wrote {args.json_path}")
+    return 1 if result.fault else 0
 
 
 # --- rig fuzz ------------------------------------------------------------------------------------

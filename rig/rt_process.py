@@ -441,7 +441,7 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
             loop.close()
         report["exit_code"] = code
         try:
-            results.put(report)
+            results.send(report)  # blocks until the supervisor reads; a dead one is a broken pipe
         except Exception:  # noqa: BLE001
             pass
     raise SystemExit(code)

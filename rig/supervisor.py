@@ -16,7 +16,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import queue
 import signal
 import time
 import uuid
@@ -139,12 +138,15 @@ class Supervisor:
             self.web = start_web_viewer()
             self.console.print(f"live dashboard: {self.web.url}", markup=False, highlight=False)
         ready_parent, ready_child = self.ctx.Pipe()
-        self.results = self.ctx.Queue()
+        # the final report on a one-way pipe, not a Queue: a child holding a Queue holds its read end
+        # too, so with the supervisor gone its exit would wait forever on a full pipe
+        self.results, results_writer = self.ctx.Pipe(duplex=False)
         toml = self.config.to_toml()
         rt = self.ctx.Process(target=rt_process.main, name="rig-rt",
                               args=(toml, endpoints, self.status, self.events, self.stop_event, ready_child,
-                                    self.results, self.go))
+                                    results_writer, self.go))
         rt.start()
+        results_writer.close()  # the real-time process holds the only writer: its death is EOF here
         self.roles["rt"] = rt
         if not ready_parent.poll(60):
             raise RuntimeError("the real-time process did not start")
@@ -201,8 +203,7 @@ class Supervisor:
                 self.fault = f"the real-time process stopped answering for {HEARTBEAT_TIMEOUT_S:g} s"
                 self.event("fault", self.fault + ": ended; the devices' watchdogs took over")
                 rt.kill()
-            # take the final report while the process lives: a child cannot exit before what it
-            # put on a queue has been read (its feeder thread waits on the pipe)
+            # take the final report while the process lives: it cannot exit before it was read
             self._take_report()
             if not self.roles["logger"].is_alive() and not self.stop_event.is_set():
                 self.fault = self.fault or self._logger_fault()
@@ -243,8 +244,9 @@ class Supervisor:
 
     def _take_report(self, timeout_s: float = 0.0) -> None:
         try:
-            self.report = self.results.get(timeout=timeout_s) if timeout_s else self.results.get_nowait()
-        except queue.Empty:
+            if self.results.poll(timeout_s):
+                self.report = self.results.recv()
+        except (EOFError, OSError):  # the real-time process died without a report
             pass
 
     def abort(self, why: str) -> None:
@@ -253,7 +255,9 @@ class Supervisor:
         self.stop_event.set()
         rt = self.roles.get("rt")
         if rt is not None:
-            rt.join(self.config.run.taper_s + 5.0)
+            deadline = time.monotonic() + self.config.run.taper_s + 5.0
+            while rt.is_alive() and time.monotonic() < deadline:
+                self._take_report(timeout_s=0.1)  # it cannot exit before its report is read
             if rt.is_alive():
                 rt.kill()  # the devices' watchdogs take over
                 rt.join(5)

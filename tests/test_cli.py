@@ -54,11 +54,14 @@ def test_missing_config_file_exits_non_zero(tmp_path):
     assert "file not found" in proc.stderr
 
 
-def test_bench_quick_writes_json(tmp_path, capsys):
+def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    doc = tmp_path / "benchmarks.md"
+    assert main(["bench", "--quick", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
-    plant = result["benchmarks"][0]
+    by_name = {b["benchmark"]: b for b in result["benchmarks"]}
+    assert set(by_name) == {"plant_lockstep", "identifiers", "closed_loop", "daq", "realtime"}
+    plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
     assert kinds == {"kernel", "baseline"}
@@ -66,16 +69,29 @@ def test_bench_quick_writes_json(tmp_path, capsys):
         assert row["realtime_factor"] > 0 and set(row["error"]) == {"a_body", "defl_susp", "defl_tyre"}
         # every implementation integrates the same model: all agree with the reference
         assert max(row["error"].values()) < 0.01
-    ident = result["benchmarks"][1]
-    assert ident["benchmark"] == "identifiers"
+    ident = by_name["identifiers"]
     assert {r["identifier"] for r in ident["rows"]} == {"zero_crossing", "sogi_fll", "notch", "sine_fit", "fft"}
     for r in ident["rows"]:
         assert r["false_switches_20s"]["with_hysteresis"] <= r["false_switches_20s"]["without"]
         assert r["us_per_sample"] > 0
     assert ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"] > 0
-    daq = result["benchmarks"][2]
-    assert daq["benchmark"] == "daq"
+    loop = by_name["closed_loop"]
+    assert loop["ours"]["realtime_factor"] > 0 and loop["baseline"]["realtime_factor"] > 0
+    assert loop["speedup"] == pytest.approx(loop["ours"]["realtime_factor"] / loop["baseline"]["realtime_factor"])
+    daq = by_name["daq"]
     assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
     assert daq["ring"]["ring"]["lost"] == 0 and daq["ring"]["ring"]["messages"] > 0
     assert all(r["frames_per_s"] > 0 for r in daq["reader"])
-    assert "x real time" in capsys.readouterr().out
+    rt = by_name["realtime"]
+    assert rt["without_viewer"]["latency_p99_s"] > 0
+    # one table: every benchmark with its baseline from this run
+    summary = result["summary"]
+    assert {r["benchmark"] for r in summary} >= {"plant alone, lockstep", "closed loop, lockstep", "real-time loop",
+                                                  "viewer role", "logger, 16 ch x 10 kHz SWMR",
+                                                  "ring between processes", "identifier sine_fit"}
+    assert all(r["ours"] is not None for r in summary)
+    text = doc.read_text()
+    assert "## Machine" in text and f"{result['machine']['cpus']} logical CPUs" in text
+    assert text.count("\n| ") == len(summary) + 1  # the header and a row per benchmark
+    output = capsys.readouterr().out
+    assert "x real time" in output and "every benchmark beside its baseline" in output

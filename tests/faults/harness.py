@@ -119,6 +119,9 @@ class Session:
             self.sup.finish()
             if self.bus is not None:
                 self.bus.stop()
+        roles = {name: pid for name, pid in self.sup.status_dict()["pid"].items() if name != "supervisor"}
+        wait_for(lambda: not any(alive(pid) for pid in roles.values()), 10,
+                 f"roles left running after the session: {[n for n, p in roles.items() if alive(p)]}")
 
 
 def start_session(tmp_path: Path, *sets: str, duration_s: float = 20.0, viewer: str = "none",

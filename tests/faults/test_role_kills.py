@@ -116,7 +116,7 @@ def test_sigkill_of_the_supervisor_the_roles_end_the_session_themselves(tmp_path
     proc = run_cli(out, "--duration", "30", "--viewer", "rrd", "--set", "run.taper_s=1.0")
     try:
         wait_for(lambda: (status_of(out) or {}).get("state") == "running", 60, "the session never ran")
-        time.sleep(2.0)
+        time.sleep(5.0)  # the real-time process's report outgrows a pipe's buffer: its exit must not wait on it
         pids = status_of(out)["pid"]
         elapsed = status_of(out)["timing"]["elapsed_s"]
         killed_at = time.monotonic()
