@@ -585,7 +585,8 @@ def cmd_fuzz(args) -> int:
     started = time.perf_counter()
     with Progress(TextColumn("fuzzing {task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[found]} findings"), TimeRemainingColumn(), console=err_console) as bar:
-        task = bar.add_task(", ".join(names), total=per_target * len(names), found=0)
+        total = per_target * len(names)
+        task = bar.add_task(", ".join(names), total=total, found=0)
         with mp.get_context("spawn").Pool(args.jobs) as pool:
             for name, (s, f), took in pool.imap_unordered(_fuzz_task, tasks):
                 stats[name].update(s)
@@ -594,6 +595,11 @@ def cmd_fuzz(args) -> int:
                     entry = findings[name].setdefault(key, [0, example])
                     entry[0] += count
                 bar.update(task, advance=s["inputs"], found=sum(len(v) for v in findings.values()))
+                done = sum(st["inputs"] for st in stats.values())
+                if not err_console.is_terminal and done * 10 // total > (done - s["inputs"]) * 10 // total:
+                    found = sum(len(v) for v in findings.values())  # a log's progress, every 10 %
+                    err_console.print(f"fuzz: {done:,} / {total:,} inputs, {found} findings, "
+                                      f"{time.perf_counter() - started:.0f} s")
     wall = time.perf_counter() - started
     table = Table(title=f"rig fuzz: {sum(s['inputs'] for s in stats.values()):,} inputs in {wall:.0f} s "
                         f"({args.jobs} processes, seed {args.seed})")
