@@ -1,8 +1,11 @@
-"""`--viewer serve`: every listening socket of the session is on 127.0.0.1, and the web viewer answers."""
+"""`--viewer serve`: every listening socket of every role of the session (the supervisor, the emulator,
+the real-time process, the logger, the viewer, the web viewer and their children) is on 127.0.0.1, and
+the web viewer answers."""
 
 from __future__ import annotations
 
 import shutil
+import socket
 import subprocess
 import time
 import urllib.request
@@ -27,7 +30,9 @@ def listening(pid):
     out = []
     for p in procs:
         try:
-            out += [c.laddr for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+            # TCP sockets that listen, and every bound UDP socket (UDP has no listening state)
+            out += [c.laddr for c in p.net_connections(kind="inet")
+                    if c.status == psutil.CONN_LISTEN or (c.type == socket.SOCK_DGRAM and c.laddr)]
         except psutil.NoSuchProcess:
             pass
     return out
