@@ -17,6 +17,14 @@ an acknowledgement frame (type 0x20, the command code in the first channel, 0 / 
 
 The decoder keeps what it has not parsed yet, resynchronises on the sync word after garbage, and
 counts what it rejects: bytes skipped, frames whose CRC failed, sequence gaps (frames missed).
+
+A CRC-16 passes a misaligned candidate by chance once in 65 536: garbage that ends in a frame's head
+(a frame cut short, then the next one) can make a false frame that swallows the start of a real one
+(found by `rig fuzz`). So a valid candidate that has another sync word inside it is held until the
+candidate there can be checked too; when both are valid the later one is taken (a false frame inside
+a real one needs a sync word in the payload *and* a lucky CRC: 2^-32), unless only the earlier one
+continues the sequence. A jump of the sequence beyond MAX_GAP is counted as a jump, not as millions
+of missed frames (one false frame must not read as a dead link).
 """
 
 from __future__ import annotations
@@ -82,7 +90,12 @@ class DecoderCounters:
     bytes_skipped: int = 0
     sequence_gaps: int = 0   # gaps seen
     frames_missed: int = 0   # frames those gaps add up to
+    sequence_jumps: int = 0  # jumps beyond MAX_GAP (or backwards): a restarted board, or a false frame
+    false_frames: int = 0    # valid-looking frames given up for the real one they overlapped
     acks: int = 0
+
+
+MAX_GAP = 1 << 16  # frames: about a minute at 1 kHz; a larger jump is no count of missed frames
 
 
 @dataclass
@@ -123,19 +136,46 @@ class FrameDecoder:
             if n - start < FRAME_SIZE:
                 pos = start
                 break
-            body = bytes(buf[start + 2:start + FRAME_SIZE - 2])
-            (crc,) = struct.unpack_from("<H", buf, start + FRAME_SIZE - 2)
-            if crc != crc16(body):
+            parsed = _parse_at(buf, start)
+            if parsed is None:
                 c.bad_crc += 1
                 c.bytes_skipped += 1
                 pos = start + 1  # resynchronise from the next byte
                 continue
-            version, ftype, seq, stamp, *counts = _BODY.unpack(body)
-            if version != VERSION or ftype not in (TYPE_SAMPLES, TYPE_ACK):
+            if parsed == "header":
                 c.bad_header += 1
                 c.bytes_skipped += 1
                 pos = start + 1
                 continue
+            ftype, seq, stamp, counts = parsed
+            # another sync word inside this frame: is a real frame starting there?
+            overlap_end = start + FRAME_SIZE + 1  # a sync word may begin on this frame's last byte
+            inner = buf.find(SYNC, start + 2, overlap_end)
+            later = None
+            while inner >= 0:
+                if n - inner < FRAME_SIZE:
+                    break  # cannot tell yet: wait for the rest
+                candidate = _parse_at(buf, inner)
+                if isinstance(candidate, tuple):
+                    later = inner
+                    break
+                inner = buf.find(SYNC, inner + 1, overlap_end)
+            undecided = inner >= 0 and later is None
+            # or its last byte may begin a sync word whose second byte has not come yet
+            undecided = undecided or (inner < 0 and n == start + FRAME_SIZE and buf[n - 1] == SYNC[0])
+            if undecided:
+                pos = start  # held until the bytes that decide it have come
+                break
+            if later is not None:
+                _, later_seq, _, _ = _parse_at(buf, later)
+                continues = self.last_sequence is not None and seq == (self.last_sequence + 1) & 0xFFFFFFFF
+                later_continues = (self.last_sequence is not None
+                                   and later_seq == (self.last_sequence + 1) & 0xFFFFFFFF)
+                if later_continues or not continues:
+                    c.false_frames += 1
+                    c.bytes_skipped += later - start
+                    pos = later
+                    continue
             pos = start + FRAME_SIZE
             if ftype == TYPE_ACK:
                 c.acks += 1
@@ -143,9 +183,11 @@ class FrameDecoder:
                 continue
             if self.last_sequence is not None:
                 gap = (seq - self.last_sequence - 1) & 0xFFFFFFFF
-                if gap and gap < 0x80000000:  # a jump forwards: frames were lost
+                if 0 < gap <= MAX_GAP:  # a jump forwards: frames were lost
                     c.sequence_gaps += 1
                     c.frames_missed += gap
+                elif gap:
+                    c.sequence_jumps += 1
             self.last_sequence = seq
             c.frames += 1
             seqs.append(seq)
@@ -154,6 +196,19 @@ class FrameDecoder:
         del buf[:pos]
         return DecodedBlock(np.array(seqs, dtype=np.uint32), np.array(stamps, dtype=np.uint64),
                             np.array(rows, dtype=np.int32).reshape(-1, len(CHANNELS)), acks)
+
+
+def _parse_at(buf: bytearray, start: int):
+    """The frame at `start` (a sync word, FRAME_SIZE bytes available): (type, sequence, timestamp,
+    counts), None for a bad CRC, "header" for a bad version or type."""
+    body = bytes(buf[start + 2:start + FRAME_SIZE - 2])
+    (crc,) = struct.unpack_from("<H", buf, start + FRAME_SIZE - 2)
+    if crc != crc16(body):
+        return None
+    version, ftype, seq, stamp, *counts = _BODY.unpack(body)
+    if version != VERSION or ftype not in (TYPE_SAMPLES, TYPE_ACK):
+        return "header"
+    return ftype, seq, stamp, counts
 
 
 @dataclass(frozen=True)

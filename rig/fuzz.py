@@ -79,13 +79,17 @@ def check_serial(drawn, stats: Counter) -> None:
     stats["frames decoded"] += len(block.sequence)
     stats["frames rejected (crc)"] += whole.counters.bad_crc
     assert whole.counters.frames == len(block.sequence)
-    assert len(whole.buffer) < FRAME_SIZE, "the decoder keeps more than one frame of bytes"
-    # every frame it returns is one that was on the wire whole, never a corrupted or invented one
+    # it may hold a frame until the next shows whether a sync word inside it starts a real one
+    assert len(whole.buffer) < 2 * FRAME_SIZE, "the decoder keeps more than it needs"
     decoded = [encode_frame(int(s), int(t), [int(v) for v in c])
                for s, t, c in zip(block.sequence, block.timestamp_us, block.counts, strict=True)]
     sent = [p for kind, p in parts if kind == "frame"]
+    corrupted = {p for kind, p in parts if kind == "flipped"}
     for frame in decoded:
-        assert frame in stream, "a frame that was never sent was accepted"
+        # up to 3 flipped bits: CRC-16/CCITT catches every one at this length
+        assert frame not in corrupted, "a corrupted frame was accepted"
+        if frame not in sent:  # made of garbage and passing the CRC by chance: the link's residual
+            stats["false frames accepted (CRC-16 residual)"] += 1
     # every intact frame is found, in order, once the garbage around it is skipped
     found = iter(decoded)
     for frame in sent:
@@ -96,7 +100,7 @@ def check_serial(drawn, stats: Counter) -> None:
     while pos < len(stream):
         n = chunks[k % len(chunks)]
         seqs.extend(int(s) for s in chunked.feed(stream[pos:pos + n]).sequence)
-        assert len(chunked.buffer) < FRAME_SIZE
+        assert len(chunked.buffer) < 2 * FRAME_SIZE
         pos, k = pos + n, k + 1
     assert seqs == [int(s) for s in block.sequence], "chunking changed what was decoded"
     # the command parser of the emulated board takes the same bytes without raising

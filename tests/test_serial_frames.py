@@ -113,3 +113,37 @@ def test_corrupted_frames_are_counted_never_accepted(flips):
     untouched = set(range(20)) - hit
     assert untouched <= accepted
     assert dec.counters.bad_crc + dec.counters.bad_header + dec.counters.bytes_skipped > 0
+
+
+def false_head_before(real: bytes, seed: int = 0) -> bytes:
+    """41 bytes that, with the first byte of `real`, make a frame with a valid CRC: a frame cut
+    short just before the real one, the case `rig fuzz` found (a CRC-16 passes it once in 65 536)."""
+    import struct
+
+    from daq.serial_frames import crc16
+
+    rng = np.random.default_rng(seed)
+    while True:
+        body = bytes([1, 1]) + rng.bytes(36)  # version 1, samples
+        crc = crc16(body)
+        if crc >> 8 == real[0]:  # the CRC's high byte is the real frame's first byte
+            return b"\xa5\x5a" + body + struct.pack("<B", crc & 0xFF)
+
+
+def test_a_false_frame_overlapping_a_real_one_gives_way_to_it():
+    good, counts = frames(3)
+    real = good[FRAME_SIZE:2 * FRAME_SIZE]
+    stream = good[:FRAME_SIZE] + false_head_before(real) + real + good[2 * FRAME_SIZE:]
+    for chunk in (len(stream), 1, 7, FRAME_SIZE):
+        dec = FrameDecoder()
+        seqs = []
+        for i in range(0, len(stream), chunk):
+            seqs.extend(int(s) for s in dec.feed(stream[i:i + chunk]).sequence)
+        assert seqs == [0, 1, 2], chunk
+        assert dec.counters.false_frames == 1 and dec.counters.frames_missed == 0
+
+
+def test_a_sequence_jump_is_not_a_count_of_missed_frames():
+    dec = FrameDecoder()
+    dec.feed(encode_frame(5, 0, [0] * 6) + encode_frame(3_000_000, 1, [0] * 6) + encode_frame(3_000_001, 2, [0] * 6))
+    assert dec.counters.sequence_jumps == 1 and dec.counters.frames_missed == 0
