@@ -147,3 +147,10 @@ def test_a_sequence_jump_is_not_a_count_of_missed_frames():
     dec = FrameDecoder()
     dec.feed(encode_frame(5, 0, [0] * 6) + encode_frame(3_000_000, 1, [0] * 6) + encode_frame(3_000_001, 2, [0] * 6))
     assert dec.counters.sequence_jumps == 1 and dec.counters.frames_missed == 0
+
+
+def test_a_frame_ending_in_a_sync_byte_waits_for_the_next_byte_only():
+    seq = next(s for s in range(100_000) if encode_frame(s, 0, [0] * 6)[-1] == 0xA5)  # 1 frame in 256
+    dec = FrameDecoder()
+    assert len(dec.feed(encode_frame(seq, 0, [0] * 6)).sequence) == 0  # could be the start of a sync word
+    assert list(dec.feed(b"\x00").sequence) == [seq]  # it is not: delivered
