@@ -4,10 +4,13 @@ status and in /events), never delays a command."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import queue
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -123,6 +126,8 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
         status[rs.S_LOGGER_ERRNO] = write_errno(exc)  # the supervisor says it and stops the session
         raise SystemExit(1) from None
     finally:
+        if orphaned_at is not None:
+            _status_after_orphaned(out_path, status)
         for c in consumers.values():
             c.close()
         if truth:
@@ -141,3 +146,21 @@ def write_errno(exc: Exception) -> int:
         return int(exc.errno)
     m = re.search(r"errno = (\d+)", str(exc))
     return int(m.group(1)) if m else -1
+
+
+def _status_after_orphaned(session_path: str, status) -> None:
+    """The supervisor that kept status.json is gone: say how the session ended there, last."""
+    path = Path(session_path).with_name("status.json")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        data = {}
+    state = rs.STATES[int(status[rs.S_STATE])]
+    data.update({"state": state, "fault": "the supervisor died; the roles ended the session by themselves"
+                 + ("" if state == "closed" else f" (state {state})"), "updated": time.time()})
+    tmp = path.with_suffix(".json.tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=1))
+        os.replace(tmp, path)
+    except OSError:
+        pass

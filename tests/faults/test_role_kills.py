@@ -134,6 +134,8 @@ def test_sigkill_of_the_supervisor_the_roles_end_the_session_themselves(tmp_path
         for pid in (status_of(out) or {}).get("pid", {}).values():
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)
+    final = status_of(out)  # the logger says how it ended, the supervisor being gone
+    assert final["state"] == "closed" and "supervisor died" in final["fault"]
     with h5py.File(out / "session.h5", "r") as raw:  # closed by the logger: opens normally
         assert raw["signals/time"].shape[0] > 0
     f = read_session(out / "session.h5")
