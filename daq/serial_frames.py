@@ -153,6 +153,9 @@ class FrameDecoder:
             inner = buf.find(SYNC, start + 2, overlap_end)
             later = None
             while inner >= 0:
+                if not _could_be_head(buf, inner, n):
+                    inner = buf.find(SYNC, inner + 1, overlap_end)
+                    continue  # its version or type byte already says it is none
                 if n - inner < FRAME_SIZE:
                     break  # cannot tell yet: wait for the rest
                 candidate = _parse_at(buf, inner)
@@ -196,6 +199,13 @@ class FrameDecoder:
         del buf[:pos]
         return DecodedBlock(np.array(seqs, dtype=np.uint32), np.array(stamps, dtype=np.uint64),
                             np.array(rows, dtype=np.int32).reshape(-1, len(CHANNELS)), acks)
+
+
+def _could_be_head(buf: bytearray, start: int, n: int) -> bool:
+    """Whether the bytes after a sync word at `start` (as far as they have come) may begin a frame."""
+    if n > start + 2 and buf[start + 2] != VERSION:
+        return False
+    return not (n > start + 3 and buf[start + 3] not in (TYPE_SAMPLES, TYPE_ACK))
 
 
 def _parse_at(buf: bytearray, start: int):

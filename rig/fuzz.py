@@ -72,9 +72,9 @@ SERIAL_STREAM = st.tuples(st.lists(st.one_of(_frame, _frame, _flipped, _garbage,
 
 def check_serial(drawn, stats: Counter) -> None:
     parts, chunks = drawn
-    # the stream goes on after what was drawn (one more byte): a frame whose last byte could begin a
-    # sync word is held until the next byte shows it does not
-    stream = b"".join(p for _, p in parts) + b"\x00"
+    # the stream goes on after what was drawn (a frame's worth of idle bytes): a frame that may overlap
+    # the head of another is held until the bytes that decide it have come
+    stream = b"".join(p for _, p in parts) + bytes(FRAME_SIZE)
     whole = FrameDecoder()
     block = whole.feed(stream)
     stats["bytes"] += len(stream)

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from daq.serial_frames import (
     CMD_SET_RATE,
     FRAME_SIZE,
+    SYNC,
     ChannelScaling,
     FrameDecoder,
     decode_command,
@@ -154,3 +155,10 @@ def test_a_frame_ending_in_a_sync_byte_waits_for_the_next_byte_only():
     dec = FrameDecoder()
     assert len(dec.feed(encode_frame(seq, 0, [0] * 6)).sequence) == 0  # could be the start of a sync word
     assert list(dec.feed(b"\x00").sequence) == [seq]  # it is not: delivered
+
+
+def test_a_sync_word_inside_a_frame_that_cannot_begin_one_holds_nothing():
+    inner = int.from_bytes(b"\x00\xa5\x5a\x97", "little", signed=True)  # a sync word, then no version
+    frame = encode_frame(7, 0, [inner, 0, 0, 0, 0, 0])
+    assert SYNC in frame[2:] and frame[-1] != 0xA5
+    assert list(FrameDecoder().feed(frame).sequence) == [7]  # delivered at once
