@@ -54,14 +54,25 @@ def run(config, quick: bool = False) -> dict:
     t0 = time.perf_counter()
     ref.simulate(setpoint[:n_base], decide, "RK45", rtol=1e-6, atol=1e-9, per_sample=True)
     base_wall = time.perf_counter() - t0
+    # ours over the very same seconds (the start of the sweep moves less and is cheaper to integrate
+    # than its middle), repeated until the timing means something
+    same = np.inf
+    for _ in range(20):
+        loop = make_damping(cfg, "adaptive", "safety")
+        plant = Plant(cfg.plant, FS)
+        t0 = time.perf_counter()
+        loop.run(plant, setpoint[:n_base], 0.0, out[:n_base])
+        same = min(same, time.perf_counter() - t0)
     ours_rt = ours_s / best
+    same_rt = base_s / same
     base_rt = base_s / base_wall
     return {
         "benchmark": "closed_loop",
         "ours": {"name": "numba loop (plant RK4 + zero crossing + policy)", "simulated_s": ours_s, "wall_s": best,
                  "realtime_factor": ours_rt},
+        "ours_on_the_baseline_segment": {"simulated_s": base_s, "wall_s": same, "realtime_factor": same_rt},
         "baseline": {"name": "solve_ivp RK45 rtol 1e-6 per sample + the same kernels from Python",
                      "simulated_s": base_s, "wall_s": base_wall, "realtime_factor": base_rt},
-        "speedup": ours_rt / base_rt,
+        "speedup": same_rt / base_rt,  # on the same seconds of input
         "targets": {"realtime_factor_min": 1000.0},
     }

@@ -106,7 +106,7 @@ def summary_rows(results: dict) -> list[dict]:
             ratio_text = "-" if ratio is None or ratio != ratio else f"{_num(ratio)} x better"
         rows.append({"benchmark": benchmark, "measure": measure, "ours": ours, "baseline_name": baseline_name,
                      "baseline": baseline, "ratio": ratio, "ratio_text": ratio_text, "target": target,
-                     "met": bool(met)})
+                     "met": None if met is None else bool(met)})
 
     p = b["plant_lockstep"]
     default = next(r for r in p["rows"] if r["kind"] == "kernel" and r["substeps"] == p["default_substeps"])
@@ -115,15 +115,26 @@ def summary_rows(results: dict) -> list[dict]:
         p["speedup_vs_baseline"], ">= 2000 x real time, >= 50 x the baseline",
         default["realtime_factor"] >= 2000 and p["speedup_vs_baseline"] >= 50)
     c = b["closed_loop"]
-    row("closed loop, lockstep", "x real time", c["ours"]["realtime_factor"], c["baseline"]["name"],
-        c["baseline"]["realtime_factor"], c["speedup"], ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
+    row("closed loop, lockstep", "x real time, the whole sweep", c["ours"]["realtime_factor"], None, None, None,
+        ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
+    seg = c["ours_on_the_baseline_segment"]
+    row("closed loop, lockstep", f"x real time, the first {seg['simulated_s']:g} s", seg["realtime_factor"],
+        c["baseline"]["name"], c["baseline"]["realtime_factor"], c["speedup"], "-", None)
     ident = b["identifiers"]
     crlb = ident["crlb_std_hz_0.5s"]
     crlb20 = crlb.get(20, crlb.get("20"))
     for r in ident["rows"]:
         q = r["rmse_over_crlb"].get(20, r["rmse_over_crlb"].get("20"))
         row(f"identifier {r['identifier']}", "frequency RMSE at 20 dB, 0.5 s (Hz)", q * crlb20, "Cramer-Rao bound",
-            crlb20, 1.0 / q, "RMSE <= 1.5 x CRLB (the best one)", q <= 1.5, ratio_text=f"{q:.2f} x the bound")
+            crlb20, 1.0 / q, "-", None, ratio_text=f"{q:.2f} x the bound")
+    best = min(ident["rows"], key=lambda r: r["rmse_over_crlb"].get(20, r["rmse_over_crlb"].get("20")))
+    q = best["rmse_over_crlb"].get(20, best["rmse_over_crlb"].get("20"))
+    row("identifiers, the best", f"frequency RMSE at 20 dB ({best['identifier']})", q * crlb20, "Cramer-Rao bound",
+        crlb20, 1.0 / q, "<= 1.5 x the bound", q <= 1.5, ratio_text=f"{q:.2f} x the bound")
+    zc = next(r for r in ident["rows"] if r["identifier"] == "zero_crossing")
+    settle = max(zc["settle_periods"].values())
+    row("identifier zero_crossing", "settling after a frequency step (periods, worst)", settle, None, None, None,
+        "<= 2 periods", settle <= 2.0)
     worst = max(ident["rows"], key=lambda r: r["us_per_sample"])
     row("identifiers, cost", f"us per sample (worst: {worst['identifier']})", worst["us_per_sample"],
         "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],
@@ -161,14 +172,17 @@ def _num(x) -> str:
     return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
 
 
+def _met(met) -> str:
+    return "-" if met is None else ("yes" if met else "NO")
+
+
 def summary_table(results: dict) -> Table:
     t = Table(title="rig bench: every benchmark beside its baseline, measured in the same run")
     for c in ("benchmark", "measure", "ours", "baseline", "ratio", "target", "met"):
         t.add_column(c, justify="right" if c in ("ours", "ratio") else "left")
     for r in results["summary"]:
         base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
-        t.add_row(r["benchmark"], r["measure"], _num(r["ours"]), base, r["ratio_text"], r["target"],
-                  "yes" if r["met"] else "NO")
+        t.add_row(r["benchmark"], r["measure"], _num(r["ours"]), base, r["ratio_text"], r["target"], _met(r["met"]))
     return t
 
 
@@ -190,8 +204,7 @@ def markdown(results: dict, command: str) -> str:
     for r in results["summary"]:
         base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
         lines.append(f"| {r['benchmark']} | {r['measure']} | {_num(r['ours'])} | {base} | {r['ratio_text']} | "
-                     f"{r['target']} | "
-                     f"{'yes' if r['met'] else '**no**'} |")
+                     f"{r['target']} | {_met(r['met']).replace('NO', '**no**')} |")
     lines += ["", "The detailed tables (every identifier at every noise level, settling, every kernel variant) "
               "are printed by the same command and kept in its JSON output.", ""]
     return "\n".join(lines)
