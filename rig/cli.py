@@ -137,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--interval-s", type=float, default=60.0, help="one row per this many seconds (default 60)")
     p.add_argument("--out", default="soak", help="the session directory (default ./soak)")
     p.add_argument("--viewer", choices=("rrd", "none"), default="rrd", help="with the viewer's .rrd sink (default)")
+    p.add_argument("--profile", default=None,
+                   help="the input (default: the ISO 8608 road, stretched to the soak's length)")
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the rows and trends as JSON")
     p.set_defaults(func=cmd_soak)
 
@@ -513,7 +515,9 @@ def cmd_soak(args) -> int:
 
     if args.minutes <= 0 or args.interval_s <= 0:
         raise UsageError("--minutes and --interval-s must be positive")
-    config = load_config(args.config, args.overrides)
+    # a sweep ends after 40 s; the road profile is random input for as long as the soak lasts
+    overrides = list(args.overrides) + ([] if args.profile else [f"profile.duration_s={60.0 * args.minutes + 1.0}"])
+    config = load_config(args.config, overrides, profile=args.profile or "road")
     roles = ("supervisor", "emulator", "rt", "logger", "viewer")
 
     def show(row) -> None:
