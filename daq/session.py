@@ -34,6 +34,13 @@ from .channels import (
 DEFAULT_CHUNK_ROWS = 8192
 
 
+def writer_cache(chunk_rows: int) -> dict:
+    """HDF5's chunk cache for a file that is only appended to: two chunks per dataset, finished ones
+    evicted first. With h5py's default (1 MiB per dataset) a writer that flushes partial chunks held
+    as much memory as it had written (`rig soak` showed the logger growing by the file's rate)."""
+    return {"rdcc_nbytes": max(1 << 16, 2 * 8 * chunk_rows), "rdcc_w0": 1.0}
+
+
 class _GroupBuffer:
     """Appendable 1-D datasets of one group, filled in whole chunks."""
 
@@ -104,7 +111,7 @@ class SessionWriter:
             raise ValueError(f"backend must be 'mock' or 'rig', got {backend!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(self.path, "w", libver="latest")
+        self.file = h5py.File(self.path, "w", libver="latest", **writer_cache(chunk_rows))
         a = self.file.attrs
         a["format"] = FORMAT
         a["format_version"] = FORMAT_VERSION

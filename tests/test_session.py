@@ -95,3 +95,32 @@ def test_open_session_refuses_other_files(tmp_path):
     garbage.write_bytes(b"not hdf5")
     with pytest.raises(OSError, match="not a readable"):
         open_session(garbage)
+
+
+def test_a_long_session_writer_holds_no_more_memory_than_a_few_chunks(tmp_path):
+    """rig soak found the logger's memory growing by the file's rate (HDF5's default chunk cache
+    keeping partial chunks): three minutes of a 1 kHz session must not grow the process by its file."""
+    import psutil
+
+    from daq.channels import TRUTH_STATES
+
+    w = SessionWriter(tmp_path / "s.h5", mode="realtime", backend="mock", sample_rate_hz=1000.0, config_toml="",
+                      software_version="t", truth_states=TRUTH_STATES, chunk_rows=4096, flush_interval_s=0.5)
+    columns = {g: b.columns for g, b in w.groups.items()}
+
+    def one_second():
+        for _ in range(2):  # the logger's half-second flushes, partial chunks each time
+            for g, cols in columns.items():
+                w.append(g, **{name: np.zeros(500, dtype=c.dtype) for name, c in cols.items()})
+            w.flush()
+
+    for _ in range(20):
+        one_second()
+    rss0 = psutil.Process().memory_info().rss
+    for _ in range(180):
+        one_second()
+    grown = psutil.Process().memory_info().rss - rss0
+    written = (tmp_path / "s.h5").stat().st_size
+    w.close()
+    assert written > 30e6
+    assert grown < 0.2 * written, f"grew {grown / 1e6:.1f} MB while writing {written / 1e6:.1f} MB"
