@@ -77,7 +77,9 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"] > 0
     loop = by_name["closed_loop"]
     assert loop["ours"]["realtime_factor"] > 0 and loop["baseline"]["realtime_factor"] > 0
-    assert loop["speedup"] == pytest.approx(loop["ours"]["realtime_factor"] / loop["baseline"]["realtime_factor"])
+    same = loop["ours_on_the_baseline_segment"]  # compared on the same seconds of input
+    assert same["simulated_s"] == loop["baseline"]["simulated_s"]
+    assert loop["speedup"] == pytest.approx(same["realtime_factor"] / loop["baseline"]["realtime_factor"])
     daq = by_name["daq"]
     assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
     assert daq["ring"]["ring"]["lost"] == 0 and daq["ring"]["ring"]["messages"] > 0
