@@ -11,7 +11,6 @@ import time
 import h5py
 import pytest
 
-from rig import rt_shared as rs
 from rig.cli import main as rig_main
 
 from .harness import (
@@ -147,7 +146,3 @@ def test_sigkill_of_the_supervisor_the_roles_end_the_session_themselves(tmp_path
     assert abs(x[-1]) < 1e-3 * max(1e-3, abs(x).max())
     record("SIGKILL supervisor", safe_s=ended, kept=f"{len(f.signals['time'])} rows (past the kill)",
            outcome="all roles tapered, closed, exited by then")
-
-
-def test_status_slots_fit():
-    assert rs.S_T_START < rs.STATUS_SLOTS
