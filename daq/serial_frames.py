@@ -151,7 +151,7 @@ class FrameDecoder:
             # another sync word inside this frame: is a real frame starting there?
             overlap_end = start + FRAME_SIZE + 1  # a sync word may begin on this frame's last byte
             inner = buf.find(SYNC, start + 2, overlap_end)
-            later = None
+            later = None  # (offset, parsed) of a valid frame inside this one
             while inner >= 0:
                 if not _could_be_head(buf, inner, n):
                     inner = buf.find(SYNC, inner + 1, overlap_end)
@@ -160,7 +160,7 @@ class FrameDecoder:
                     break  # cannot tell yet: wait for the rest
                 candidate = _parse_at(buf, inner)
                 if isinstance(candidate, tuple):
-                    later = inner
+                    later = (inner, candidate)
                     break
                 inner = buf.find(SYNC, inner + 1, overlap_end)
             undecided = inner >= 0 and later is None
@@ -170,14 +170,14 @@ class FrameDecoder:
                 pos = start  # held until the bytes that decide it have come
                 break
             if later is not None:
-                _, later_seq, _, _ = _parse_at(buf, later)
+                later_at, (_, later_seq, _, _) = later
                 continues = self.last_sequence is not None and seq == (self.last_sequence + 1) & 0xFFFFFFFF
                 later_continues = (self.last_sequence is not None
                                    and later_seq == (self.last_sequence + 1) & 0xFFFFFFFF)
                 if later_continues or not continues:
                     c.false_frames += 1
-                    c.bytes_skipped += later - start
-                    pos = later
+                    c.bytes_skipped += later_at - start
+                    pos = later_at
                     continue
             pos = start + FRAME_SIZE
             if ftype == TYPE_ACK:

@@ -42,7 +42,6 @@ class Target:
     what: str
     strategy: st.SearchStrategy
     check: object  # (input, stats: Counter) -> None; raises AssertionError on a broken property
-    setup: object = None  # () -> None, once before a run
 
 
 # --- serial frames ------------------------------------------------------------------------------
@@ -320,8 +319,6 @@ def fuzz_chunk(target_name: str, inputs: int, chunk_seed: int) -> tuple[Counter,
     import numpy as np
 
     target = TARGETS[target_name]
-    if target.setup is not None:
-        target.setup()
     stats: Counter = Counter()
     findings: dict[str, tuple[int, str]] = {}
     where = [0]

@@ -18,6 +18,7 @@ from rig.config import load_config
 from rig.supervisor import Supervisor
 
 from .conftest import CONFIGS, REPO
+from .faults.harness import alive
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -25,14 +26,6 @@ pytestmark = pytest.mark.timeout(120)
 def start_run(out, *args):
     return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--out", str(out), *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def alive(pid):
-    try:
-        os.kill(pid, 0)
-        return True
-    except OSError:
-        return False
 
 
 def demo_arguments():

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +99,6 @@ class Session:
     sup: Supervisor
     bus: BusWatch | None = None
     injected_at: float = 0.0  # time.monotonic() of the injection
-    notes: dict = field(default_factory=dict)
 
     @property
     def injected_session_time(self) -> float:
