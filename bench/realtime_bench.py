@@ -20,7 +20,8 @@ import numpy as np
 
 
 def _bare_loop(seconds: float, rate_hz: float, priority: int, cpu: int, out) -> None:
-    from rig.clock import sleep_until, try_realtime
+    from daq.realtime import try_realtime
+    from rig.clock import sleep_until
 
     try_realtime(priority, cpu)
     dt = 1.0 / rate_hz

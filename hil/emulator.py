@@ -7,9 +7,9 @@ ones. The loop runs at the sample rate on absolute deadlines (no drift); when it
 the plant through every sample it owes (the physical world does not wait) and counts the lateness.
 
 Fault injection, from tests through `EmulatorProcess.inject(...)`: drop / corrupt a fraction of the
-serial frames or flip their bits at a bit-error rate, stall the stream, run the board's clock fast or
-slow, stop answering on CAN, set damper fault flags, raise the vibrator
-interlock, add sensor noise and offsets.
+serial frames or flip their bits at a bit-error rate, stall the stream, hold it and release it in a
+burst, run the board's clock fast or slow, stop answering on CAN, set damper fault flags, raise the
+vibrator interlock, add sensor noise and offsets.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS, CanCodec
 from daq.config import DaqConfig
 from daq.parent import ParentWatch
+from daq.realtime import try_realtime
 from daq.ring import RingProducer
 from daq.serial_frames import (
     CMD_SET_RATE,
@@ -63,6 +64,10 @@ class EmulatorConfig:
     vibrator_timeout_s: float = field(default=0.1, metadata={"unit": "s", "gt": 0.0})
     vibrator_ramp_s: float = field(default=1.0, metadata={"unit": "s", "gt": 0.0})
     status_period_s: float = field(default=0.01, metadata={"unit": "s", "gt": 0.0})
+    # SCHED_FIFO for the emulator (0: normal): the devices it stands in for never pause, and at
+    # normal priority on a loaded machine it can (112 ms measured against 4 busy processes on 2
+    # cores, longer than the CAN status timeout). Below the real-time process's priority.
+    realtime_priority: int = field(default=0, metadata={"ge": 0, "le": 99})
     # sensor noise (standard deviation, SI) and offset per channel, added before quantisation
     noise_std: list[float] = field(default_factory=lambda: [0.0] * 6)
     offset: list[float] = field(default_factory=lambda: [0.0] * 6)
@@ -83,6 +88,7 @@ class Faults:
     bit_error_rate: float = 0.0  # every bit of every frame on the wire flips with this probability
     rate_scale: float = 1.0  # the board's sample clock runs this much fast (>1) or slow (<1)
     delay_s: float = 0.0  # every frame leaves this much later (a slow link, a busy board)
+    hold_s: float = 0.0  # once: the frames of the next hold_s are held, then leave in one burst (a hiccup)
     stall: bool = False
     can_silent: bool = False
     damper_faults: int = 0
@@ -120,10 +126,11 @@ class Emulator:
         self.rate_phase = 0.0
         self.command_buffer = bytearray()
         self.counters = {"frames_sent": 0, "frames_dropped": 0, "frames_corrupted": 0, "pty_full": 0,
-                         "late_wakeups": 0, "samples_caught_up": 0}
+                         "late_wakeups": 0, "samples_caught_up": 0, "longest_stall_ms": 0.0}
         self.out = np.empty((1, pk.N_OUT))
         self.running = True
         self.delayed: deque[tuple[float, bytes]] = deque()
+        self.hold_until = 0.0
         self.pty_pending = bytearray()
         self.truth = RingProducer(64, TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS))
         self.truth_block = np.zeros((TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS)))
@@ -205,6 +212,8 @@ class Emulator:
             self.server.silent = bool(self.faults.can_silent)
 
     def step_sample(self, now_s: float) -> None:
+        if self.faults.hold_s > 0:
+            self.hold_until, self.faults.hold_s = now_s + self.faults.hold_s, 0.0
         for can_id, data in self.server.poll():
             self.damper.on_frame(can_id, data, now_s)
             self.vibrator.on_frame(can_id, data, now_s)
@@ -255,8 +264,8 @@ class Emulator:
                 self.counters["frames_corrupted"] += 1
             if self.faults.bit_error_rate:
                 frame = self._flip_bits(frame, self.faults.bit_error_rate)
-            if self.faults.delay_s > 0 or self.delayed:
-                self.delayed.append((now_s + self.faults.delay_s, frame))
+            if self.faults.delay_s > 0 or self.delayed or now_s < self.hold_until:
+                self.delayed.append((max(now_s + self.faults.delay_s, self.hold_until), frame))
             elif self._write(frame):
                 self.counters["frames_sent"] += 1
 
@@ -278,6 +287,7 @@ class Emulator:
         k = 0
         parent = ParentWatch()
         end_at = math.inf
+        last_woke, longest = start, 0.0
         while self.running:
             if k % 100 == 0 and end_at == math.inf and parent.gone():
                 end_at = time.monotonic() + orphan_grace_s
@@ -289,6 +299,13 @@ class Emulator:
                 time.sleep(deadline - now)
             else:
                 self.counters["late_wakeups"] += 1
+            # the longest time between two wake-ups: the mock hardware was not there (CAN status and
+            # sensor frames paused) for as long
+            woke = time.monotonic()
+            if k and woke - last_woke > longest:
+                longest = woke - last_woke
+                self.counters["longest_stall_ms"] = round(1000.0 * longest, 3)
+            last_woke = woke
             self._control()
             self._host_commands()
             # step every sample that is due: the world's time follows the wall clock
@@ -321,8 +338,9 @@ def _main(config_toml: str, ready, control) -> None:
     emulator = _dataclass_from(EmulatorConfig, data.get("emulator", {}))
     daq = _dataclass_from(DaqConfig, data.get("daq", {}))
     rate = float(data.get("session", {}).get("sample_rate_hz", 1000.0))
+    warnings = try_realtime(emulator.realtime_priority)
     emu = Emulator(plant, emulator, daq, rate, control)
-    ready.send(emu.endpoints)
+    ready.send({**emu.endpoints, "warnings": warnings})
     try:
         emu.run(orphan_grace_s=float(data.get("run", {}).get("taper_s", 2.0)) + 10.0)
     finally:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import os
 import time
 
 CLOCK_MONOTONIC = 1
@@ -41,19 +40,3 @@ def sleep_until(deadline_s: float) -> None:
     ts = _Timespec(int(deadline_s), int((deadline_s % 1.0) * 1e9))
     while _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ctypes.byref(ts), None) == 4:  # EINTR: again
         pass
-
-
-def try_realtime(priority: int, cpu: int) -> list[str]:
-    """SCHED_FIFO at `priority` and pinning to `cpu` where permitted; returns warnings for what was not."""
-    warnings = []
-    if priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (PermissionError, OSError, AttributeError) as exc:
-            warnings.append(f"SCHED_FIFO priority {priority} not permitted ({exc}); running with normal scheduling")
-    if cpu >= 0:
-        try:
-            os.sched_setaffinity(0, {cpu})
-        except (OSError, AttributeError, ValueError) as exc:
-            warnings.append(f"cannot pin to CPU {cpu} ({exc}); running on any CPU")
-    return warnings

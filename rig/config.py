@@ -274,6 +274,12 @@ def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
     built = {}
     for name, kind in SECTIONS.items():
         built[name] = _build(kind, data.get(name, {}), name, sources, source)
+    emu_priority, rt_priority = built["emulator"].realtime_priority, built["run"].realtime_priority
+    if rt_priority and emu_priority >= rt_priority:
+        # the mock hardware must never pre-empt the real-time loop it serves
+        key = "emulator.realtime_priority"
+        raise ConfigError(_where(key, sources, source), key,
+                          f"{emu_priority} must be below run.realtime_priority ({rt_priority})")
     return Config(source=source, **built)
 
 

@@ -28,11 +28,12 @@ from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
 from daq.parent import ParentWatch
+from daq.realtime import try_realtime
 from daq.ring import RingProducer
 from hil.profiles import make_profile
 
 from . import rt_shared as rs
-from .clock import sleep_until, try_realtime
+from .clock import sleep_until
 from .config import build_config
 from .strategies import make_damping
 
@@ -65,6 +66,8 @@ class RingBlock:
 
 
 MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
+LINK_WINDOW_S = 0.5  # check_link's window: losses over it, the board's rate from one to the next
+LINK_PROMPT_FRAMES = 3  # a tick that read this few frames read them as they came: it times the board
 
 
 class RealTimeLoop:
@@ -92,7 +95,10 @@ class RealTimeLoop:
         self.lateness = np.full(capacity, np.nan)
         self.n_lat = 0
         self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
-        self.link_window: tuple[float, int, int] | None = None  # (since, frames, frames missed) for check_link
+        # check_link's window: (since, frames, frames missed, least-delay clock offset), and the
+        # least offset in the window so far
+        self.link_window: tuple[float, int, int, float] | None = None
+        self.link_least = math.inf
         self.parent = ParentWatch()  # the supervisor: if it goes, the session stops by itself
 
     # --- small helpers ---------------------------------------------------------------------
@@ -153,6 +159,17 @@ class RealTimeLoop:
         self.event("info", "armed: rate {:.0f}/s, noise {:.4f} m/s^2, tare {}".format(
             rate, noise.max(), ", ".join(f"{n}={o:.3g}" for n, o in zip(SIGNAL_NAMES, offsets, strict=True))))
 
+    def wait_for(self, go, timeout_s: float) -> bool:
+        """Wait for `go`, reading the devices meanwhile: at rest, nothing of it is logged, but
+        frames left to queue in the tty's buffers arrive later in a burst that looks like a board
+        running fast (seen with the other roles starting slowly on a loaded machine)."""
+        deadline = time.monotonic() + timeout_s
+        while not go.wait(0.005):
+            if time.monotonic() > deadline:
+                return False
+            self.backend.read(0.0)
+        return True
+
     # --- safety -----------------------------------------------------------------------------
     def check_devices(self, now: float) -> None:
         can_cfg = self.config.daq.can
@@ -168,25 +185,36 @@ class RealTimeLoop:
         if vstat is not None and vstat.values["interlock"]:
             raise Fault("vibrator interlock")
 
-    def check_link(self, now: float) -> None:
-        """Once a second: the sensor link's losses and the rate at which the board's sequence advances."""
+    def check_link(self, now: float, n_new: int, received: float) -> None:
+        """Every LINK_WINDOW_S: the sensor link's losses, and the rate at which the board's sequence
+        advances. The rate is the drift of the board's count against the host clock, taken at the
+        frame of each window that arrived with the least delay: a backlog delivered in a burst (a
+        tty buffer drained late, a USB hiccup) moves the arrival times but not that lower envelope,
+        while a board clock off by 10 % moves it by 50 ms per window. A window without a prompt read
+        (a starved loop reading backlogs) says nothing of the board's rate."""
         c = self.backend.board.decoder.counters
+        count = c.frames + c.frames_missed  # the board numbers every frame it sends
+        if 0 < n_new <= LINK_PROMPT_FRAMES:  # a read of a backlog says when we read, not when it came
+            self.link_least = min(self.link_least, received - count / self.fs)
         if self.link_window is None:
-            self.link_window = (now, c.frames, c.frames_missed)
+            self.link_window = (now, c.frames, c.frames_missed, math.nan)
             return
-        since, frames0, missed0 = self.link_window
+        since, frames0, missed0, least0 = self.link_window
         window = now - since
-        if window < 1.0:
+        if window < LINK_WINDOW_S:
             return
-        self.link_window = (now, c.frames, c.frames_missed)
+        self.link_window = (now, c.frames, c.frames_missed, self.link_least)
+        self.link_least = math.inf
         got, missed = c.frames - frames0, c.frames_missed - missed0
-        sent = got + missed  # the board numbers every frame it sends: gaps are what never arrived whole
+        sent = got + missed  # gaps are what never arrived whole
         if sent and missed / sent > self.config.run.max_frame_loss:
             raise Fault(f"sensor link: {100 * missed / sent:.1f} % of frames lost or corrupt over the last "
                         f"{window:.1f} s (limit {100 * self.config.run.max_frame_loss:g} %)")
-        rate = sent / window
-        if abs(rate - self.fs) > 0.1 * self.fs:
-            raise Fault(f"wrong rate: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
+        least = self.link_window[3]
+        if math.isfinite(least) and math.isfinite(least0):
+            rate = self.fs * (1.0 - (least - least0) / window)
+            if abs(rate - self.fs) > 0.1 * self.fs:
+                raise Fault(f"wrong rate: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
 
     def check_limits(self, values: np.ndarray, t: float) -> str | None:
         """Persistence-filtered limit detectors; returns the strongest action due."""
@@ -292,7 +320,7 @@ class RealTimeLoop:
             t_decide_end = time.monotonic()
             # safety
             self.check_devices(t_decide_end)
-            self.check_link(t_decide_end)
+            self.check_link(t_decide_end, n_new, block.received_monotonic)
             if action == "tapered_stop" and taper_from is None:
                 taper_from = k
                 self.set_state(rs.STOPPING, "limit exceeded: tapered stop")
@@ -401,7 +429,7 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
         ready.send({name: r.name for name, r in loop.rings.items()})
         code = rs.EXIT_ARMING_FAILED
         loop.arm()
-        if go is not None and not go.wait(60):  # the logger and the viewer must be up first
+        if go is not None and not loop.wait_for(go, 60.0):  # the logger and the viewer must be up first
             raise Fault("the logger or the viewer did not start: nothing runs unrecorded")
         code = rs.EXIT_FAULT
         code = loop.run()

@@ -105,6 +105,8 @@ class Supervisor:
                        "elapsed_s": num(s[rs.S_ELAPSED]), "duration_s": num(s[rs.S_DURATION])},
             "session": str(self.session_path),
             "updated": time.time(),
+            **({"mock_hardware": self.emulator.final_counters}
+               if self.emulator is not None and self.emulator.final_counters else {}),
         }
 
     def write_status(self) -> None:
@@ -131,6 +133,8 @@ class Supervisor:
         if self.config.session.backend == "mock":
             self.emulator = EmulatorProcess(self.config.to_toml())
             endpoints = self.emulator.endpoints
+            for warning in endpoints.get("warnings", []):
+                self.event("warning", f"emulator: {warning}")
             truth_ring, truth_columns = endpoints["truth_ring"], tuple(endpoints["truth_columns"])
         if self.viewer_mode == "serve":
             from viewer.web_viewer import start_web_viewer

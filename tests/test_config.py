@@ -155,3 +155,12 @@ def test_override_of_a_profile_key_reports_the_profile_file(tmp_path):
         load_config(CONFIGS / "mock.toml", profile=str(profile))
     assert info.value.key == "profile.amplitude_m"
     assert Path(info.value.source).name == "p.toml"
+
+
+def test_the_mock_devices_rank_below_the_loop_they_serve():
+    config = load_config(CONFIGS / "mock.toml")
+    assert 0 < config.emulator.realtime_priority < config.run.realtime_priority
+    # with the loop at normal scheduling the devices may still keep theirs (real devices never wait)
+    assert load_config(CONFIGS / "mock.toml", ["run.realtime_priority=0"]).emulator.realtime_priority == 40
+    with pytest.raises(ConfigError, match="below run.realtime_priority"):
+        load_config(CONFIGS / "mock.toml", ["run.realtime_priority=30"])

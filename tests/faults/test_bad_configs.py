@@ -30,6 +30,7 @@ RUN_OVERRIDES = [
     ('run.limits=[{signal="a_body",low=0.0,high=1.0,persistence_s=0.1,action="explode"}]', "run.limits[0].action",
      "one of"),
     ("emulator.noise_std=[0.1]", "emulator.noise_std", "six values"),
+    ("emulator.realtime_priority=50", "emulator.realtime_priority", "below run.realtime_priority (50)"),
     ("daq.can.port=70000", "daq.can.port", "<= 65535"),
     ("daq.serial.baudrate=0", "daq.serial.baudrate", "> 0"),
     ('controller.identifier="magic"', "controller.identifier", "one of"),

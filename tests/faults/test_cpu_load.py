@@ -53,24 +53,30 @@ def overruns_in_file(path) -> int:
 
 
 def test_loaded_cores_overruns_are_counted_and_the_session_completes(tmp_path):
+    # loaded from before the start: the other roles start slowly, the loop waits for them reading
+    # the devices, and the emulated devices (SCHED_FIFO below the loop) do not pause. At normal
+    # priority they paused 112 ms, longer than the CAN status timeout; with the devices left unread
+    # while waiting, the backlog arrived later as a board running 73 % fast.
     cores = os.cpu_count() or 2
-    s = start_session(tmp_path, duration_s=8.0)
     with hogs(2 * cores, 0) as unload:
+        s = start_session(tmp_path, duration_s=8.0)
         s.watch(before_finish=unload)
     status = s.sup.status_dict()
     assert s.sup.fault is None, s.sup.fault
     overruns = status["counters"]["overruns"]
     assert overruns == overruns_in_file(s.sup.session_path)  # every one in the file, as counted
     ticks = s.sup.report["ticks"]
-    record(f"{2 * cores} hogs at nice 0, loop SCHED_FIFO",
-           kept=f"{overruns} overruns / {ticks} ticks ({100 * overruns / ticks:.2f} %)", outcome="completes")
+    stall = s.sup.emulator.final_counters["longest_stall_ms"]
+    record(f"{2 * cores} hogs at nice 0 from the start, loop SCHED_FIFO",
+           kept=f"{overruns} overruns / {ticks} ticks ({100 * overruns / ticks:.2f} %)",
+           outcome=f"completes; devices' longest pause {stall:.1f} ms")
 
 
 def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
     cores = os.cpu_count() or 2
     limit = 5
-    # normal scheduling, and stale data and silent devices only after a second (the emulator starves
-    # too), so it is the overrun count that trips
+    # normal scheduling, and stale data and silent devices only after a second (the starved loop
+    # reads them late), so it is the overrun count that trips
     s = start_session(tmp_path, "run.realtime_priority=0", f"run.max_consecutive_overruns={limit}",
                       "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0", duration_s=20.0)
     s.injected_at = time.monotonic()
@@ -82,8 +88,8 @@ def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
     t_fault, message = f.first_fault()
     detected = t_fault - s.injected_session_time
     safe = s.bus.safe_after(s.injected_at)
-    # commanded at the fault; the emulated devices starve under the same hogs, so they take longer
-    # to act on it and say so than real ones would
+    # commanded at the fault; the starved loop is slow to send it, and the bus watcher (a thread of
+    # this test) slow to hear the devices say so
     assert safe is not None and safe < detected + 3.0
     record(f"{cores} hogs at nice -20, loop at normal priority", detected_s=detected,
            safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])

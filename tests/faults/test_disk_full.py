@@ -45,9 +45,7 @@ def test_a_full_disk_is_a_clear_error_a_safe_stop_and_readable_data(small_disk, 
     where, popen, cause, kind = small_disk
     out = where / "s"
     started = time.monotonic()
-    # the other watchdogs relaxed: a scheduling hiccup of the mock devices must not pre-empt the case
-    proc = run_cli(out, "--duration", "60", "--viewer", "none", "--set", "run.taper_s=0.5",
-                   "--set", "daq.can.status_timeout_s=0.5", "--set", "run.stale_data_s=0.5", **popen)
+    proc = run_cli(out, "--duration", "60", "--viewer", "none", "--set", "run.taper_s=0.5", **popen)
     try:
         stdout, stderr = proc.communicate(timeout=90)
     finally:

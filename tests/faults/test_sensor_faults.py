@@ -95,6 +95,28 @@ def read_session_estimates(path):
     return est["time"], est["frequency_hz"], est["valid"].astype(bool)
 
 
+def test_hiccups_delivered_in_bursts_are_not_a_wrong_rate(tmp_path):
+    # six times 150 ms of frames held back, then sent at once: each shorter than the stale-data
+    # limit, so the session rides them out; counting arrivals per window would read a board
+    # running 30 % slow and then fast wherever a hold straddles two windows
+    s = start_session(tmp_path, duration_s=7.0)
+    time.sleep(2.0)
+
+    def hiccups(sup):
+        for _ in range(6):
+            sup.emulator.inject(hold_s=0.15)
+            time.sleep(0.35)
+
+    s.inject(hiccups)
+    s.watch()
+    assert s.sup.fault is None, s.sup.fault
+    f = read_session(s.sup.session_path)
+    assert s.sup.status_dict()["counters"]["frames_missed"] == 0
+    assert_contiguous(f.signals["time"])  # every held frame is in the file, in order
+    assert s.sup.emulator.final_counters["frames_sent"] >= 9000
+    record("6 x 150 ms holds, each then a burst", kept=f"{len(f.signals['time'])} rows (all)", outcome="completes")
+
+
 @pytest.mark.parametrize("scale", [0.8, 1.25])
 def test_a_board_at_the_wrong_rate_stops_the_session(tmp_path, scale):
     _, _, detected = faulted(tmp_path, f"board clock x {scale:g} (wrong rate)", {"rate_scale": scale}, "wrong rate")
