@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import queue
 import re
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 
 from daq.channels import TRUTH_STATES
 from daq.parent import ParentWatch
+from daq.queues import drain
 from daq.ring import RingConsumer
 from daq.session import SessionWriter
 
@@ -62,11 +62,7 @@ def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, r
                     ended_at = time.monotonic()
             if ended_at and time.monotonic() - ended_at > 0.5:  # the real-time process's last blocks
                 finishing = True
-            while True:
-                try:
-                    t, level, source, message = events.get_nowait()
-                except queue.Empty:
-                    break
+            for t, level, source, message in drain(events):
                 writer.event(float(t), level, source, message)
                 if viewer_events is not None:  # the live dashboard's event log
                     try:

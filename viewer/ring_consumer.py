@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 from daq.parent import ParentWatch
+from daq.queues import drain
 from daq.ring import RingConsumer
 
 BATCH_PERIOD_S = 0.04  # 25 batches a second
@@ -64,13 +65,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
 def _events(dash, events) -> None:
     if events is None:
         return
-    import queue
-
-    while True:
-        try:
-            t, level, source, message = events.get_nowait()
-        except queue.Empty:
-            return
+    for t, level, source, message in drain(events):
         dash.event(float(t), level, source, message)
 
 
