@@ -9,6 +9,8 @@ small and its crossings drown in noise. In each channel:
 - a period is the sum of the last two half periods (robust to a DC offset), and a half period
   outside the plausible range breaks the chain; a period far from the previous one is held back
   until the next one confirms it (a glitch is one crossing, a real step repeats);
+- each crossing is taken back by the tracking low-pass's delay at the channel's latest estimate, so
+  moving the filter's corner does not read as a change of period;
 - a channel without crossings for 1 / f_min is reset (invalid).
 The channel used switches at `split_hz` with hysteresis (see `step` for the rule); an invalid channel
 falls back to the other.
@@ -34,6 +36,8 @@ C_SIZE = 7
 N_STATE = C_BASE + 2 * C_SIZE
 TRACK = 2.5  # tracking low-pass corner, times the channel's estimate ...
 TRACK_BELOW_HZ = 6.0  # ... while the estimate is below this
+AGREE = 0.03  # the way down to the velocity channel: it must agree with the acceleration's this well
+STALE = 0.75  # a channel without a crossing for this many of its periods is missing crossings
 
 ACCEL, VELOCITY = 0, 1
 
@@ -61,7 +65,17 @@ def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hys
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _channel(s, base, value, t, p):
+def _filter_delay(p, f, fc_track):
+    """How late (s) a crossing at frequency f comes out of the filters whose corner we move: the
+    tracking low-pass pair (and the fixed DC blocker before it, a small lead). The velocity
+    channel's fixed filters are left alone: their delay changes with the input itself, and taken
+    back at an estimate still lagging a step it made the low-frequency steps settle later."""
+    lag = 2.0 * math.atan(f / fc_track) - math.atan(0.1 * p[P_FMIN] / f)
+    return lag / (2.0 * math.pi * f)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _channel(s, base, value, t, p, fc_track):
     """Feed one sample to a channel; returns its frequency estimate (Hz) or 0 when it has none."""
     dt = 1.0 / p[P_FS]
     # the peak envelope forgets over about one period of the channel's own estimate, so the
@@ -76,6 +90,12 @@ def _channel(s, base, value, t, p):
     crossed = (armed < 0.0 and prev < 0.0 <= value) or (armed > 0.0 and prev > 0.0 >= value)
     if crossed:
         tc = t - dt + dt * prev / (prev - value)
+        # the tracking low-pass's delay changes as its corner follows the estimate: that would
+        # lengthen or shorten the periods measured after a step (by 5 % going 2 -> 4 Hz), so each
+        # crossing is taken back by the delay at the channel's latest estimate
+        ref = s[base + C_PERIOD] if s[base + C_PERIOD] > 0.0 else s[base + C_LAST_RAW]
+        if ref > 0.0:
+            tc -= _filter_delay(p, 1.0 / ref, fc_track)
         last_t = s[base + C_LAST_T]
         if last_t > 0.0:
             half = tc - last_t
@@ -113,14 +133,20 @@ def step(s, p, x):
     s[S_N] = n
     t = n / p[P_FS]
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
-    # tracking low-pass at TRACK x each channel's own estimate: the wheel mode rings (friction at each
+    # tracking low-pass at TRACK x the trusted estimate: the wheel mode rings (friction at each
     # reversal, damping changes) well above a low or mid input frequency and would add crossings;
-    # a real rise in frequency still crosses zero through it and opens the filter behind it
+    # a real rise in frequency still crosses zero through it and opens the filter behind it. While
+    # the velocity channel is trusted its estimate sets the corner: tracking its own, the
+    # acceleration channel could lock onto the friction's 3rd harmonic and open the filter for it
+    # (read 7.4 Hz for 3.5 Hz on the default sweep at minimum damping)
     period_acc = s[C_BASE + C_PERIOD]
+    if s[S_CHOSEN] == VELOCITY and s[C_BASE + C_SIZE + C_PERIOD] > 0.0:
+        period_acc = s[C_BASE + C_SIZE + C_PERIOD]
     if period_acc > 1.0 / TRACK_BELOW_HZ:
-        alpha_acc = 1.0 - math.exp(-2.0 * math.pi * TRACK / period_acc / p[P_FS])
+        fc_track = TRACK / period_acc
     else:  # above TRACK_BELOW_HZ the wheel mode is too close for a low-pass to help
-        alpha_acc = p[P_LP]
+        fc_track = 2.0 * p[P_FMAX]
+    alpha_acc = 1.0 - math.exp(-2.0 * math.pi * fc_track / p[P_FS])
     lp1 = s[S_LP1] + alpha_acc * (hp - s[S_LP1])
     lp2 = s[S_LP2] + alpha_acc * (lp1 - s[S_LP2])
     s[S_LP1] = lp1
@@ -136,19 +162,24 @@ def step(s, p, x):
     vlp2 = s[S_VLP2] + p[P_VLP] * (vlp1 - s[S_VLP2])
     s[S_VLP1] = vlp1
     s[S_VLP2] = vlp2
-    f_acc = _channel(s, C_BASE, lp2, t, p)
-    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p)
+    f_acc = _channel(s, C_BASE, lp2, t, p, fc_track)
+    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p, fc_track)
     # which channel to trust: the velocity channel's crossings are immune to what rings at high
     # frequency (the wheel mode, excited by friction and by damping changes) but noisy for a fast
     # input; the acceleration channel the other way round. So the velocity channel decides the way
-    # up, and the way down needs both to agree (an invalid channel agrees with anything).
+    # up, unless it has stopped crossing (after a step its integrator's offset fades over a slow
+    # period); the way down needs both below the split and the velocity channel to agree with the
+    # acceleration's estimate within AGREE (an invalid acceleration channel agrees with anything).
     chosen = s[S_CHOSEN]
     lo = p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST])
     hi = p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST])
+    vel = C_BASE + C_SIZE
+    vel_stale = s[vel + C_PERIOD] > 0.0 and t - s[vel + C_LAST_T] > STALE * s[vel + C_PERIOD]
+    agree = f_acc == 0.0 or abs(f_vel - f_acc) <= AGREE * f_acc
     if chosen == VELOCITY:
-        if f_vel > hi or (f_vel == 0.0 and f_acc > hi):
+        if f_vel > hi or ((f_vel == 0.0 or vel_stale) and f_acc > hi):
             chosen = ACCEL
-    elif (f_vel == 0.0 or f_vel < lo) and (f_acc == 0.0 or f_acc < p[P_SPLIT]) and f_vel + f_acc > 0.0:
+    elif (f_vel == 0.0 or (f_vel < lo and agree)) and (f_acc == 0.0 or f_acc < p[P_SPLIT]) and f_vel + f_acc > 0.0:
         chosen = VELOCITY
     s[S_CHOSEN] = chosen
     f = f_vel if chosen == VELOCITY else f_acc

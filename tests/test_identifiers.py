@@ -43,11 +43,14 @@ def test_follows_frequency_steps(name, f0, f1):
 
 
 @pytest.mark.parametrize(("f0", "f1", "periods"), [
-    # in the acceleration band: within two periods (theory.md measured about 1.6)
-    (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (8.0, 12.0, 2.0), (18.0, 9.0, 2.0),
-    # below 6 Hz the tracking low-pass (against the wheel mode's ringing) and, below the split, the
-    # pseudo-velocity's filters cost two to three periods more: a known shortfall of the 2-period target
-    (5.0, 8.0, 2.5), (2.0, 4.0, 3.0), (4.0, 2.0, 3.5), (1.0, 3.0, 3.5), (3.0, 1.0, 4.0), (1.0, 1.5, 3.5),
+    # within two periods (measured 1.05 to 1.85), in both channels and across the split ...
+    (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (8.0, 12.0, 2.0), (18.0, 9.0, 2.0), (5.0, 8.0, 2.0), (2.0, 4.0, 2.0),
+    (4.0, 2.0, 2.0), (1.0, 1.5, 2.0), (1.5, 1.0, 2.0), (6.0, 3.0, 2.0),
+    # ... 3 -> 6 Hz too, which once stayed on the velocity channel's stale reading for 60 periods
+    (3.0, 6.0, 2.0),
+    # the slow band's steps to and from the split and the lowest octave: the pseudo-velocity's own
+    # filters (their delay moves with the input) cost one to two periods more (measured 3.3 to 3.5)
+    (1.0, 3.0, 4.0), (3.0, 1.0, 4.0), (0.7, 1.4, 4.0),
 ])
 def test_zero_crossing_settles_after_a_step(f0, f1, periods):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
@@ -101,3 +104,24 @@ def test_unknown_identifier_and_bad_range():
         Identifier("kalman", FS)
     with pytest.raises(ValueError, match="f_min < f_max"):
         Identifier("sogi_fll", FS, f_min_hz=5.0, f_max_hz=2.0)
+
+
+def test_zero_crossing_does_not_lock_onto_the_friction_harmonic():
+    # the default sweep at minimum damping: around 3.5 to 4.5 Hz the wheel's acceleration carries a
+    # 3rd harmonic (Coulomb friction, near the wheel mode) as strong as the input itself. The
+    # acceleration channel's tracking low-pass follows the trusted velocity estimate there; following
+    # its own, it read 7.4 Hz for 3.5 Hz for three seconds
+    from hil.plant import Plant
+    from hil.profiles import make_profile
+    from rig.config import load_config
+
+    from .conftest import CONFIGS
+
+    config = load_config(CONFIGS / "mock.toml", profile="sweep")
+    profile = make_profile(config.profile, FS, config.plant.vibrator)
+    block = profile.generate(0, profile.n_samples)
+    out = Plant(config.plant, FS).step(block.setpoint_m, np.zeros(profile.n_samples))
+    f, _, _ = Identifier("zero_crossing", FS).update(out[:, 1])
+    window = slice(int(20 * FS), int(25 * FS))  # 3.2 to 4.8 Hz
+    err = np.abs(f[window] / block.frequency_hz[window] - 1)
+    assert np.nanmedian(err) < 0.03 and np.nanpercentile(err, 95) < 0.10
