@@ -208,7 +208,8 @@ def cmd_run(args) -> int:
     c = status.get("counters", {})
     tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
-            *([("live dashboard", str(result.out_dir / "session.rrd"))] if args.viewer != "none" else []),
+            *([("live dashboard", ", ".join(sorted(str(f) for f in result.out_dir.glob("session*.rrd"))))]
+              if args.viewer != "none" else []),
             ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
                                                                             f"{c.get('skipped_ticks')}"),
             ("bad frames / frames missed", f"{c.get('bad_frames')} / {c.get('frames_missed')}"),

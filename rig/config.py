@@ -78,12 +78,15 @@ class RunConfig:
     # no sensor frame for this long is a fault (mock hardware on a loaded 2-core VM stalls up to ~50 ms)
     stale_data_s: float = field(default=0.2, metadata={"unit": "s", "gt": 0.0})
     max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
-    # the sensor link over each second: more lost or corrupt frames than this fraction is a fault, and
-    # a board whose sequence advances more than 10 % off the session's rate is a fault
+    # the sensor link over each half second: more lost or corrupt frames than this fraction is a
+    # fault, and a board whose count advances more than 10 % off the session's rate is a fault
     max_frame_loss: float = field(default=0.1, metadata={"ge": 0.0, "le": 1.0})
     overrun_warning_interval_s: float = field(default=5.0, metadata={"unit": "s", "gt": 0.0})
     realtime_priority: int = field(default=0, metadata={"ge": 0, "le": 99})  # 0: normal scheduling
     cpu: int = field(default=-1, metadata={"ge": -1})  # -1: any CPU
+    # the viewer past this resident memory is replaced by a fresh one writing the next rrd file
+    # (the rerun SDK's memory grows through a long session); 0: never
+    viewer_memory_cap_mib: float = field(default=1024.0, metadata={"unit": "MiB", "ge": 0.0})
     limits: list[LimitConfig] = field(default_factory=lambda: [
         LimitConfig("defl_susp", -0.055, 0.045, 0.05, "tapered_stop"),
         LimitConfig("a_body", -30.0, 30.0, 0.1, "indicate"),

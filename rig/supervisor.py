@@ -22,6 +22,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import psutil
 from rich.console import Console
 from rich.live import Live
 from rich.progress import BarColumn, Progress, TextColumn
@@ -35,6 +36,7 @@ from . import rt_shared as rs
 from .config import Config
 
 HEARTBEAT_TIMEOUT_S = 2.0
+VIEWER_MIN_LIFE_S = 10.0  # a viewer replaced at the memory cap has run at least this long
 
 
 @dataclass
@@ -55,7 +57,11 @@ class Supervisor:
         self.viewer_mode = viewer
         self.viewer_url = viewer_url  # --viewer connect: a viewer already running
         self.recording_id = str(uuid.uuid4())  # one per session, shared by every process that logs
-        self.viewer_restarts = 0
+        self.viewer_restarts = 0  # after the viewer died
+        self.viewer_files = 0  # rrd files begun after the first (after a death or at the memory cap)
+        self.viewer_started_at = 0.0
+        self.viewer_checked_at = 0.0
+        self.retiring: list[mp.Process] = []  # viewers told to stop after their successor started
         self.out_dir = Path(out_dir)
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
@@ -178,8 +184,11 @@ class Supervisor:
 
     def start_viewer(self) -> None:
         rrd = str(self.out_dir / "session.rrd") if self.viewer_mode in ("rrd", "serve", "connect") else None
-        if rrd and self.viewer_restarts:
-            rrd = str(self.out_dir / f"session.{self.viewer_restarts}.rrd")  # a restarted viewer: its own file
+        if rrd and self.viewer_files:
+            # a restarted viewer: its own file, the same recording id (Rerun opens them as one)
+            rrd = str(self.out_dir / f"session.{self.viewer_files}.rrd")
+        self.viewer_stop = self.ctx.Event()  # each viewer its own: a retired one stops, its successor runs
+        self.viewer_started_at = time.monotonic()
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer",
             args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
@@ -216,8 +225,10 @@ class Supervisor:
             viewer = self.roles["viewer"]
             if not viewer.is_alive() and not self.viewer_stop.is_set() and self.viewer_restarts < 3:
                 self.viewer_restarts += 1  # a viewer may fail; the session goes on and it comes back
+                self.viewer_files += 1
                 self.event("warning", f"the viewer died (exit {viewer.exitcode}); restarting it")
                 self.start_viewer()
+            self._check_viewer_memory()
             if self.emulator is not None and not self.emulator.process.is_alive() and self.fault is None:
                 self.fault = "the emulator died"
                 self.event("fault", self.fault)
@@ -236,6 +247,33 @@ class Supervisor:
                 reason = f"the real-time process died (signal {-code}); the devices' watchdogs took over"
             self.fault = self.fault or reason or f"the real-time process ended with exit {code}"
             self.event("fault", self.fault)
+
+    def _check_viewer_memory(self) -> None:
+        """The viewer's memory grows with the rerun SDK (about 6 MiB a minute, rig soak): past the
+        cap it is replaced by a fresh one writing the next rrd file. The successor starts first and
+        the old one drains its rings and closes its file after, so the live view loses nothing."""
+        cap = self.config.run.viewer_memory_cap_mib
+        now = time.monotonic()
+        self.retiring = [p for p in self.retiring if p.is_alive()]
+        if cap <= 0 or now - self.viewer_checked_at < 1.0 or self.viewer_stop.is_set():
+            return
+        self.viewer_checked_at = now
+        viewer = self.roles["viewer"]
+        if not viewer.is_alive() or now - self.viewer_started_at < VIEWER_MIN_LIFE_S:
+            return
+        try:
+            rss_mib = psutil.Process(viewer.pid).memory_info().rss / 2**20
+        except psutil.Error:
+            return
+        if rss_mib <= cap:
+            return
+        old_stop = self.viewer_stop
+        self.viewer_files += 1
+        self.event("info", f"the viewer uses {rss_mib:.0f} MiB (run.viewer_memory_cap_mib = {cap:g}): "
+                           f"continuing in session.{self.viewer_files}.rrd with a fresh one")
+        self.start_viewer()
+        old_stop.set()
+        self.retiring.append(viewer)
 
     def _logger_fault(self) -> str:
         code = int(self.status[rs.S_LOGGER_ERRNO])
@@ -269,8 +307,7 @@ class Supervisor:
     def finish(self) -> None:
         self.logger_done.set()
         self.viewer_stop.set()
-        for name in ("logger", "viewer"):
-            proc = self.roles.get(name)
+        for proc in [self.roles.get("logger"), self.roles.get("viewer"), *self.retiring]:
             if proc is not None:
                 proc.join(20)
                 if proc.is_alive():

@@ -9,6 +9,7 @@ import signal
 import time
 
 import h5py
+import numpy as np
 import pytest
 
 from rig.cli import main as rig_main
@@ -89,6 +90,24 @@ def test_sigkill_of_the_viewer_restarts_it_and_the_session_goes_on(tmp_path):
     assert len(f.signals["time"]) == pytest.approx(10_000, abs=50)  # 8 s and the 2 s taper: all of it
     assert_contiguous(f.signals["time"])
     record("SIGKILL viewer", kept=f"{len(f.signals['time'])} rows (all)", outcome="restarted; session completes")
+
+
+def test_a_viewer_past_its_memory_cap_is_replaced_without_losing_the_live_view(tmp_path):
+    from ..test_viewer import entities, scalars
+
+    # a cap every viewer is past: the first is replaced once it has run its minimum life (10 s)
+    s = start_session(tmp_path, "run.viewer_memory_cap_mib=1", duration_s=11.0, viewer="rrd")
+    s.watch()
+    assert s.sup.fault is None and s.sup.viewer_restarts == 0 and s.sup.viewer_files == 1
+    f = read_session(s.sup.session_path)
+    assert any("continuing in session.1.rrd" in m for m in f.messages("info"))
+    # the two files overlap where the successor started before the old one stopped: together they
+    # hold every sample of the session file
+    times = np.concatenate([scalars(entities(s.sup.out_dir / name)["/signals/a_wheel"])[0]
+                            for name in ("session.rrd", "session.1.rrd")])
+    assert np.isin(np.round(f.signals["time"], 6), np.round(times, 6)).all()
+    record("viewer past its memory cap", kept=f"{len(f.signals['time'])} rows in session.rrd + session.1.rrd",
+           outcome="replaced; nothing lost")
 
 
 def test_sigkill_of_the_emulator(tmp_path):
