@@ -62,6 +62,7 @@ class Supervisor:
         self.viewer_started_at = 0.0
         self.viewer_checked_at = 0.0
         self.retiring: list[mp.Process] = []  # viewers told to stop after their successor started
+        self.handover = None  # (old viewer, its stop event): stopped once the successor is ready
         self.out_dir = Path(out_dir)
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
@@ -188,6 +189,8 @@ class Supervisor:
             # a restarted viewer: its own file, the same recording id (Rerun opens them as one)
             rrd = str(self.out_dir / f"session.{self.viewer_files}.rrd")
         self.viewer_stop = self.ctx.Event()  # each viewer its own: a retired one stops, its successor runs
+        if self.roles.get("viewer") is not None:
+            self.viewer_ready = self.ctx.Event()  # the successor's own: the handover waits for it
         self.viewer_started_at = time.monotonic()
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer",
@@ -255,6 +258,13 @@ class Supervisor:
         cap = self.config.run.viewer_memory_cap_mib
         now = time.monotonic()
         self.retiring = [p for p in self.retiring if p.is_alive()]
+        if self.handover is not None:
+            old, old_stop = self.handover
+            if self.viewer_ready.is_set() or not self.roles["viewer"].is_alive():
+                old_stop.set()  # the successor reads the rings now: the old one drains and closes
+                self.retiring.append(old)
+                self.handover = None
+            return
         if cap <= 0 or now - self.viewer_checked_at < 1.0 or self.viewer_stop.is_set():
             return
         self.viewer_checked_at = now
@@ -272,8 +282,7 @@ class Supervisor:
         self.event("info", f"the viewer uses {rss_mib:.0f} MiB (run.viewer_memory_cap_mib = {cap:g}): "
                            f"continuing in session.{self.viewer_files}.rrd with a fresh one")
         self.start_viewer()
-        old_stop.set()
-        self.retiring.append(viewer)
+        self.handover = (viewer, old_stop)
 
     def _logger_fault(self) -> str:
         code = int(self.status[rs.S_LOGGER_ERRNO])
@@ -307,6 +316,9 @@ class Supervisor:
     def finish(self) -> None:
         self.logger_done.set()
         self.viewer_stop.set()
+        if self.handover is not None:
+            self.handover[1].set()
+            self.retiring.append(self.handover[0])
         for proc in [self.roles.get("logger"), self.roles.get("viewer"), *self.retiring]:
             if proc is not None:
                 proc.join(20)
