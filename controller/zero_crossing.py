@@ -9,8 +9,8 @@ small and its crossings drown in noise. In each channel:
 - a period is the sum of the last two half periods (robust to a DC offset), and a half period
   outside the plausible range breaks the chain; a period far from the previous one is held back
   until the next one confirms it (a glitch is one crossing, a real step repeats);
-- each crossing is taken back by the tracking low-pass's delay at the channel's latest estimate, so
-  moving the filter's corner does not read as a change of period;
+- in the acceleration channel each crossing is taken back by the tracking low-pass's delay at the
+  channel's latest estimate, so moving the filter's corner does not read as a change of period;
 - a channel without crossings for 1 / f_min is reset (invalid).
 The channel used switches at `split_hz` with hysteresis (see `step` for the rule); an invalid channel
 falls back to the other.
@@ -66,17 +66,18 @@ def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hys
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _filter_delay(p, f, fc_track):
-    """How late (s) a crossing at frequency f comes out of the filters whose corner we move: the
-    tracking low-pass pair (and the fixed DC blocker before it, a small lead). The velocity
-    channel's fixed filters are left alone: their delay changes with the input itself, and taken
-    back at an estimate still lagging a step it made the low-frequency steps settle later."""
+    """How late (s) a crossing at frequency f comes out of the acceleration channel's filters: the
+    tracking low-pass pair, whose corner moves with the estimate, and the DC blocker before it (a
+    small lead)."""
     lag = 2.0 * math.atan(f / fc_track) - math.atan(0.1 * p[P_FMIN] / f)
     return lag / (2.0 * math.pi * f)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _channel(s, base, value, t, p, fc_track):
-    """Feed one sample to a channel; returns its frequency estimate (Hz) or 0 when it has none."""
+    """Feed one sample to a channel; returns its frequency estimate (Hz) or 0 when it has none.
+    `fc_track`: the corner of the tracking low-pass whose delay its crossings are taken back by
+    (0: none)."""
     dt = 1.0 / p[P_FS]
     # the peak envelope forgets over about one period of the channel's own estimate, so the
     # hysteresis band follows the signal down after a step (slowest: two periods of f_min)
@@ -91,10 +92,10 @@ def _channel(s, base, value, t, p, fc_track):
     if crossed:
         tc = t - dt + dt * prev / (prev - value)
         # the tracking low-pass's delay changes as its corner follows the estimate: that would
-        # lengthen or shorten the periods measured after a step (by 5 % going 2 -> 4 Hz), so each
+        # shorten or lengthen the periods measured after a step (by 5 % going 2 -> 4 Hz), so each
         # crossing is taken back by the delay at the channel's latest estimate
         ref = s[base + C_PERIOD] if s[base + C_PERIOD] > 0.0 else s[base + C_LAST_RAW]
-        if ref > 0.0:
+        if ref > 0.0 and fc_track > 0.0:
             tc -= _filter_delay(p, 1.0 / ref, fc_track)
         last_t = s[base + C_LAST_T]
         if last_t > 0.0:
@@ -163,7 +164,11 @@ def step(s, p, x):
     s[S_VLP1] = vlp1
     s[S_VLP2] = vlp2
     f_acc = _channel(s, C_BASE, lp2, t, p, fc_track)
-    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p, fc_track)
+    # the velocity channel's crossings stay as they come: the delay of its filters (the tracking
+    # pair included) shortens the periods measured on a rising sweep and lengthens them on a falling
+    # one, a lead that offsets most of a period measurement's lag (taken back, the sweep's switch
+    # came 2.6 % later), while a step in its band is held up by the integrator's offset, not by it
+    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p, 0.0)
     # which channel to trust: the velocity channel's crossings are immune to what rings at high
     # frequency (the wheel mode, excited by friction and by damping changes) but noisy for a fast
     # input; the acceleration channel the other way round. So the velocity channel decides the way
