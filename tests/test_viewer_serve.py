@@ -38,6 +38,13 @@ def listening(pid):
     return out
 
 
+def alive(proc: psutil.Process) -> bool:
+    try:
+        return proc.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def serve_session(tmp_path, check):
     config = load_config(CONFIGS / "mock.toml", duration_s=6.0)
     sup = Supervisor(config, tmp_path / "s", viewer="serve")
@@ -57,13 +64,18 @@ def serve_session(tmp_path, check):
         with urllib.request.urlopen(f"http://127.0.0.1:{sup.web.web_port}/", timeout=5) as r:
             assert r.status == 200
             assert b"rerun" in r.read().lower()
+        # the `rerun` launcher runs the viewer binary as its child: both must end with the session
+        launcher = psutil.Process(sup.web.process.pid)
+        web_procs = [launcher, *launcher.children(recursive=True)]
+        assert len(web_procs) >= 2
         check(sup)
         sup.watch(None, lambda: None)
     finally:
         sup.finish()
     assert sup.fault is None
     assert (tmp_path / "s" / "session.rrd").stat().st_size > 10_000
-    assert sup.web.process.poll() is not None  # stopped with the session
+    assert sup.web.process.poll() is not None  # stopped with the session ...
+    assert not [p.pid for p in web_procs if alive(p)], "the web viewer's binary outlived the session"
 
 
 def test_serve_binds_loopback_only_and_the_page_answers(tmp_path):

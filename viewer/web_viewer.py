@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -49,13 +50,32 @@ class WebViewer:
         return f"http://{LOOPBACK}:{self.web_port}/?url=rerun%2Bhttp://{LOOPBACK}:{self.grpc_port}/proxy"
 
     def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(5)
+        """The whole process group: the `rerun` on PATH is rerun-sdk's Python launcher, which runs
+        the viewer binary as its child, and ending the launcher alone left that child serving."""
+        self._signal_group(signal.SIGTERM)
+        try:
+            self.process.wait(10)
+        except subprocess.TimeoutExpired:
+            self._signal_group(signal.SIGKILL)
+            self.process.wait(5)
+        deadline = time.monotonic() + 10.0
+        while self._group_alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if self._group_alive():
+            self._signal_group(signal.SIGKILL)
+
+    def _signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def _group_alive(self) -> bool:
+        try:
+            os.killpg(self.process.pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
 
 
 def start_web_viewer(timeout_s: float = 30.0) -> WebViewer:
@@ -63,7 +83,8 @@ def start_web_viewer(timeout_s: float = 30.0) -> WebViewer:
     env = {**os.environ, "RERUN_ANALYTICS": "0"}  # no network here: no usage reports
     proc = subprocess.Popen([rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), "--hide-welcome-screen"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env,
+                            start_new_session=True)  # its own group: stop() ends the launcher's child too
     viewer = WebViewer(proc, grpc_port, web_port)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
