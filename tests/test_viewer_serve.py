@@ -87,7 +87,11 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 @pytest.mark.skipif(CHROMIUM is None, reason="the screenshot needs Debian's chromium (apt-get install chromium), "
                                              "which this machine does not have")
-def test_headless_chromium_shows_the_dashboard(tmp_path):
+def test_headless_chromium_loads_the_viewer_bundle(tmp_path):
+    # what this can check: a real browser fetches the page and the whole application bundle from
+    # 127.0.0.1 ("Loading Application Bundle... 100%" drawn; a blank page is about 4.8 kB, that screen
+    # about 9 kB). Not the dashboard itself: headless Chromium's --screenshot is taken before the WASM
+    # viewer starts drawing (seen with SwiftShader's WebGL too); that needs a browser driver.
     shot = tmp_path / "viewer.png"
 
     def screenshot(sup):
@@ -97,7 +101,7 @@ def test_headless_chromium_shows_the_dashboard(tmp_path):
                         "--virtual-time-budget=8000", sup.web.url], capture_output=True, timeout=90)
 
     serve_session(tmp_path, screenshot)
-    assert shot.exists() and shot.stat().st_size > 5000
+    assert shot.exists() and shot.stat().st_size > 6000
 
 
 def test_connect_streams_to_a_viewer_already_running(tmp_path, capsys):
