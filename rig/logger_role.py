@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import time
 from pathlib import Path
@@ -154,9 +153,7 @@ def _status_after_orphaned(session_path: str, status) -> None:
     state = rs.STATES[int(status[rs.S_STATE])]
     data.update({"state": state, "fault": "the supervisor died; the roles ended the session by themselves"
                  + ("" if state == "closed" else f" (state {state})"), "updated": time.time()})
-    tmp = path.with_suffix(".json.tmp")
     try:
-        tmp.write_text(json.dumps(data, indent=1))
-        os.replace(tmp, path)
+        rs.write_status_file(path, data)
     except OSError:
         pass

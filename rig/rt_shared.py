@@ -1,6 +1,11 @@
-"""What the roles of a real-time session share: ring layouts, the status array's slots, state codes."""
+"""What the roles of a real-time session share: ring layouts, the status array's slots, state codes,
+and how status.json is written."""
 
 from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
 
 STATES = ("configured", "armed", "running", "stopping", "closed", "fault")
 CONFIGURED, ARMED, RUNNING, STOPPING, CLOSED, FAULT = range(len(STATES))
@@ -24,3 +29,15 @@ STATUS_SLOTS = 24
 
 # exit codes of the real-time process
 EXIT_OK, EXIT_FAULT, EXIT_ARMING_FAILED, EXIT_START_FAILED = 0, 3, 4, 5
+
+
+def write_status_file(path: Path, data: dict) -> None:
+    """status.json, atomically: a reader never sees half a file. Raises OSError (a full disk, say);
+    the half-written temporary file is removed."""
+    tmp = path.with_suffix(".json.tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=1))
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -12,7 +12,6 @@ session is stopped (nothing may run unrecorded).
 from __future__ import annotations
 
 import errno
-import json
 import math
 import multiprocessing as mp
 import os
@@ -117,12 +116,9 @@ class Supervisor:
         }
 
     def write_status(self) -> None:
-        tmp = self.status_path.with_suffix(".json.tmp")
         try:
-            tmp.write_text(json.dumps(self.status_dict(), indent=1))
-            os.replace(tmp, self.status_path)  # atomic: a reader never sees half a file
+            rs.write_status_file(self.status_path, self.status_dict())
         except OSError as exc:  # a full disk: the session is stopped by the logger's error, not by this
-            tmp.unlink(missing_ok=True)
             if not self.status_write_failed:
                 self.status_write_failed = True
                 self.event("warning", f"cannot write {self.status_path}: {exc.strerror or exc}")
