@@ -17,6 +17,7 @@ from rig.config import load_config
 from rig.supervisor import Supervisor
 
 from .conftest import CONFIGS
+from .faults.harness import alive
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -36,13 +37,6 @@ def listening(pid):
         except psutil.NoSuchProcess:
             pass
     return out
-
-
-def alive(proc: psutil.Process) -> bool:
-    try:
-        return proc.status() != psutil.STATUS_ZOMBIE
-    except psutil.NoSuchProcess:
-        return False
 
 
 def serve_session(tmp_path, check):
@@ -75,7 +69,7 @@ def serve_session(tmp_path, check):
     assert sup.fault is None
     assert (tmp_path / "s" / "session.rrd").stat().st_size > 10_000
     assert sup.web.process.poll() is not None  # stopped with the session ...
-    assert not [p.pid for p in web_procs if alive(p)], "the web viewer's binary outlived the session"
+    assert not [p.pid for p in web_procs if alive(p.pid)], "the web viewer's binary outlived the session"
 
 
 def test_serve_binds_loopback_only_and_the_page_answers(tmp_path):
