@@ -34,6 +34,7 @@ C_BASE = 11
 C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV = range(7)
 C_SIZE = 7
 N_STATE = C_BASE + 2 * C_SIZE
+DC_BLOCK = 0.1  # the input's DC blocker corner, times f_min
 TRACK = 2.5  # tracking low-pass corner, times the channel's estimate ...
 TRACK_BELOW_HZ = 6.0  # ... while the estimate is below this
 AGREE = 0.03  # the way down to the velocity channel: it must agree with the acceleration's this well
@@ -51,7 +52,7 @@ def make(fs: float, f_min: float, f_max: float, split_hz: float = 3.0, split_hys
     p[P_SPLIT] = split_hz
     p[P_SPLIT_HYST] = split_hysteresis
     p[P_HYST] = hysteresis
-    p[P_HP] = highpass_pole(0.1 * f_min, fs)     # DC blocker well below the lowest frequency
+    p[P_HP] = highpass_pole(DC_BLOCK * f_min, fs)  # DC blocker well below the lowest frequency
     p[P_LP] = one_pole_alpha(2.0 * f_max, fs)     # two of these: band limit above the highest
     p[P_LEAK] = math.exp(-2.0 * math.pi * f_min / fs)  # leaky integrator and its DC blocker
     p[P_ENV_DECAY] = math.exp(-f_min / (2.0 * fs))  # envelope decay with no estimate yet
@@ -69,7 +70,7 @@ def _filter_delay(p, f, fc_track):
     """How late (s) a crossing at frequency f comes out of the acceleration channel's filters: the
     tracking low-pass pair, whose corner moves with the estimate, and the DC blocker before it (a
     small lead)."""
-    lag = 2.0 * math.atan(f / fc_track) - math.atan(0.1 * p[P_FMIN] / f)
+    lag = 2.0 * math.atan(f / fc_track) - math.atan(DC_BLOCK * p[P_FMIN] / f)
     return lag / (2.0 * math.pi * f)
 
 
@@ -140,9 +141,10 @@ def step(s, p, x):
     # the velocity channel is trusted its estimate sets the corner: tracking its own, the
     # acceleration channel could lock onto the friction's 3rd harmonic and open the filter for it
     # (read 7.4 Hz for 3.5 Hz on the default sweep at minimum damping)
+    vel = C_BASE + C_SIZE  # the velocity channel's state
     period_acc = s[C_BASE + C_PERIOD]
-    if s[S_CHOSEN] == VELOCITY and s[C_BASE + C_SIZE + C_PERIOD] > 0.0:
-        period_acc = s[C_BASE + C_SIZE + C_PERIOD]
+    if s[S_CHOSEN] == VELOCITY and s[vel + C_PERIOD] > 0.0:
+        period_acc = s[vel + C_PERIOD]
     if period_acc > 1.0 / TRACK_BELOW_HZ:
         fc_track = TRACK / period_acc
     else:  # above TRACK_BELOW_HZ the wheel mode is too close for a low-pass to help
@@ -168,7 +170,7 @@ def step(s, p, x):
     # pair included) shortens the periods measured on a rising sweep and lengthens them on a falling
     # one, a lead that offsets most of a period measurement's lag (taken back, the sweep's switch
     # came 2.6 % later), while a step in its band is held up by the integrator's offset, not by it
-    f_vel = _channel(s, C_BASE + C_SIZE, vlp2, t, p, 0.0)
+    f_vel = _channel(s, vel, vlp2, t, p, 0.0)
     # which channel to trust: the velocity channel's crossings are immune to what rings at high
     # frequency (the wheel mode, excited by friction and by damping changes) but noisy for a fast
     # input; the acceleration channel the other way round. So the velocity channel decides the way
@@ -178,7 +180,6 @@ def step(s, p, x):
     chosen = s[S_CHOSEN]
     lo = p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST])
     hi = p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST])
-    vel = C_BASE + C_SIZE
     vel_stale = s[vel + C_PERIOD] > 0.0 and t - s[vel + C_LAST_T] > STALE * s[vel + C_PERIOD]
     agree = f_acc == 0.0 or abs(f_vel - f_acc) <= AGREE * f_acc
     if chosen == VELOCITY:

@@ -203,14 +203,13 @@ class RealTimeLoop:
         window = now - since
         if window < LINK_WINDOW_S:
             return
-        self.link_window = (now, c.frames, c.frames_missed, self.link_least)
-        self.link_least = math.inf
+        least, self.link_least = self.link_least, math.inf
+        self.link_window = (now, c.frames, c.frames_missed, least)
         got, missed = c.frames - frames0, c.frames_missed - missed0
         sent = got + missed  # gaps are what never arrived whole
         if sent and missed / sent > self.config.run.max_frame_loss:
             raise Fault(f"sensor link: {100 * missed / sent:.1f} % of frames lost or corrupt over the last "
                         f"{window:.1f} s (limit {100 * self.config.run.max_frame_loss:g} %)")
-        least = self.link_window[3]
         if math.isfinite(least) and math.isfinite(least0):
             rate = self.fs * (1.0 - (least - least0) / window)
             if abs(rate - self.fs) > 0.1 * self.fs:
