@@ -37,7 +37,6 @@ N_STATE = C_BASE + 2 * C_SIZE
 DC_BLOCK = 0.1  # the input's DC blocker corner, times f_min
 TRACK = 2.5  # tracking low-pass corner, times the channel's estimate ...
 TRACK_BELOW_HZ = 6.0  # ... while the estimate is below this
-AGREE = 0.03  # the way down to the velocity channel: it must agree with the acceleration's this well
 STALE = 0.75  # a channel without a crossing for this many of its periods is missing crossings
 
 ACCEL, VELOCITY = 0, 1
@@ -175,17 +174,18 @@ def step(s, p, x):
     # frequency (the wheel mode, excited by friction and by damping changes) but noisy for a fast
     # input; the acceleration channel the other way round. So the velocity channel decides the way
     # up, unless it has stopped crossing (after a step its integrator's offset fades over a slow
-    # period); the way down needs both below the split and the velocity channel to agree with the
-    # acceleration's estimate within AGREE (an invalid acceleration channel agrees with anything).
+    # period); the way down needs both to agree (an invalid channel agrees with anything). Asking the
+    # velocity channel to match the acceleration's estimate too would settle 4 -> 2 Hz in 1.1 periods
+    # instead of 2.9, but it kept a noisy acceleration channel chosen at the sweep's low start, where
+    # it read above the switching point (a rig run in CI: max damping only 70 % of 0.8-1.5 Hz).
     chosen = s[S_CHOSEN]
     lo = p[P_SPLIT] * (1.0 - p[P_SPLIT_HYST])
     hi = p[P_SPLIT] * (1.0 + p[P_SPLIT_HYST])
     vel_stale = s[vel + C_PERIOD] > 0.0 and t - s[vel + C_LAST_T] > STALE * s[vel + C_PERIOD]
-    agree = f_acc == 0.0 or abs(f_vel - f_acc) <= AGREE * f_acc
     if chosen == VELOCITY:
         if f_vel > hi or ((f_vel == 0.0 or vel_stale) and f_acc > hi):
             chosen = ACCEL
-    elif (f_vel == 0.0 or (f_vel < lo and agree)) and (f_acc == 0.0 or f_acc < p[P_SPLIT]) and f_vel + f_acc > 0.0:
+    elif (f_vel == 0.0 or f_vel < lo) and (f_acc == 0.0 or f_acc < p[P_SPLIT]) and f_vel + f_acc > 0.0:
         chosen = VELOCITY
     s[S_CHOSEN] = chosen
     f = f_vel if chosen == VELOCITY else f_acc

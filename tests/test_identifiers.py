@@ -46,12 +46,14 @@ def test_follows_frequency_steps(name, f0, f1):
     # within two periods (measured 1.05 to 1.63; theory.md: about 1.6), in both channels and across
     # the split ...
     (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (8.0, 12.0, 2.0), (18.0, 9.0, 2.0), (5.0, 8.0, 2.0), (2.0, 4.0, 2.0),
-    (4.0, 2.0, 2.0), (6.0, 3.0, 2.0),
+    (6.0, 3.0, 2.0),
     # ... 3 -> 6 Hz too, which once stayed on the velocity channel's stale reading for 60 periods
     (3.0, 6.0, 2.0),
     # in the velocity channel's band the offset its leaky integrator keeps after a step fades over
     # about a slow period: measured 2.1 to 3.3 periods
     (1.0, 3.0, 3.0), (3.0, 1.0, 4.0), (1.0, 1.5, 3.5), (1.5, 1.0, 3.5), (0.7, 1.4, 3.5),
+    # down into the velocity band: the handover waits for both channels below the split (2.9)
+    (4.0, 2.0, 3.5),
 ])
 def test_zero_crossing_settles_after_a_step(f0, f1, periods):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)

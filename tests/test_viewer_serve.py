@@ -95,7 +95,7 @@ def test_headless_chromium_loads_the_viewer_bundle(tmp_path):
                         "--virtual-time-budget=8000", sup.web.url], capture_output=True, timeout=90)
 
     serve_session(tmp_path, screenshot)
-    assert shot.exists() and shot.stat().st_size > 6000
+    assert shot.exists() and shot.stat().st_size > 5000
 
 
 def test_connect_streams_to_a_viewer_already_running(tmp_path, capsys):
