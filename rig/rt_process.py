@@ -67,6 +67,7 @@ class RingBlock:
 
 MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
 LINK_WINDOW_S = 0.5  # check_link's window: losses over it, the board's rate from one to the next
+REST_S = 0.02  # after the taper the input is held at zero this long, so the file's last rows show the rig at rest
 LINK_PROMPT_FRAMES = 3  # a tick that read this few frames read them as they came: it times the board
 
 
@@ -265,6 +266,8 @@ class RealTimeLoop:
         valid = False
         k = 0               # tick index, also the profile's sample index
         taper_from = None   # tick at which the taper started
+        rest_ticks = max(1, int(round(REST_S * self.fs)))
+        at_rest = 0         # ticks run with the input commanded to zero after the taper
         hold = False
         consecutive = 0
         hold_index = 0
@@ -373,7 +376,10 @@ class RealTimeLoop:
             k += 1
             if k % 100 == 0:
                 self.publish_status(block, f, amp, u, valid, consecutive, t)
-            if taper_from is not None and k - taper_from > taper_ticks:
+            # the last samples of the taper arrive a frame or two after their tick: run on at zero so
+            # they, and some at rest, are logged (ticks counted as run, an overrun's skip cannot cut it)
+            at_rest += weight == 0.0
+            if at_rest > rest_ticks:
                 break
         self.backend.safe()
         for b in self.blocks.values():

@@ -162,6 +162,6 @@ def test_sigkill_of_the_supervisor_the_roles_end_the_session_themselves(tmp_path
     assert_contiguous(f.signals["time"])
     # the input tapered to rest and the damper went to its safe level: the last truth rows
     x = f.truth["setpoint_m"]
-    assert abs(x[-1]) < 1e-3 * max(1e-3, abs(x).max())
+    assert abs(x).max() > 1e-4 and x[-1] == 0.0  # tapered to zero, held there (REST_S) and logged
     record("SIGKILL supervisor", safe_s=ended, kept=f"{len(f.signals['time'])} rows (past the kill)",
            outcome="all roles tapered, closed, exited by then")
