@@ -4,7 +4,9 @@ the web viewer answers."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -17,7 +19,7 @@ from rig.config import load_config
 from rig.supervisor import Supervisor
 
 from .conftest import CONFIGS
-from .faults.harness import alive
+from .faults.harness import alive, run_cli, status_of, wait_for
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -113,3 +115,25 @@ def test_connect_streams_to_a_viewer_already_running(tmp_path, capsys):
         web.stop()
     assert main(["run", "--out", str(tmp_path / "t"), "--viewer", "connect"]) == 2
     assert "--viewer-url" in capsys.readouterr().err
+
+
+def test_the_web_viewer_ends_when_the_supervisor_is_killed(tmp_path):
+    # the rerun launcher and its viewer binary watch nothing: their guard (viewer/web_guard.py) ends
+    # them when the supervisor is gone, SIGKILL included, so no server is left on the ports
+    out = tmp_path / "s"
+    proc = run_cli(out, "--duration", "30", "--viewer", "serve", "--set", "run.taper_s=0.5")
+    web: list[psutil.Process] = []
+    try:
+        wait_for(lambda: (status_of(out) or {}).get("state") == "running", 60, "the session never ran")
+        guard = psutil.Process(status_of(out)["pid"]["web_viewer"])
+        web = [guard, *guard.children(recursive=True)]
+        assert len(web) >= 3, web  # the guard, rerun's launcher and the viewer binary
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        wait_for(lambda: not any(alive(p.pid) for p in web), 30, "the web viewer outlived the supervisor")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in [p.pid for p in web] + list((status_of(out) or {}).get("pid", {}).values()):
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)

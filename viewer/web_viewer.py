@@ -2,7 +2,8 @@
 
 Rerun's own `serve_grpc()` / `serve_web_viewer()` listen on 0.0.0.0; the `rerun` command line takes
 `--bind`, so the viewer is that program, started here with loopback addresses and free ports. The
-viewer role then streams to the proxy (and keeps writing session.rrd beside it)."""
+viewer role then streams to the proxy (and keeps writing session.rrd beside it). It runs under
+`viewer.web_guard`, which ends it when the supervisor dies."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
+
+from . import web_guard
 
 LOOPBACK = "127.0.0.1"
 
@@ -51,10 +54,11 @@ class WebViewer:
 
     def stop(self) -> None:
         """The whole process group: the `rerun` on PATH is rerun-sdk's Python launcher, which runs
-        the viewer binary as its child, and ending the launcher alone left that child serving."""
-        self._signal_group(signal.SIGTERM)
+        the viewer binary as its child, and ending the launcher alone left that child serving. The
+        guard (`process`) ends the group; what it leaves after its grace time is killed here."""
         try:
-            self.process.wait(10)
+            self.process.terminate()
+            self.process.wait(web_guard.GRACE_S + 5)
         except subprocess.TimeoutExpired:
             self._signal_group(signal.SIGKILL)
             self.process.wait(5)
@@ -81,10 +85,12 @@ class WebViewer:
 def start_web_viewer(timeout_s: float = 30.0) -> WebViewer:
     grpc_port, web_port = _free_port(), _free_port()
     env = {**os.environ, "RERUN_ANALYTICS": "0"}  # no network here: no usage reports
-    proc = subprocess.Popen([rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--port", str(grpc_port),
-                             "--web-viewer-port", str(web_port), "--hide-welcome-screen"],
+    # the guard runs rerun and ends it, with the binary it starts, when this process is gone
+    rerun = [rerun_executable(), "--serve-web", "--bind", LOOPBACK, "--port", str(grpc_port),
+             "--web-viewer-port", str(web_port), "--hide-welcome-screen"]
+    proc = subprocess.Popen([sys.executable, "-m", "viewer.web_guard", *rerun],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env,
-                            start_new_session=True)  # its own group: stop() ends the launcher's child too
+                            start_new_session=True)  # its own group, which the guard leads
     viewer = WebViewer(proc, grpc_port, web_port)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

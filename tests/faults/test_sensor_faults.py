@@ -9,6 +9,8 @@ import time
 import numpy as np
 import pytest
 
+from rig.rt_process import REST_S
+
 from .harness import assert_contiguous, read_session, record, start_session
 
 pytestmark = pytest.mark.timeout(120)
@@ -57,8 +59,9 @@ def test_bit_errors_the_link_can_bear_are_counted_and_bridged(tmp_path):
     n = len(f.signals["time"])
     # every frame the CRC rejected is a sample missing from the file, and counted
     assert counters["bad_frames"] > 0 and counters["frames_missed"] > 0
-    assert n + counters["frames_missed"] == pytest.approx(10_000, abs=5)
-    share = counters["frames_missed"] / 10_000
+    expected = round((8.0 + 2.0 + REST_S) * 1000.0)  # the session, its taper and the rest after it
+    assert n + counters["frames_missed"] == pytest.approx(expected, abs=5)
+    share = counters["frames_missed"] / expected
     assert 0.01 < share < 0.06  # 1 - (1 - 1e-4)^(8 x 42 bytes) = 3.3 %
     record("bit-error rate 1e-4", kept=f"{n} rows, {100 * share:.1f} % frames lost", outcome="completes, counted")
 
