@@ -36,6 +36,7 @@ from . import rt_shared as rs
 from .clock import sleep_until
 from .config import build_config
 from .strategies import make_damping
+from .watchdog_clock import WatchdogClock
 
 SIGNAL_NAMES = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
 
@@ -67,6 +68,7 @@ class RingBlock:
 
 MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
 LINK_WINDOW_S = 0.5  # check_link's window: losses over it, the board's rate from one to the next
+WATCHDOG_MAX_STEP_S = 0.01  # the most a tick advances the watchdogs' clock: one CAN status period
 REST_S = 0.02  # after the taper the input is held at zero this long, so the file's last rows show the rig at rest
 LINK_PROMPT_FRAMES = 3  # a tick that read this few frames read them as they came: it times the board
 
@@ -96,6 +98,7 @@ class RealTimeLoop:
         self.lateness = np.full(capacity, np.nan)
         self.n_lat = 0
         self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
+        self.watchdog = WatchdogClock(WATCHDOG_MAX_STEP_S)
         # check_link's window: (since, frames, frames missed, least-delay clock offset), and the
         # least offset in the window so far
         self.link_window: tuple[float, int, int, float] | None = None
@@ -173,12 +176,18 @@ class RealTimeLoop:
 
     # --- safety -----------------------------------------------------------------------------
     def check_devices(self, now: float) -> None:
+        """Once per tick. Silences are timed on the watchdog clock: a pause of the host is not a
+        device's silence (see rig/watchdog_clock.py)."""
         can_cfg = self.config.daq.can
-        if now - self.last_frame > self.config.run.stale_data_s:
-            raise Fault(f"stale data: no sensor frame for {1000 * (now - self.last_frame):.0f} ms")
-        for name, status in ((DAMPER_STATUS, "damper"), (VIB_STATUS, "vibrator")):
-            if self.backend.can.status_age_s(name, now) > max(can_cfg.status_timeout_s, 0.05):
-                raise Fault(f"CAN: no {status} status for {self.backend.can.status_age_s(name, now):.2f} s")
+        self.watchdog.tick(now)
+        silent = self.watchdog.age("sensor board", self.last_frame)
+        if silent > self.config.run.stale_data_s:
+            raise Fault(f"stale data: no sensor frame for {1000 * silent:.0f} ms")
+        for name, device in ((DAMPER_STATUS, "damper"), (VIB_STATUS, "vibrator")):
+            status = self.backend.can.status.get(name)
+            silent = self.watchdog.age(name, status.received_monotonic if status is not None else None)
+            if silent > max(can_cfg.status_timeout_s, 0.05):
+                raise Fault(f"CAN: no {device} status for {silent:.2f} s")
         dstat = self.backend.can.status.get(DAMPER_STATUS)
         if dstat is not None and dstat.values["faults"] & 0xFE:  # bit 0 is the timeout we may cause ourselves
             raise Fault(f"damper ECU reports fault flags 0x{int(dstat.values['faults']):02x}")

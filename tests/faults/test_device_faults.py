@@ -3,11 +3,13 @@ stop, said in /events; the devices are found in their safe states."""
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 
 import pytest
 
-from .harness import read_session, record, start_session
+from .harness import assert_contiguous, read_session, record, start_session
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -46,3 +48,32 @@ def test_a_device_reporting_a_fault(tmp_path, case, inject, expect):
     assert safe is not None and safe < 0.5
     record(case, detected_s=detected, safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault",
            outcome=message[:48])
+
+
+def test_a_pause_of_the_host_is_not_a_device_silence(tmp_path):
+    # the whole machine stops (this VM's vCPUs descheduled: 20-36 ms wake-up gaps seen by an idle
+    # SCHED_FIFO loop, and a soak faulted on "no damper status for 0.13 s"): the loop and the mock
+    # devices stop together, the loop resumes first and the devices 5 ms after it. What the loop
+    # slept through is not the devices' silence (rig/watchdog_clock.py)
+    s = start_session(tmp_path, duration_s=6.0)
+    time.sleep(1.0)
+    pids = s.sup.status_dict()["pid"]
+
+    def pause_the_host(sup):
+        for _ in range(3):
+            os.kill(pids["rt"], signal.SIGSTOP)
+            os.kill(pids["emulator"], signal.SIGSTOP)
+            time.sleep(0.15)
+            os.kill(pids["rt"], signal.SIGCONT)
+            time.sleep(0.005)
+            os.kill(pids["emulator"], signal.SIGCONT)
+            time.sleep(1.0)
+
+    s.inject(pause_the_host)
+    s.watch()
+    assert s.sup.fault is None, s.sup.fault
+    assert s.sup.status_dict()["counters"]["skipped_ticks"] >= 3 * 100  # the loop did stop
+    f = read_session(s.sup.session_path)
+    assert_contiguous(f.signals["time"])  # and the devices caught up: every sample is in the file
+    record("host paused 3 x 150 ms (loop and devices)", kept=f"{len(f.signals['time'])} rows (all)",
+           outcome="completes: not a device silence")
