@@ -298,6 +298,8 @@ class Supervisor:
 
     def abort(self, why: str) -> None:
         """The supervisor itself failed: stop the session the safe way (a taper), then end the roles."""
+        if self.fault is None:
+            self.event("fault", why + ": stopping the session")
         self.fault = self.fault or why
         self.stop_event.set()
         rt = self.roles.get("rt")
@@ -357,12 +359,14 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
     try:
         try:
             sup.start()
-        except Exception as exc:  # noqa: BLE001 - nothing may be left running
-            sup.fault = str(exc)
+        except BaseException as exc:  # noqa: BLE001 - nothing may be left running
+            sup.fault = str(exc) or type(exc).__name__
             for proc in sup.roles.values():
                 if proc.is_alive():
                     proc.kill()
             sup.finish()
+            if not isinstance(exc, Exception):
+                raise  # interrupted from outside: cleaned up, and the interruption goes on
             return RunResult(1, "fault", sup.fault, sup.out_dir, sup.session_path)
         try:
             if sup.console.is_terminal:
@@ -372,6 +376,12 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
                 sup.watch(None, lambda: None)
         except Exception as exc:  # noqa: BLE001 - whatever broke here, the session still stops safely
             sup.abort(f"the supervisor failed: {type(exc).__name__}: {exc}")
+        except BaseException as exc:
+            # interrupted from outside (SystemExit, a test's timeout): the session still stops safely
+            # and no role is left running, waiting for a stop that would never come; then it goes on
+            sup.abort(f"the supervisor was interrupted: {type(exc).__name__}")
+            sup.finish()
+            raise
         sup.finish()
     finally:
         for sig, handler in previous.items():

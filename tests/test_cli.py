@@ -54,6 +54,9 @@ def test_missing_config_file_exits_non_zero(tmp_path):
     assert "file not found" in proc.stderr
 
 
+# every benchmark once, two 8 s sessions among them: 80 s on a 2 GHz 2-core VM with numba's cache warm, and
+# past the suite's 120 s with it cold (a clean clone compiles every kernel variant first)
+@pytest.mark.timeout(400)
 def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     out = tmp_path / "bench.json"
     doc = tmp_path / "benchmarks.md"

@@ -157,3 +157,39 @@ def test_a_frozen_realtime_process_is_ended_and_recorded(tmp_path):
         sup.finish()
     assert sup.fault is not None and "stopped answering" in sup.fault
     assert not sup.roles["rt"].is_alive()
+
+
+class _Interrupted(BaseException):
+    """What a test's timeout or a SystemExit looks like to the supervisor: not an Exception."""
+
+
+def test_an_interrupted_supervisor_leaves_no_role_running(tmp_path, monkeypatch):
+    from rig import supervisor as sv
+
+    watch = sv.Supervisor.watch
+    started = {}
+
+    def interrupted_watch(self, live, view):
+        started["sup"] = self
+        t0 = time.monotonic()
+        while self.status_dict()["state"] != "running" and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        started["pids"] = {name: p.pid for name, p in self.roles.items()}
+        started["pids"]["emulator"] = self.emulator.process.pid
+        raise _Interrupted
+
+    monkeypatch.setattr(sv.Supervisor, "watch", interrupted_watch)
+    config = load_config(CONFIGS / "mock.toml", duration_s=30.0)
+    with pytest.raises(_Interrupted):
+        sv.run_session(config, tmp_path / "s", viewer="none")
+    monkeypatch.setattr(sv.Supervisor, "watch", watch)
+    assert set(started["pids"]) >= {"rt", "logger", "viewer", "emulator"}
+    left = [name for name, pid in started["pids"].items() if alive(pid)]
+    assert left == [], f"still running after the interruption: {left}"
+    # and it stopped the safe way: the session file is closed and says why
+    status = json.loads((tmp_path / "s" / "status.json").read_text())
+    assert status["state"] == "fault"
+    with h5py.File(tmp_path / "s" / "session.h5") as f:
+        events = [e["message"].decode() for e in f["events"][()]]
+    assert any("interrupted" in m for m in events), events
