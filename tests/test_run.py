@@ -166,11 +166,9 @@ class _Interrupted(BaseException):
 def test_an_interrupted_supervisor_leaves_no_role_running(tmp_path, monkeypatch):
     from rig import supervisor as sv
 
-    watch = sv.Supervisor.watch
     started = {}
 
     def interrupted_watch(self, live, view):
-        started["sup"] = self
         t0 = time.monotonic()
         while self.status_dict()["state"] != "running" and time.monotonic() - t0 < 30:
             time.sleep(0.05)
@@ -183,7 +181,6 @@ def test_an_interrupted_supervisor_leaves_no_role_running(tmp_path, monkeypatch)
     config = load_config(CONFIGS / "mock.toml", duration_s=30.0)
     with pytest.raises(_Interrupted):
         sv.run_session(config, tmp_path / "s", viewer="none")
-    monkeypatch.setattr(sv.Supervisor, "watch", watch)
     assert set(started["pids"]) >= {"rt", "logger", "viewer", "emulator"}
     left = [name for name, pid in started["pids"].items() if alive(pid)]
     assert left == [], f"still running after the interruption: {left}"

@@ -17,7 +17,18 @@ from daq.session import open_session, read_group
 
 from .harness import read_session, record, start_session
 
-pytestmark = pytest.mark.timeout(120)
+# the first test's time includes the warm-up session below: 68 s with numba's cache cold on a 2 GHz VM
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernels(tmp_path_factory):
+    """A short session without load first. In a clean clone the first session compiles numba's kernels
+    (then cached on disk); compiled under the hogs they took this module's first test 90 s of its 120 s.
+    What these tests measure is the loop under load, not the compiler."""
+    warm = start_session(tmp_path_factory.mktemp("warm"), duration_s=1.0, watch_bus=False)
+    warm.watch()
+    assert warm.sup.fault is None, warm.sup.fault
 
 
 @contextmanager
