@@ -380,9 +380,9 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
             # interrupted from outside (SystemExit, a test's timeout): the session still stops safely
             # and no role is left running, waiting for a stop that would never come; then it goes on
             sup.abort(f"the supervisor was interrupted: {type(exc).__name__}")
-            sup.finish()
             raise
-        sup.finish()
+        finally:
+            sup.finish()
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

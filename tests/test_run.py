@@ -18,7 +18,7 @@ from rig.config import load_config
 from rig.supervisor import Supervisor
 
 from .conftest import CONFIGS, REPO
-from .faults.harness import alive
+from .faults.harness import alive, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -169,12 +169,9 @@ def test_an_interrupted_supervisor_leaves_no_role_running(tmp_path, monkeypatch)
     started = {}
 
     def interrupted_watch(self, live, view):
-        t0 = time.monotonic()
-        while self.status_dict()["state"] != "running" and time.monotonic() - t0 < 30:
-            time.sleep(0.05)
+        wait_for(lambda: self.status_dict()["state"] == "running", 30, "the session never ran")
         time.sleep(0.5)
-        started["pids"] = {name: p.pid for name, p in self.roles.items()}
-        started["pids"]["emulator"] = self.emulator.process.pid
+        started["pids"] = {name: pid for name, pid in self.status_dict()["pid"].items() if name != "supervisor"}
         raise _Interrupted
 
     monkeypatch.setattr(sv.Supervisor, "watch", interrupted_watch)
