@@ -45,6 +45,7 @@ from . import plant_kernel as pk
 from .device_models import DamperEcu, VibratorController
 from .plant import Plant
 from .plant_config import PlantConfig
+from .sensors import SensorChain, SensorConfig
 from .socketcand_server import SocketcandServer
 
 SIGNAL_COLUMNS = (pk.O_A_BODY, pk.O_A_WHEEL, pk.O_DEFL_SUSP, pk.O_DEFL_TYRE, pk.O_X_INPUT)
@@ -101,7 +102,7 @@ class Emulator:
     """Everything of the mock hardware in one object; `run()` is its real-time loop."""
 
     def __init__(self, plant_config: PlantConfig, emulator: EmulatorConfig, daq: DaqConfig, sample_rate_hz: float,
-                 control=None):
+                 control=None, sensors: SensorConfig | None = None):
         self.fs = float(sample_rate_hz)
         self.dt = 1.0 / self.fs
         self.plant = Plant(plant_config, self.fs, initial_damping=emulator.damper_safe_level)
@@ -120,6 +121,7 @@ class Emulator:
         self.control = control
         self.faults = Faults(noise_std=list(emulator.noise_std), offset=list(emulator.offset))
         self.rng = np.random.default_rng(emulator.seed)
+        self.sensors = SensorChain(sensors or SensorConfig())  # the rig's transducers and ADCs
         self.streaming = False
         self.sequence = 0
         self.sample = 0
@@ -246,7 +248,7 @@ class Emulator:
     def _send_sample(self, row: np.ndarray, now_s: float) -> None:
         """One frame of the board: the sensors now, numbered, with the faults injected on the way."""
         values = np.zeros(6)
-        values[:5] = row[list(SIGNAL_COLUMNS)]
+        values[:5] = self.sensors.measure(row[None, list(SIGNAL_COLUMNS)])[0]
         noise = self.faults.noise_std
         if any(noise):
             values += self.rng.normal(0.0, 1.0, 6) * np.asarray(noise)
@@ -337,9 +339,10 @@ def _main(config_toml: str, ready, control) -> None:
     plant = _dataclass_from(PlantConfig, data.get("plant", {}))
     emulator = _dataclass_from(EmulatorConfig, data.get("emulator", {}))
     daq = _dataclass_from(DaqConfig, data.get("daq", {}))
+    sensors = _dataclass_from(SensorConfig, data.get("sensors", {}))
     rate = float(data.get("session", {}).get("sample_rate_hz", 1000.0))
     warnings = try_realtime(emulator.realtime_priority)
-    emu = Emulator(plant, emulator, daq, rate, control)
+    emu = Emulator(plant, emulator, daq, rate, control, sensors)
     ready.send({**emu.endpoints, "warnings": warnings})
     try:
         emu.run(orphan_grace_s=float(data.get("run", {}).get("taper_s", 2.0)) + 10.0)

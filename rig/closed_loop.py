@@ -1,8 +1,9 @@
 """The closed loop in lockstep: plant, identifier and policy stepped sample by sample in one numba loop.
 
 The command decided on sample i's measurements is held over sample i + 1 (one sample of latency,
-as in real time). Only measured signals reach the controller: the wheel acceleration for the
-identifier, and for skyhook / groundhook the body acceleration and the suspension deflection.
+as in real time). Only measured signals reach the controller, through the sensor chain (noise,
+offset, ADC step: `hil.sensors`): the wheel acceleration for the identifier, and for skyhook /
+groundhook the body acceleration and the suspension deflection.
 """
 
 from __future__ import annotations
@@ -17,25 +18,31 @@ from controller.config import ControllerConfig
 from controller.identifier import FLUSH_EVERY, Identifier, estimate_step, flush_subnormal
 from controller.linear import crossovers_hz, switching_table
 from hil import plant_kernel as pk
+from hil.sensors import N_SENSORS, SensorChain, SensorConfig, measure_one
 
 
 # not cached: it calls kernels of other modules, whose changes numba's cache would not see
 @njit(error_model="numpy")
 def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command,
                     common, core_s, core_p, disp, amp_s, amp_p, pol_s, pol_p,
-                    out, u_out, f_out, amp_out, valid_out):
-    """`command` (length 1) carries the command between calls: the one for the next sample."""
+                    noise, sensor_p, out, measured, u_out, f_out, amp_out, valid_out):
+    """`command` (length 1) carries the command between calls: the one for the next sample.
+    `measured` (n, 5) receives what the sensors read (the plant's first five outputs through the
+    chain), and only that reaches the identifier and the policy."""
     for i in range(setpoint.shape[0]):
         u_out[i] = command[0]
         pk.plant_step(plant_state, pp, spring, damper, setpoint[i:i + 1], command, out[i:i + 1])
-        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, out[i, pk.O_A_WHEEL])
+        for c in range(N_SENSORS):
+            measured[i, c] = measure_one(out[i, c], noise[i, c], sensor_p[0, c], sensor_p[1, c])
+        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, measured[i, pk.O_A_WHEEL])
         f_out[i] = f
         amp_out[i] = a
         valid_out[i] = v
         t = t0 + i / fs
         if i % FLUSH_EVERY == 0:
             flush_subnormal(pol_s)
-        command[0] = policy.decide(pol_s, pol_p, t, f, a, v, out[i, pk.O_A_BODY], out[i, pk.O_DEFL_SUSP])
+        command[0] = policy.decide(pol_s, pol_p, t, f, a, v, measured[i, pk.O_A_BODY],
+                                   measured[i, pk.O_DEFL_SUSP])
 
 
 @dataclass(frozen=True)
@@ -80,8 +87,15 @@ class ClosedLoopController:
     def switches(self) -> int:
         return int(self.pol_s[policy.S_SWITCHES])
 
-    def run(self, plant, setpoint: np.ndarray, t0: float, out: np.ndarray):
+    def run(self, plant, setpoint: np.ndarray, t0: float, out: np.ndarray, sensors: SensorChain | None = None,
+            measured: np.ndarray | None = None):
+        """Step plant and controller over the block; `out` gets the plant's outputs, `measured` (if
+        given) what the sensors read. Returns command, frequency, amplitude and validity per sample."""
         n = setpoint.shape[0]
+        if sensors is None:
+            sensors = SensorChain(SensorConfig())
+        if measured is None:
+            measured = np.empty((n, N_SENSORS))
         u = np.empty(n)
         f = np.empty(n)
         a = np.empty(n)
@@ -90,5 +104,5 @@ class ClosedLoopController:
         run_closed_loop(plant.state, plant.params, plant.spring, plant.damper,
                         np.ascontiguousarray(setpoint, dtype=np.float64), t0, self.sample_rate_hz, self.command,
                         idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
-                        self.pol_s, self.pol_p, out, u, f, a, v)
+                        self.pol_s, self.pol_p, sensors.draw(n), sensors.params, out, measured, u, f, a, v)
         return u, f, a, v

@@ -22,6 +22,7 @@ from daq.config import DaqConfig
 from hil.emulator import EmulatorConfig
 from hil.plant_config import PlantConfig
 from hil.profiles import PROFILE_KINDS
+from hil.sensors import SensorConfig
 
 REPO_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_CONFIG = Path("configs/mock.toml")
@@ -112,6 +113,7 @@ class Config:
     controller: ControllerConfig
     daq: DaqConfig = DaqConfig()
     emulator: EmulatorConfig = EmulatorConfig()
+    sensors: SensorConfig = SensorConfig()
     run: RunConfig = RunConfig()
     source: str = ""
 
@@ -129,6 +131,7 @@ SECTIONS: dict[str, Any] = {
     "controller": ControllerConfig,
     "daq": DaqConfig,
     "emulator": EmulatorConfig,
+    "sensors": SensorConfig,
     "run": RunConfig,
 }
 

@@ -16,6 +16,7 @@ from daq.session import SessionWriter
 from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import make_profile
+from hil.sensors import N_SENSORS, SensorChain
 
 from .closed_loop import ClosedLoopController
 from .config import Config
@@ -100,6 +101,8 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
     criterion_code = CRITERIA.index(damping.criterion if uses_criterion else "none")
     at_max = 0.0
     out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
+    measured = np.empty((BLOCK_SAMPLES, N_SENSORS))
+    sensors = SensorChain(config.sensors)
     with SessionWriter(out_path, mode="lockstep", backend=config.session.backend, sample_rate_hz=fs,
                        config_toml=config.to_toml(), software_version=software_version(),
                        truth_states=TRUTH_STATES, compression="lzf") as writer:
@@ -112,13 +115,17 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
             if fixed:
                 command = np.full(n, damping.level)
                 rows = plant.step(block.setpoint_m, command, out[:n])
+                meas = sensors.measure(rows[:, :N_SENSORS])
             else:
                 rows = out[:n]
-                command, freq, amp, valid = damping.run(plant, block.setpoint_m, start / fs, rows)
+                meas = measured[:n]
+                command, freq, amp, valid = damping.run(plant, block.setpoint_m, start / fs, rows, sensors, meas)
                 writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
             at_max += float(command.sum())
             cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
-            writer.append("signals", time=t, **{name: cols[name] for name in SIGNAL_COLUMNS})
+            # /signals as the sensors read them (as in a real-time session); the plant's own
+            # states under /truth
+            writer.append("signals", time=t, **{name: meas[:, i].copy() for i, name in enumerate(SIGNAL_COLUMNS)})
             writer.append("truth", frequency_hz=block.frequency_hz, amplitude_m=block.amplitude_m,
                           setpoint_m=block.setpoint_m, **{c.name: cols[c.name] for c in TRUTH_STATES})
             writer.append("control", time=t, damping=command,

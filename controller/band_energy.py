@@ -1,0 +1,130 @@
+"""A coarse, energy-based opinion of the input's frequency: the lowest strong band of a filter bank.
+
+Why: at minimum damping the suspension sticks by friction for part of every cycle, and each
+stick/slip puts odd harmonics into the wheel acceleration that can be two to three times the
+fundamental (3.2 Hz at 1 mm: the 5th harmonic at 16 Hz is 2.1 x the 3.2 Hz line). Any estimator that
+follows the strongest component, or a tracking filter that follows its own estimate, then locks onto
+a harmonic. Harmonics always lie *above* the fundamental, so the fundamental is the lowest band
+holding a fair share of the strongest band's energy.
+
+The bank: bandpass filters a third of an octave apart over [f_min / 1.26, f_max * 1.26], each two
+cascaded biquads (skirts of 12 dB per octave, so a strong line leaks little into distant bands),
+their outputs squared and smoothed over one period of the band's centre. The estimate is the lowest
+band with at least `share` of the largest energy, climbed up to the local peak it belongs to (a
+skirt of the fundamental's own peak rises into it), refined by a parabola through the logarithms of
+the peak and its neighbours. The bank never sees its own estimate, so it cannot lock onto an error.
+
+Kernel: `step(state, params, x) -> frequency_hz` (NaN until a band has energy); the per-band
+energies stay readable in the state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+BANDS_PER_OCTAVE = 3
+Q = 2.0  # of each of the two biquads of a band
+
+# parameters: header, then per band (b0, a1, a2, smoothing alpha, centre Hz); b1 = 0, b2 = -b0
+P_N_BANDS, P_SHARE, P_WEIGHT = range(3)
+P_BASE = 3
+PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W = range(6)
+PB_SIZE = 6
+# state: header, then per band (two biquads of two delays each, energy)
+S_BEST, S_F = range(2)
+S_BASE = 2
+SB_Z1, SB_Z2, SB_Z3, SB_Z4, SB_E = range(5)
+SB_SIZE = 5
+
+
+def centres_hz(f_min: float, f_max: float) -> np.ndarray:
+    lo = math.log2(f_min) - 1.0 / BANDS_PER_OCTAVE
+    hi = math.log2(f_max) + 1.0 / BANDS_PER_OCTAVE
+    n = int(math.ceil((hi - lo) * BANDS_PER_OCTAVE)) + 1
+    return 2.0 ** (lo + np.arange(n) / BANDS_PER_OCTAVE)
+
+
+def make(fs: float, f_min: float, f_max: float, share: float = 0.04, weight: float = 0.0
+         ) -> tuple[np.ndarray, np.ndarray]:
+    fc = centres_hz(f_min, f_max)
+    fc = fc[fc < 0.45 * fs]
+    n = len(fc)
+    p = np.zeros(P_BASE + PB_SIZE * n)
+    p[P_N_BANDS] = n
+    p[P_SHARE] = share
+    p[P_WEIGHT] = weight
+    for k, f in enumerate(fc):
+        w0 = 2.0 * math.pi * f / fs
+        alpha = math.sin(w0) / (2.0 * Q)
+        a0 = 1.0 + alpha
+        base = P_BASE + PB_SIZE * k
+        p[base + PB_B0] = alpha / a0  # unit gain at the centre
+        p[base + PB_A1] = -2.0 * math.cos(w0) / a0
+        p[base + PB_A2] = (1.0 - alpha) / a0
+        p[base + PB_ALPHA] = 1.0 - math.exp(-f / fs)  # energy smoothed over one period of the centre
+        p[base + PB_FC] = f
+        p[base + PB_W] = (f / fc[0]) ** -weight
+    s = np.zeros(S_BASE + SB_SIZE * n)
+    s[S_F] = np.nan
+    return p, s
+
+
+@njit(cache=True, inline="always")
+def _biquad(s, i1, i2, b0, a1, a2, x):
+    """Bandpass biquad (b1 = 0, b2 = -b0), transposed direct form II: delays s[i1], s[i2]."""
+    y = b0 * x + s[i1]
+    s[i1] = -a1 * y + s[i2]
+    s[i2] = -b0 * x - a2 * y
+    return y
+
+
+@njit(cache=True, error_model="numpy")
+def step(s, p, x):
+    n = int(p[P_N_BANDS])
+    e_max = 0.0
+    for k in range(n):
+        pb = P_BASE + PB_SIZE * k
+        sb = S_BASE + SB_SIZE * k
+        b0 = p[pb + PB_B0]
+        a1 = p[pb + PB_A1]
+        a2 = p[pb + PB_A2]
+        y = _biquad(s, sb + SB_Z1, sb + SB_Z2, b0, a1, a2, x)
+        y = _biquad(s, sb + SB_Z3, sb + SB_Z4, b0, a1, a2, y)
+        e = s[sb + SB_E] + p[pb + PB_ALPHA] * (p[pb + PB_W] * y * y - s[sb + SB_E])
+        s[sb + SB_E] = e
+        if e > e_max:
+            e_max = e
+    if not e_max > 0.0:
+        s[S_F] = np.nan
+        return s[S_F]
+    floor = p[P_SHARE] * e_max
+    k = 0
+    while k < n - 1 and s[S_BASE + SB_SIZE * k + SB_E] < floor:
+        k += 1
+    while k < n - 1 and s[S_BASE + SB_SIZE * (k + 1) + SB_E] > s[S_BASE + SB_SIZE * k + SB_E]:
+        k += 1  # climb the skirt to its peak
+    s[S_BEST] = k
+    lf = math.log(p[P_BASE + PB_SIZE * k + PB_FC])
+    step_ln = math.log(2.0) / BANDS_PER_OCTAVE
+    delta = 0.0
+    if 0 < k < n - 1:
+        em = s[S_BASE + SB_SIZE * (k - 1) + SB_E]
+        e0 = s[S_BASE + SB_SIZE * k + SB_E]
+        ep = s[S_BASE + SB_SIZE * (k + 1) + SB_E]
+        if em > 0.0 and ep > 0.0 and e0 > 0.0:
+            la = math.log(em)
+            lb = math.log(e0)
+            lc = math.log(ep)
+            denom = la - 2.0 * lb + lc
+            if denom < 0.0:
+                delta = min(max(0.5 * (la - lc) / denom, -0.5), 0.5)
+    s[S_F] = math.exp(lf + delta * step_ln)
+    return s[S_F]
+
+
+def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
+    n = int(p[P_N_BANDS])
+    return np.array([s[S_BASE + SB_SIZE * k + SB_E] for k in range(n)])
