@@ -41,13 +41,14 @@ P_BANK = 6
 S_N, S_X_PREV, S_HP, S_LP1, S_LP2, S_LP3, S_LP4, S_FC = range(8)
 S_PREV, S_ARMED, S_LAST_T, S_LAST_HALF, S_LAST_RAW, S_PERIOD, S_ENV, S_COARSE, S_HALF3, S_HALF4 = range(8, 18)
 S_BANK = 18
-DC_BLOCK = 0.1  # the input's DC blocker corner, times f_min
-TRACK = 1.5  # the low-passes' corner, times the coarse frequency
+DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
+# within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
+TRACK = 2.0  # the low-passes' corner, times the coarse frequency
 CORNER_HOLD = 1.2  # the corner moves when the coarse opinion leaves [1/1.2, 1.2] x where it was set
 AGREE = 1.4  # the crossings' frequency is believed within this factor of the coarse opinion
 BANK_SHARE = 1.0
 BANK_WEIGHT = 2.0
-SAME = 0.1  # two periods this close belong to the same input
+SAME = 0.0  # two periods this close belong to the same input (0: one period only)
 
 
 def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consistency: float = 0.4
@@ -105,7 +106,7 @@ def _crossings(s, p, value, t, fc):
                         # two whole periods halve the crossings' jitter, when the older one
                         # belongs to the same input (not across a step)
                         older = s[S_HALF3] + s[S_HALF4]
-                        if s[S_HALF4] > 0.0 and abs(older - period) <= SAME * period:
+                        if SAME > 0.0 and s[S_HALF4] > 0.0 and abs(older - period) <= SAME * period:
                             period = 0.5 * (period + older)
                         s[S_PERIOD] = period
                     s[S_LAST_RAW] = half + last_half

@@ -105,6 +105,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of each polyharmonic and road run (s)")
     p.set_defaults(func=cmd_study)
 
+    p = sub.add_parser("robustness", help="the closed-loop matrix: step pairs x amplitudes x plant spread")
+    _common(p)
+    p.add_argument("--criterion", action="append", choices=("safety", "comfort", "travel"),
+                   help="repeatable (default: safety and comfort)")
+    p.add_argument("--identifier", default=None, help="default: the configuration's")
+    p.add_argument("--seed", type=int, default=0, help="draws the frequencies: each seed is a new grid")
+    p.add_argument("--frequencies", type=int, default=10, metavar="N",
+                   help="how many frequencies to draw over 0.5-20 Hz (stratified log-uniform)")
+    p.add_argument("--amplitudes", type=_frequency_list, default=[1.0, 2.0, 5.0], metavar="MM,...",
+                   help="input amplitudes in mm (default 1,2,5)")
+    p.add_argument("--spread", action="store_true",
+                   help="also friction x0, x2 and both masses -15 %% / +15 %%")
+    p.add_argument("--ideal-sensors", action="store_true", help="no sensor noise, offset or quantisation")
+    p.add_argument("--settle", type=float, default=6.0, metavar="S", help="settling time per step (s)")
+    p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
+    p.add_argument("--jobs", type=int, default=0, metavar="J", help="processes (default: every CPU)")
+    p.add_argument("--out", default="robustness", metavar="DIR", help="CSV and heat maps go here")
+    p.set_defaults(func=cmd_robustness)
+
     p = sub.add_parser("replay", help="a session as a Rerun recording with the dashboard blueprint")
     _common(p)
     p.add_argument("session", metavar="SESSION.h5")
@@ -437,6 +456,68 @@ def cmd_study(args) -> int:
     console.print(f"* the {criterion} criterion's output. Wrote {out}/gains.csv, gains.png, summary.md and the "
                   "session files")
     return 0
+
+
+def cmd_robustness(args) -> int:
+    import dataclasses
+
+    from hil.sensors import SensorConfig
+
+    from . import robustness as rb
+
+    _positive("--measure", args.measure)
+    if args.settle < 1.0:
+        raise UsageError(f"--settle must be >= 1 s (the right-state window starts 1 s after the step), "
+                         f"got {args.settle}")
+    config = load_config(args.config, args.overrides)
+    if args.ideal_sensors:
+        config = dataclasses.replace(config, sensors=SensorConfig())
+    variants = (rb.PlantVariant(),)
+    if args.spread:
+        variants += (rb.PlantVariant(friction=0.0), rb.PlantVariant(friction=2.0),
+                     rb.PlantVariant(sprung_mass=0.85, unsprung_mass=0.85),
+                     rb.PlantVariant(sprung_mass=1.15, unsprung_mass=1.15))
+    identifier = args.identifier or config.controller.identifier
+    from controller.identifier import ESTIMATORS
+    if identifier not in ESTIMATORS:
+        raise UsageError(f"--identifier must be one of {', '.join(sorted(ESTIMATORS))}, got {identifier!r}")
+    spec = rb.MatrixSpec(criteria=tuple(args.criterion or ("safety", "comfort")),
+                         amplitudes_m=tuple(a / 1000.0 for a in args.amplitudes), n_frequencies=args.frequencies,
+                         seed=args.seed, identifier=identifier, variants=variants, settle_s=args.settle,
+                         measure_s=args.measure)
+    with _progress_bar() as bar:
+        task = bar.add_task("robustness matrix", total=1)
+        freqs, results = rb.run_matrix(config, spec, args.jobs or None,
+                                       lambda done, total: bar.update(task, completed=done, total=total))
+    out = Path(args.out)
+    rb.write_csv(out / "robustness.csv", results)
+    for criterion in spec.criteria:
+        rb.plot_heatmap(out / f"heatmap-{criterion}.png", results, criterion)
+    failed = [r for r in results if not r.passed]
+    table = Table(title=f"robustness, {identifier}, seed {args.seed}: frequencies "
+                        + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
+    for col in ("criterion", "step", "mm", "plant", "right", "switches", "median err", "settle (periods)",
+                "gain ratio", "ok"):
+        table.add_column(col, justify="right" if col not in ("criterion", "plant", "step") else "left")
+    for r in results[:25]:
+        c = r.case
+        table.add_row(c.criterion, f"{c.f1_hz:g} -> {c.f2_hz:g} Hz", f"{c.amplitude_m * 1000:g}", c.variant.label,
+                      f"{100 * r.right_fraction:.1f} %", str(r.switches), f"{100 * r.median_error:.2f} %",
+                      f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)", f"{r.gain_ratio:.3f}",
+                      "yes" if r.passed else "[red]no[/red]")
+    console.print(table)
+    for criterion in spec.criteria:
+        rs = [r for r in results if r.case.criterion == criterion]
+        if rs:
+            console.print(f"{criterion}: {sum(r.passed for r in rs)} of {len(rs)} cases meet every target "
+                          f"(right >= {100 * rb.RIGHT_TARGET:g} %, <= {rb.SWITCH_TARGET} switch, gain <= "
+                          f"{rb.GAIN_TARGET:g} x the envelope); worst right "
+                          f"{100 * min(r.right_fraction for r in rs):.1f} %, "
+                          f"most switches {max(r.switches for r in rs)}, worst gain ratio "
+                          f"{max(r.gain_ratio for r in rs):.3f}")
+    console.print(f"wrote {out}/robustness.csv and " + ", ".join(f"heatmap-{c}.png" for c in spec.criteria)
+                  + (" (the 25 worst cases above)" if len(results) > 25 else ""))
+    return 1 if failed else 0
 
 
 def cmd_replay(args) -> int:

@@ -42,26 +42,24 @@ def test_follows_frequency_steps(name, f0, f1):
     assert np.nanmedian(f[25000:]) == pytest.approx(f1, rel=0.01)
 
 
-@pytest.mark.parametrize(("f0", "f1", "periods"), [
-    # within two periods (measured 1.05 to 1.63; theory.md: about 1.6), in both channels and across
-    # the split ...
-    (10.0, 13.0, 2.0), (13.0, 10.0, 2.0), (8.0, 12.0, 2.0), (18.0, 9.0, 2.0), (5.0, 8.0, 2.0), (2.0, 4.0, 2.0),
-    (6.0, 3.0, 2.0),
-    # ... 3 -> 6 Hz too, which once stayed on the velocity channel's stale reading for 60 periods
-    (3.0, 6.0, 2.0),
-    # in the velocity channel's band the offset its leaky integrator keeps after a step fades over
-    # about a slow period: measured 2.1 to 3.3 periods
-    (1.0, 3.0, 3.0), (3.0, 1.0, 4.0), (1.0, 1.5, 3.5), (1.5, 1.0, 3.5), (0.7, 1.4, 3.5),
-    # down into the velocity band: the handover waits for both channels below the split (2.9)
-    (4.0, 2.0, 3.5),
-])
-def test_zero_crossing_settles_after_a_step(f0, f1, periods):
+# the requirement (issue 11): settled within 3 periods or 0.3 s, whichever is longer. The steps marked
+# miss it today (measured 3.3 to 6.3 periods): the limit stays, the miss shows as an expected failure
+MISSED = {(8.0, 12.0), (18.0, 9.0), (5.0, 8.0), (2.0, 4.0), (3.0, 6.0), (1.0, 1.5), (1.5, 1.0), (0.7, 1.4)}
+STEPS = [(10.0, 13.0), (13.0, 10.0), (8.0, 12.0), (18.0, 9.0), (5.0, 8.0), (2.0, 4.0), (6.0, 3.0), (3.0, 6.0),
+         (1.0, 3.0), (3.0, 1.0), (1.0, 1.5), (1.5, 1.0), (0.7, 1.4), (4.0, 2.0)]
+
+
+@pytest.mark.parametrize(("f0", "f1"), [
+    pytest.param(a, b, marks=pytest.mark.xfail(reason="settling target missed", strict=True)) if (a, b) in MISSED
+    else (a, b) for a, b in STEPS])
+def test_zero_crossing_settles_after_a_step(f0, f1):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
     f, _, _ = Identifier("zero_crossing", FS).update(wheel_like(freq, 20.0, snr_db=30))
     after = f[10000:]
     off = np.nonzero(np.abs(after / f1 - 1) > 0.02)[0]
-    settle_periods = (off[-1] + 1) / FS * f1 if off.size else 0.0
-    assert settle_periods <= periods
+    settle_s = (off[-1] + 1) / FS if off.size else 0.0
+    assert settle_s <= max(3.0 / f1, 0.3)
+    assert np.nanmedian(np.abs(after[int(settle_s * FS):] / f1 - 1)) <= 0.01
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -91,13 +91,27 @@ def test_fixed_damping_and_duration(tmp_path):
 
 
 def test_summary_rms_matches_the_file(tmp_path, mock_config):
+    import dataclasses
+
     from controller.baselines import fixed_damping
+    from hil.sensors import SensorConfig
     from rig.lockstep import run_lockstep
 
-    summary = run_lockstep(mock_config, tmp_path / "s.h5", fixed_damping("max", 0.35))
+    # the summary is of the plant's own signals; with ideal sensors the file's /signals are those
+    ideal = dataclasses.replace(mock_config, sensors=SensorConfig())
+    summary = run_lockstep(ideal, tmp_path / "s.h5", fixed_damping("max", 0.35))
     with open_session(tmp_path / "s.h5") as f:
         for name, rms in summary.rms.items():
             assert rms == pytest.approx(float(np.sqrt(np.mean(f[f"signals/{name}"][()] ** 2))), rel=1e-9)
+    # with the configured chain they are what the sensors read: the same motion, the noise, offset
+    # and ADC step of the [sensors] table on top
+    run_lockstep(mock_config, tmp_path / "m.h5", fixed_damping("max", 0.35))
+    with open_session(tmp_path / "s.h5") as f, open_session(tmp_path / "m.h5") as g:
+        for i, name in enumerate(("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")):
+            diff = g[f"signals/{name}"][()] - f[f"signals/{name}"][()]
+            assert np.mean(diff) == pytest.approx(mock_config.sensors.offset[i], abs=3 * mock_config.sensors.resolution[i])
+            expected = np.hypot(mock_config.sensors.noise_std[i], mock_config.sensors.resolution[i] / np.sqrt(12))
+            assert np.std(diff) == pytest.approx(expected, rel=0.1)
 
 
 @pytest.mark.parametrize("damping", ["medium", "fixed:1.5", "fixed:x", "fixed:nan"])
@@ -116,8 +130,10 @@ def test_bad_override_starts_nothing(tmp_path, capsys):
 
 def test_a_profile_beyond_the_vibrator_is_reported(tmp_path, capsys):
     out = tmp_path / "s.h5"
+    # ideal sensors: the check is of the vibrator's own motion, not of a noisy reading of it
     assert main(["sim", "--set", "profile.limit_to_vibrator=false", "--set", "profile.amplitudes_m=[0.08,0.08]",
-                 "--duration", "5", "--out", str(out)]) == 0
+                 "--set", "sensors.noise_std=[0,0,0,0,0]", "--set", "sensors.offset=[0,0,0,0,0]",
+                 "--set", "sensors.resolution=[0,0,0,0,0]", "--duration", "5", "--out", str(out)]) == 0
     assert "asked more stroke or speed" in capsys.readouterr().out
     with open_session(out) as f:
         levels = [e["level"].decode() for e in f["events"][()]]

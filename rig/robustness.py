@@ -1,0 +1,342 @@
+"""The closed-loop robustness matrix (`rig robustness`): is the damper right after every step?
+
+Each case is one lockstep session of two stepped-sine steps (f1 then f2, phase-continuous) that cross
+a switching point of the criterion, at one amplitude, on one plant of the spread, with the sensor
+chain of the configuration. The same two steps are run at fixed minimum and fixed maximum damping
+(shared by every criterion and identifier), and the second step's first-harmonic gains of the three
+runs are compared by lock-in over its measuring window.
+
+Per case:
+- right state: the fraction of samples, from 1 s + 2 periods after the step to its end, whose
+  command is a setting whose fixed-damping gain of the criterion's output is within GAIN_TARGET of
+  the lower envelope min(g_min, g_max) (so near an invariant point, where both are, both are right);
+- switches of the command in that window;
+- the estimate's median relative error in that window, and its settling time: the last time after
+  the step it was off by more than SETTLE_TOLERANCE (seconds and periods of f2);
+- the gain ratio: the adaptive gain over the lower envelope.
+Frequencies are drawn from a seed (stratified log-uniform over [f_lo, f_hi]), so every run can use a
+grid nobody tuned on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controller.linear import crossovers_hz
+from hil import plant_kernel as pk
+from hil.plant import Plant
+from hil.profiles import SteppedSineProfileConfig, make_profile
+from hil.sensors import N_SENSORS, SensorChain, SensorConfig
+from viewer.gains import Step, step_gain
+
+from .config import Config
+from .strategies import linearised, make_damping
+
+CRITERION_SIGNAL = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}
+RIGHT_TARGET = 0.97
+SWITCH_TARGET = 1
+GAIN_TARGET = 1.03
+SETTLE_TOLERANCE = 0.03
+BLOCK = 2000
+
+
+@dataclass(frozen=True)
+class PlantVariant:
+    """A plant of the spread: friction and the two masses scaled."""
+
+    friction: float = 1.0
+    sprung_mass: float = 1.0
+    unsprung_mass: float = 1.0
+
+    @property
+    def label(self) -> str:
+        return f"friction x{self.friction:g}, M x{self.sprung_mass:g}, m x{self.unsprung_mass:g}"
+
+    def apply(self, config: Config) -> Config:
+        pl = config.plant
+        fr = dataclasses.replace(pl.friction, coulomb_n=pl.friction.coulomb_n * self.friction,
+                                 stribeck_n=pl.friction.stribeck_n * self.friction)
+        plant = dataclasses.replace(pl, friction=fr, sprung_mass_kg=pl.sprung_mass_kg * self.sprung_mass,
+                                    unsprung_mass_kg=pl.unsprung_mass_kg * self.unsprung_mass)
+        return dataclasses.replace(config, plant=plant)
+
+
+@dataclass(frozen=True)
+class Case:
+    criterion: str
+    f1_hz: float
+    f2_hz: float
+    amplitude_m: float
+    variant: PlantVariant
+    identifier: str
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    case: Case
+    right_fraction: float
+    switches: int
+    median_error: float
+    settle_s: float
+    settle_periods: float
+    gain_ratio: float
+    gain_min: float
+    gain_max: float
+    gain_adaptive: float
+
+    @property
+    def passed(self) -> bool:
+        return (self.right_fraction >= RIGHT_TARGET and self.switches <= SWITCH_TARGET
+                and self.gain_ratio <= GAIN_TARGET)
+
+
+def draw_frequencies(n: int, seed: int, f_lo: float = 0.5, f_hi: float = 20.0) -> list[float]:
+    """n frequencies, one drawn log-uniformly in each of n equal strata of [f_lo, f_hi]."""
+    if n < 2:
+        raise ValueError(f"need at least 2 frequencies, got {n}")
+    if not 0 < f_lo < f_hi:
+        raise ValueError(f"need 0 < f_lo < f_hi, got {f_lo} and {f_hi}")
+    rng = np.random.default_rng(seed)
+    edges = np.linspace(math.log(f_lo), math.log(f_hi), n + 1)
+    return [round(float(math.exp(rng.uniform(a, b))), 3) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def crossing_pairs(frequencies: list[float], points_hz: list[float]) -> list[tuple[float, float]]:
+    """Every ordered pair (up and down) with a switching point between its two frequencies."""
+    pairs = []
+    for f1 in frequencies:
+        for f2 in frequencies:
+            lo, hi = min(f1, f2), max(f1, f2)
+            if f1 != f2 and any(lo < p < hi for p in points_hz):
+                pairs.append((f1, f2))
+    return pairs
+
+
+def measure_window_s(f1: float, f2: float, measure_s: float) -> float:
+    """At least three whole periods of the slower step: a lock-in over one period of 0.6 Hz still
+    carries the body mode's transient and misjudges which fixed setting is better."""
+    return max(measure_s, 3.0 / min(f1, f2))
+
+
+def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float):
+    measure_s = measure_window_s(f1, f2, measure_s)
+    profile = SteppedSineProfileConfig(frequencies_hz=[f1, f2], amplitude_m=amplitude_m, settle_s=settle_s,
+                                       measure_s=measure_s, fade_s=0.5)
+    return dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
+
+
+def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
+    """The whole two-step session in memory: true signals, command, estimate."""
+    fs = config.session.sample_rate_hz
+    fixed = not hasattr(damping, "run")
+    plant = Plant(config.plant, fs, initial_damping=damping.level if fixed else 0.0)
+    profile = make_profile(config.profile, fs, config.plant.vibrator)
+    n_total = profile.n_samples
+    sensors = SensorChain(config.sensors)
+    out = np.empty((n_total, pk.N_OUT))
+    measured = np.empty((BLOCK, N_SENSORS))
+    u = np.empty(n_total)
+    f_est = np.full(n_total, np.nan)
+    for start in range(0, n_total, BLOCK):
+        n = min(BLOCK, n_total - start)
+        setpoint = profile.generate(start, n).setpoint_m
+        rows = out[start:start + n]
+        if fixed:
+            u[start:start + n] = damping.level
+            plant.step(setpoint, u[start:start + n], rows)
+        else:
+            cmd, f, _, _ = damping.run(plant, setpoint, start / fs, rows, sensors, measured[:n])
+            u[start:start + n] = cmd
+            f_est[start:start + n] = f
+    signals = {name: out[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
+    signals["u"] = u
+    signals["f_est"] = f_est
+    signals["time"] = np.arange(n_total) / fs
+    return signals
+
+
+def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str) -> float:
+    fs = config.session.sample_rate_hz
+    steps = make_profile(config.profile, fs, config.plant.vibrator).steps()
+    s = steps[1]
+    g = step_gain(signals["time"], signals, Step(s.frequency_hz, s.measure_start_s, s.end_s), fs, (name,))
+    return abs(g.gains[name])
+
+
+def fixed_gains(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float
+                ) -> dict[str, dict[str, float]]:
+    """Second-step gains of every criterion's output at fixed min and max damping."""
+    cfg = _two_step(config, f1, f2, amplitude_m, settle_s, measure_s)
+    gains = {}
+    for setting in ("min", "max"):
+        signals = _simulate(cfg, make_damping(cfg, setting))
+        gains[setting] = {c: _second_step_gain(cfg, signals, name) for c, name in CRITERION_SIGNAL.items()}
+    return gains
+
+
+def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
+             gains: dict[str, dict[str, float]]) -> CaseResult:
+    cfg = _two_step(case.variant.apply(config), case.f1_hz, case.f2_hz, case.amplitude_m, settle_s, measure_s)
+    fs = cfg.session.sample_rate_hz
+    damping = make_damping(cfg, "adaptive", case.criterion, case.identifier)
+    signals = _simulate(cfg, damping)
+    name = CRITERION_SIGNAL[case.criterion]
+    g_min = gains["min"][case.criterion]
+    g_max = gains["max"][case.criterion]
+    lower = min(g_min, g_max)
+    g_ad = _second_step_gain(cfg, signals, name)
+    right_states = [level for level, g in ((0.0, g_min), (1.0, g_max)) if g <= GAIN_TARGET * lower]
+    step_start = settle_s + measure_window_s(case.f1_hz, case.f2_hz, measure_s)
+    i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
+    i1 = int(round(2 * step_start * fs))
+    u = signals["u"][i0:i1]
+    right = np.zeros(u.shape, dtype=bool)
+    for level in right_states:
+        right |= np.abs(u - level) < 0.5
+    f_est = signals["f_est"]
+    err = np.abs(f_est / case.f2_hz - 1.0)
+    after = err[int(round(step_start * fs)):i1]
+    off = np.nonzero(~(after <= SETTLE_TOLERANCE))[0]
+    settle = (off[-1] + 1) / fs if off.size else 0.0
+    window_err = err[i0:i1]
+    return CaseResult(case, float(np.mean(right)) if u.size else math.nan, int(np.count_nonzero(np.diff(u) != 0)),
+                      float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
+                      settle, settle * case.f2_hz, g_ad / lower if lower > 0 else (1.0 if g_ad == 0 else math.inf),
+                      g_min, g_max, g_ad)
+
+
+@dataclass(frozen=True)
+class MatrixSpec:
+    criteria: tuple[str, ...] = ("safety", "comfort")
+    amplitudes_m: tuple[float, ...] = (0.001, 0.002, 0.005)
+    n_frequencies: int = 10
+    seed: int = 0
+    identifier: str = "zero_crossing"
+    variants: tuple[PlantVariant, ...] = (PlantVariant(),)
+    settle_s: float = 6.0
+    measure_s: float = 2.0
+    f_lo_hz: float = 0.5
+    f_hi_hz: float = 20.0
+
+
+def _points(config: Config, criterion: str) -> list[float]:
+    return crossovers_hz(linearised(config.plant), criterion)
+
+
+def _gains_task(args):
+    config, f1, f2, amp, variant, settle_s, measure_s = args
+    return (f1, f2, amp, variant), fixed_gains(variant.apply(config), f1, f2, amp, settle_s, measure_s)
+
+
+def _case_task(args):
+    config, case, settle_s, measure_s, gains = args
+    return run_case(config, case, settle_s, measure_s, gains)
+
+
+def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> tuple[list[float], list[CaseResult]]:
+    """Every case of the matrix, worst first; with `jobs` > 1 over that many processes."""
+    freqs = draw_frequencies(spec.n_frequencies, spec.seed, spec.f_lo_hz, spec.f_hi_hz)
+    cases = []
+    for criterion in spec.criteria:
+        if criterion not in CRITERION_SIGNAL:
+            raise ValueError(f"unknown criterion {criterion!r}; expected one of {sorted(CRITERION_SIGNAL)}")
+        pts = _points(config, criterion)
+        for f1, f2 in crossing_pairs(freqs, pts):
+            for amp in spec.amplitudes_m:
+                for variant in spec.variants:
+                    cases.append(Case(criterion, f1, f2, amp, variant, spec.identifier))
+    keys = sorted({(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant) for c in cases},
+                  key=lambda k: (k[0], k[1], k[2], k[3].label))
+    total = len(keys) + len(cases)
+    done = 0
+    jobs = jobs or os.cpu_count() or 1
+    gains: dict = {}
+    results: list[CaseResult] = []
+    pool = ProcessPoolExecutor(jobs) if jobs > 1 else None
+    try:
+        mapper = pool.map if pool else map
+        for key, g in mapper(_gains_task, [(config, *k, spec.settle_s, spec.measure_s) for k in keys]):
+            gains[key] = g
+            done += 1
+            if progress:
+                progress(done, total)
+        tasks = [(config, c, spec.settle_s, spec.measure_s, gains[(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant)])
+                 for c in cases]
+        for r in mapper(_case_task, tasks):
+            results.append(r)
+            done += 1
+            if progress:
+                progress(done, total)
+    finally:
+        if pool:
+            pool.shutdown()
+    results.sort(key=lambda r: (r.passed, r.right_fraction, -r.gain_ratio, -r.switches))
+    return freqs, results
+
+
+CSV_HEADER = ("criterion", "identifier", "f1_hz", "f2_hz", "amplitude_m", "plant", "right_fraction", "switches",
+              "median_error", "settle_s", "settle_periods", "gain_ratio", "gain_min", "gain_max", "gain_adaptive",
+              "passed")
+
+
+def write_csv(path: Path, results: list[CaseResult]) -> None:
+    import csv
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_HEADER)
+        for r in results:
+            c = r.case
+            w.writerow([c.criterion, c.identifier, f"{c.f1_hz:g}", f"{c.f2_hz:g}", f"{c.amplitude_m:g}",
+                        c.variant.label,
+                        f"{r.right_fraction:.4f}", r.switches, f"{r.median_error:.4g}", f"{r.settle_s:.3f}",
+                        f"{r.settle_periods:.2f}", f"{r.gain_ratio:.4f}", f"{r.gain_min:.5g}", f"{r.gain_max:.5g}",
+                        f"{r.gain_adaptive:.5g}", int(r.passed)])
+
+
+def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:
+    """Right-state fraction per pair (rows) and amplitude (columns); failed cells marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rs = [r for r in results if r.case.criterion == criterion]
+    if not rs:
+        return
+    pairs = sorted({(r.case.f1_hz, r.case.f2_hz) for r in rs})
+    amps = sorted({r.case.amplitude_m for r in rs})
+    grid = np.full((len(pairs), len(amps)), np.nan)
+    failed = np.zeros_like(grid, dtype=bool)
+    for r in rs:
+        i, j = pairs.index((r.case.f1_hz, r.case.f2_hz)), amps.index(r.case.amplitude_m)
+        # with several plants per cell, the worst one is drawn
+        grid[i, j] = np.nanmin([grid[i, j], r.right_fraction])
+        failed[i, j] |= not r.passed
+    fig, ax = plt.subplots(figsize=(2.2 + 1.1 * len(amps), 1.5 + 0.16 * len(pairs)))
+    im = ax.imshow(grid, aspect="auto", cmap="RdYlGn", vmin=0.5, vmax=1.0)
+    for i, j in zip(*np.nonzero(failed), strict=True):
+        ax.text(j, i, "x", ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(amps)), [f"{a * 1000:g} mm" for a in amps])
+    ax.set_yticks(range(len(pairs)), [f"{a:g} -> {b:g} Hz" for a, b in pairs], fontsize=6)
+    ax.set_title(f"{criterion}: right damping state after the step (x: a target missed)", fontsize=9)
+    fig.colorbar(im, ax=ax, label="fraction of the settled window")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def describe_sensors(sensors: SensorConfig) -> str:
+    if sensors.ideal:
+        return "ideal sensors"
+    return "sensor noise " + ", ".join(f"{v:g}" for v in sensors.noise_std)
