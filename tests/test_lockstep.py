@@ -109,7 +109,8 @@ def test_summary_rms_matches_the_file(tmp_path, mock_config):
     with open_session(tmp_path / "s.h5") as f, open_session(tmp_path / "m.h5") as g:
         for i, name in enumerate(("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")):
             diff = g[f"signals/{name}"][()] - f[f"signals/{name}"][()]
-            assert np.mean(diff) == pytest.approx(mock_config.sensors.offset[i], abs=3 * mock_config.sensors.resolution[i])
+            sensors = mock_config.sensors
+            assert np.mean(diff) == pytest.approx(sensors.offset[i], abs=3 * sensors.resolution[i])
             expected = np.hypot(mock_config.sensors.noise_std[i], mock_config.sensors.resolution[i] / np.sqrt(12))
             assert np.std(diff) == pytest.approx(expected, rel=0.1)
 

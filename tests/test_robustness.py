@@ -1,0 +1,81 @@
+"""The closed-loop matrix: the adaptive loop is right after steps it was never tuned on."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rig import robustness as rb
+from rig.cli import main
+from rig.config import load_config
+
+from .conftest import CONFIGS
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(CONFIGS / "mock.toml")
+
+
+def _case(config, f1, f2, amplitude_m, criterion="safety"):
+    gains = rb.fixed_gains(config, f1, f2, amplitude_m, 6.0, 2.0)
+    return rb.run_case(config, rb.Case(criterion, f1, f2, amplitude_m, rb.PlantVariant(), "zero_crossing"),
+                       6.0, 2.0, gains)
+
+
+def test_the_issue_case_is_right_after_the_step(config):
+    # 0.8 -> 3.2 Hz at 1 mm: the zero-crossing identifier used to read 10-13 Hz (friction harmonics
+    # at minimum damping) and the damper chattered, half of the step at max
+    r = _case(config, 0.8, 3.2, 0.001)
+    assert r.median_error <= 0.01
+    assert r.right_fraction >= rb.RIGHT_TARGET
+    assert r.switches <= rb.SWITCH_TARGET
+    assert r.gain_ratio <= rb.GAIN_TARGET
+
+
+@settings(max_examples=6, deadline=None)
+@given(f1=st.floats(0.7, 1.45), f2=st.floats(2.2, 5.0), amplitude_mm=st.floats(1.0, 2.0))
+def test_steps_across_the_first_point_at_small_amplitudes(config, f1, f2, amplitude_mm):
+    # where the lock appeared: from below the first safety point (max) into 2.2-5 Hz (min) at 1-2 mm
+    r = _case(config, round(f1, 3), round(f2, 3), amplitude_mm / 1000.0)
+    assert r.right_fraction >= rb.RIGHT_TARGET, r
+    assert r.switches <= rb.SWITCH_TARGET, r
+
+
+def test_frequencies_are_drawn_from_the_seed_over_the_whole_range():
+    a = rb.draw_frequencies(10, seed=1)
+    assert a == rb.draw_frequencies(10, seed=1)
+    assert a != rb.draw_frequencies(10, seed=2)
+    edges = np.geomspace(0.5, 20.0, 11)
+    assert all(lo <= f <= hi for f, lo, hi in zip(a, edges[:-1], edges[1:], strict=True))
+
+
+def test_only_pairs_across_a_point_both_ways():
+    pairs = rb.crossing_pairs([1.0, 2.0, 3.0, 12.0], [1.658, 10.617])
+    assert (1.0, 2.0) in pairs and (2.0, 1.0) in pairs and (3.0, 12.0) in pairs and (1.0, 12.0) in pairs
+    assert (2.0, 3.0) not in pairs and (3.0, 2.0) not in pairs
+
+
+def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, capsys):
+    out = tmp_path / "rb"
+    code = main(["robustness", "--criterion", "safety", "--frequencies", "3", "--amplitudes", "2", "--seed", "4",
+                 "--settle", "4", "--measure", "2", "--jobs", "1", "--out", str(out)])
+    text = capsys.readouterr().out
+    rows = list(csv.DictReader((out / "robustness.csv").open()))
+    assert rows and (out / "heatmap-safety.png").stat().st_size > 1000
+    assert "cases meet every target" in text
+    passed = [r["passed"] == "1" for r in rows]
+    assert code == (0 if all(passed) else 1)
+    for r in rows:
+        ok = (float(r["right_fraction"]) >= rb.RIGHT_TARGET and int(r["switches"]) <= rb.SWITCH_TARGET
+              and float(r["gain_ratio"]) <= rb.GAIN_TARGET)
+        assert (r["passed"] == "1") == ok
+
+
+def test_cli_refuses_a_bad_identifier(capsys):
+    assert main(["robustness", "--identifier", "kalman", "--frequencies", "3"]) == 2
+    assert "identifier" in capsys.readouterr().err
