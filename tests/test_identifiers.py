@@ -42,16 +42,12 @@ def test_follows_frequency_steps(name, f0, f1):
     assert np.nanmedian(f[25000:]) == pytest.approx(f1, rel=0.01)
 
 
-# the requirement (issue 11): settled within 3 periods or 0.3 s, whichever is longer. The steps marked
-# miss it today (measured 3.3 to 6.3 periods): the limit stays, the miss shows as an expected failure
-MISSED = {(8.0, 12.0), (18.0, 9.0), (5.0, 8.0), (2.0, 4.0), (3.0, 6.0), (1.0, 1.5), (1.5, 1.0), (0.7, 1.4)}
+# the requirement (issue 11): settled within 3 periods or 0.3 s, whichever is longer, then within 1 %
 STEPS = [(10.0, 13.0), (13.0, 10.0), (8.0, 12.0), (18.0, 9.0), (5.0, 8.0), (2.0, 4.0), (6.0, 3.0), (3.0, 6.0),
          (1.0, 3.0), (3.0, 1.0), (1.0, 1.5), (1.5, 1.0), (0.7, 1.4), (4.0, 2.0)]
 
 
-@pytest.mark.parametrize(("f0", "f1"), [
-    pytest.param(a, b, marks=pytest.mark.xfail(reason="settling target missed", strict=True)) if (a, b) in MISSED
-    else (a, b) for a, b in STEPS])
+@pytest.mark.parametrize(("f0", "f1"), STEPS)
 def test_zero_crossing_settles_after_a_step(f0, f1):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
     f, _, _ = Identifier("zero_crossing", FS).update(wheel_like(freq, 20.0, snr_db=30))
