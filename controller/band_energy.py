@@ -29,13 +29,13 @@ BANDS_PER_OCTAVE = 3
 Q = 2.0  # of each of the two biquads of a band
 
 # parameters: header, then per band (b0, a1, a2, smoothing alpha, centre Hz); b1 = 0, b2 = -b0
-P_N_BANDS, P_SHARE, P_WEIGHT = range(3)
-P_BASE = 3
-PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W = range(6)
-PB_SIZE = 6
+P_N_BANDS, P_SHARE, P_WEIGHT, P_WEIGHT_LOW = range(4)
+P_BASE = 4
+PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW = range(7)
+PB_SIZE = 7
 # state: header, then per band (two biquads of two delays each, energy)
-S_BEST, S_F = range(2)
-S_BASE = 2
+S_BEST, S_F, S_F_LOW = range(3)
+S_BASE = 3
 SB_Z1, SB_Z2, SB_Z3, SB_Z4, SB_E = range(5)
 SB_SIZE = 5
 
@@ -47,8 +47,10 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
     return 2.0 ** (lo + np.arange(n) / BANDS_PER_OCTAVE)
 
 
-def make(fs: float, f_min: float, f_max: float, share: float = 0.04, weight: float = 0.0
-         ) -> tuple[np.ndarray, np.ndarray]:
+def make(fs: float, f_min: float, f_max: float, share: float = 1.0, weight: float = 2.0,
+         weight_low: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
+    second, steeper weighting whose peak is kept beside (`S_F_LOW`, always the strongest band)."""
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
     n = len(fc)
@@ -56,6 +58,7 @@ def make(fs: float, f_min: float, f_max: float, share: float = 0.04, weight: flo
     p[P_N_BANDS] = n
     p[P_SHARE] = share
     p[P_WEIGHT] = weight
+    p[P_WEIGHT_LOW] = weight_low
     for k, f in enumerate(fc):
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
@@ -67,8 +70,10 @@ def make(fs: float, f_min: float, f_max: float, share: float = 0.04, weight: flo
         p[base + PB_ALPHA] = 1.0 - math.exp(-f / fs)  # energy smoothed over one period of the centre
         p[base + PB_FC] = f
         p[base + PB_W] = (f / fc[0]) ** -weight
+        p[base + PB_W_LOW] = (f / fc[0]) ** -weight_low
     s = np.zeros(S_BASE + SB_SIZE * n)
     s[S_F] = np.nan
+    s[S_F_LOW] = np.nan
     return p, s
 
 
@@ -93,27 +98,47 @@ def step(s, p, x):
         a2 = p[pb + PB_A2]
         y = _biquad(s, sb + SB_Z1, sb + SB_Z2, b0, a1, a2, x)
         y = _biquad(s, sb + SB_Z3, sb + SB_Z4, b0, a1, a2, y)
-        e = s[sb + SB_E] + p[pb + PB_ALPHA] * (p[pb + PB_W] * y * y - s[sb + SB_E])
+        e = s[sb + SB_E] + p[pb + PB_ALPHA] * (y * y - s[sb + SB_E])
         s[sb + SB_E] = e
+        e = e * p[pb + PB_W]
         if e > e_max:
             e_max = e
     if not e_max > 0.0:
         s[S_F] = np.nan
+        s[S_F_LOW] = np.nan
         return s[S_F]
     floor = p[P_SHARE] * e_max
     k = 0
-    while k < n - 1 and s[S_BASE + SB_SIZE * k + SB_E] < floor:
+    while k < n - 1 and _weighted(s, p, k, PB_W) < floor:
         k += 1
-    while k < n - 1 and s[S_BASE + SB_SIZE * (k + 1) + SB_E] > s[S_BASE + SB_SIZE * k + SB_E]:
+    while k < n - 1 and _weighted(s, p, k + 1, PB_W) > _weighted(s, p, k, PB_W):
         k += 1  # climb the skirt to its peak
     s[S_BEST] = k
+    s[S_F] = _interpolated(s, p, k, PB_W)
+    k_low = 0
+    for j in range(1, n):
+        if _weighted(s, p, j, PB_W_LOW) > _weighted(s, p, k_low, PB_W_LOW):
+            k_low = j
+    s[S_F_LOW] = _interpolated(s, p, k_low, PB_W_LOW)
+    return s[S_F]
+
+
+@njit(cache=True, inline="always")
+def _weighted(s, p, k, column):
+    return s[S_BASE + SB_SIZE * k + SB_E] * p[P_BASE + PB_SIZE * k + column]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _interpolated(s, p, k, column):
+    """The band's centre moved by a parabola through the logarithms of its and its neighbours'
+    weighted energies."""
+    n = int(p[P_N_BANDS])
     lf = math.log(p[P_BASE + PB_SIZE * k + PB_FC])
-    step_ln = math.log(2.0) / BANDS_PER_OCTAVE
     delta = 0.0
     if 0 < k < n - 1:
-        em = s[S_BASE + SB_SIZE * (k - 1) + SB_E]
-        e0 = s[S_BASE + SB_SIZE * k + SB_E]
-        ep = s[S_BASE + SB_SIZE * (k + 1) + SB_E]
+        em = _weighted(s, p, k - 1, column)
+        e0 = _weighted(s, p, k, column)
+        ep = _weighted(s, p, k + 1, column)
         if em > 0.0 and ep > 0.0 and e0 > 0.0:
             la = math.log(em)
             lb = math.log(e0)
@@ -121,8 +146,7 @@ def step(s, p, x):
             denom = la - 2.0 * lb + lc
             if denom < 0.0:
                 delta = min(max(0.5 * (la - lc) / denom, -0.5), 0.5)
-    s[S_F] = math.exp(lf + delta * step_ln)
-    return s[S_F]
+    return math.exp(lf + delta * math.log(2.0) / BANDS_PER_OCTAVE)
 
 
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -74,7 +74,7 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     if len(corners) > MAX_CHANNELS:
         raise ValueError(f"zero_crossing: {f_min:g}-{f_max:g} Hz needs {len(corners)} channels, at most "
                          f"{MAX_CHANNELS}")
-    bank_p, bank_s = band_energy.make(fs, f_min, f_max, 1.0, 2.0)
+    bank_p, bank_s = band_energy.make(fs, f_min, f_max, 1.0, 2.0, 3.0)
     p = np.zeros(P_BANK + bank_p.shape[0])
     p[P_FS] = fs
     p[P_FMIN] = f_min
@@ -146,6 +146,19 @@ def _crossings(s, b, p, value, t):
     return 1.0 / s[b + C_PERIOD] if s[b + C_PERIOD] > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _channel_for(p, f, n_ch):
+    """The channel whose corner lies in [TRACK / sqrt 2, TRACK] x f."""
+    k = int(math.floor(2.0 * math.log2(TRACK * f / p[P_FC0])))
+    return min(max(k, 0), n_ch - 1)
+
+
+@njit(cache=True, inline="always")
+def _channel_frequency(s, p, c):
+    period = s[S_CH + C_SIZE * c + C_PERIOD]
+    return 1.0 / period if period > 0.0 else 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     """One sample of wheel acceleration in; the frequency estimate (Hz, NaN if none) out."""
@@ -156,15 +169,24 @@ def step(s, p, x):
     s[S_X_PREV] = x
     s[S_HP] = hp
     coarse = band_energy.step(s[S_BANK:], p[P_BANK:], hp)
-    s[S_COARSE] = coarse
     n_ch = int(p[P_N_CH])
+    # the steeper weighting's peak, if well below: a weak low input beside a strong ringing above it
+    # (a suspension stuck by friction rings as one mass on the tyre at 4.25 Hz, ten times a 0.63 Hz
+    # input's acceleration). It is believed only if its own channel's crossings confirm it: what a
+    # step leaves ringing in a low band's filter is not in the signal, whose crossings there come at
+    # the real, higher frequency
+    low = s[S_BANK + band_energy.S_F_LOW]
+    if coarse > 0.0 and low > 0.0 and low * AGREE < coarse:
+        f_low = _channel_frequency(s, p, _channel_for(p, low, n_ch))
+        if f_low > 0.0 and abs(math.log(f_low / low)) <= math.log(AGREE):
+            coarse = low
+    s[S_COARSE] = coarse
     chosen = int(s[S_CHOSEN])
     if coarse > 0.0:
         # the channel whose corner lies in [TRACK / sqrt 2, TRACK] x coarse, left only beyond a margin
         fc = p[P_FC0] * 2.0 ** (0.5 * chosen)
         if fc > TRACK * CHANNEL_HOLD * coarse or fc < TRACK / math.sqrt(2.0) / CHANNEL_HOLD * coarse:
-            k = int(math.floor(2.0 * math.log2(TRACK * coarse / p[P_FC0])))
-            chosen = min(max(k, 0), n_ch - 1)
+            chosen = _channel_for(p, coarse, n_ch)
             s[S_CHOSEN] = chosen
     fine = 0.0
     for c in range(n_ch):
