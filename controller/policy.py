@@ -4,6 +4,10 @@ Band switching: the switching points split the frequency axis into bands whose s
 (min / max) from `first` below the first point. The band changes only when the estimate passes a
 point by more than the hysteresis (+-h %, narrowed to a quarter of a narrow neighbouring band), and
 the command changes at most once per dwell time, so an input sitting on a point does not chatter.
+After a switch the band is frozen for BLANK_PERIODS periods of the estimate plus BLANK_S: a switch
+shifts the phase of the wheel's response (most near the wheel mode) and sets the wheel ringing, so
+the periods measured across it read several percent off, towards the other side of the point (at
+10.58 Hz, 7 %: each switch read as a reason for the switch back, 34 switches in 7 s).
 Below the amplitude gate (or with no valid estimate) the command falls back to minimum damping
 (paper, 3.2); the gate has its own hysteresis.
 
@@ -26,6 +30,10 @@ from numba import njit
 from .dsp import highpass_pole, one_pole_alpha
 
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
+BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
+BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies down
+BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
+# step of the input, not the switch's few percent
 MAX_POINTS = 8
 
 # parameters
@@ -36,8 +44,8 @@ P_POINT_HYST = P_POINTS + MAX_POINTS  # per-point hysteresis (fraction)
 N_PARAMS = P_POINT_HYST + MAX_POINTS
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
- S_STARTED) = range(10)
-N_STATE = 10
+ S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH) = range(12)
+N_STATE = 12
 
 
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
@@ -144,21 +152,26 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp):
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
         if mode == 1:
             return _smooth_u(p, f) if gate_open else 0.0
-        if gate_open:
+        # the band follows the estimate even while the gate is closed, so that the gate opens onto
+        # the input's band and not onto a stale one
+        band = int(s[S_BAND])
+        frozen = t < s[S_FROZEN_UNTIL] and abs(math.log(f / s[S_F_AT_SWITCH])) <= math.log(BLANK_BEYOND) \
+            if math.isfinite(f) and f > 0.0 and s[S_F_AT_SWITCH] > 0.0 else t < s[S_FROZEN_UNTIL]
+        if math.isfinite(f) and f > 0.0 and not frozen:
             n = int(p[P_N_POINTS])
-            band = int(s[S_BAND])
             while band < n and f > p[P_POINTS + band] * (1.0 + p[P_POINT_HYST + band]):
                 band += 1
             while band > 0 and f < p[P_POINTS + band - 1] * (1.0 - p[P_POINT_HYST + band - 1]):
                 band -= 1
             s[S_BAND] = band
-            target = _setting(p, band)
-        else:
-            target = 0.0
+        target = _setting(p, band) if gate_open else 0.0
         u = s[S_U]
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
             u = target
             s[S_LAST_SWITCH] = t
             s[S_SWITCHES] += 1.0
+            if math.isfinite(f) and f > 0.0:
+                s[S_FROZEN_UNTIL] = t + BLANK_PERIODS / f + BLANK_S
+                s[S_F_AT_SWITCH] = f
     s[S_U] = u
     return u
