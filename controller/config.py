@@ -19,7 +19,10 @@ def _ascending_positive(name: str, values: list[float]) -> None:
 class SwitchingConfig:
     """Where the switching points come from. "computed": the linearised plant's min/max crossovers;
     "config": the lists below (what `rig calibrate` writes), each band's setting alternating from
-    the `*_first` setting below the first point."""
+    the `*_first` setting below the first point. With `amplitudes_m` (what `rig calibrate
+    --amplitudes` writes) the points are scheduled by the input's amplitude: `*_by_amplitude_hz`
+    holds one list of points per amplitude and `*_first_by_amplitude` its first setting, and the
+    policy uses the set of the amplitude nearest the estimated one."""
 
     source: Literal["computed", "config"] = "computed"
     safety_hz: list[float] = field(default_factory=list, metadata={"unit": "Hz"})
@@ -28,6 +31,13 @@ class SwitchingConfig:
     safety_first: Setting = "max"
     comfort_first: Setting = "max"
     travel_first: Setting = "max"
+    amplitudes_m: list[float] = field(default_factory=list, metadata={"unit": "m"})
+    safety_by_amplitude_hz: list[list[float]] = field(default_factory=list, metadata={"unit": "Hz"})
+    comfort_by_amplitude_hz: list[list[float]] = field(default_factory=list, metadata={"unit": "Hz"})
+    travel_by_amplitude_hz: list[list[float]] = field(default_factory=list, metadata={"unit": "Hz"})
+    safety_first_by_amplitude: list[Setting] = field(default_factory=list)
+    comfort_first_by_amplitude: list[Setting] = field(default_factory=list)
+    travel_first_by_amplitude: list[Setting] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for name in ("safety_hz", "comfort_hz", "travel_hz"):
@@ -35,6 +45,25 @@ class SwitchingConfig:
             _ascending_positive(name, values)
             if len(values) > 8:
                 raise ValueError(f"{name}: at most 8 switching points, got {len(values)}")
+        if not self.amplitudes_m:
+            for c in ("safety", "comfort", "travel"):
+                if getattr(self, f"{c}_by_amplitude_hz") or getattr(self, f"{c}_first_by_amplitude"):
+                    raise ValueError(f"{c}_by_amplitude_hz: needs amplitudes_m (the amplitudes they were measured at)")
+            return
+        _ascending_positive("amplitudes_m", self.amplitudes_m)
+        if len(self.amplitudes_m) > 6:
+            raise ValueError(f"amplitudes_m: at most 6 amplitudes, got {len(self.amplitudes_m)}")
+        n = len(self.amplitudes_m)
+        for c in ("safety", "comfort", "travel"):
+            sets = getattr(self, f"{c}_by_amplitude_hz")
+            firsts = getattr(self, f"{c}_first_by_amplitude")
+            if len(sets) != n or len(firsts) != n:
+                raise ValueError(f"{c}_by_amplitude_hz: needs one list of points and {c}_first_by_amplitude one "
+                                 f"setting per amplitude of amplitudes_m ({n}), got {len(sets)} and {len(firsts)}")
+            for i, pts in enumerate(sets):
+                _ascending_positive(f"{c}_by_amplitude_hz[{i}]", pts)
+                if len(pts) > 8:
+                    raise ValueError(f"{c}_by_amplitude_hz[{i}]: at most 8 switching points, got {len(pts)}")
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,14 @@ the periods measured across it read several percent off, towards the other side 
 Below the amplitude gate (or with no valid estimate) the command falls back to minimum damping
 (paper, 3.2); the gate has its own hysteresis.
 
+Amplitude schedule: friction, the digressive damper and the tyre leaving the ground move the
+crossovers with the input's amplitude (comfort's narrow max band near the wheel mode, 13.4-14.5 Hz in
+the linear model, is about 13.5-14.3 Hz at 2 mm and gone at 5 mm). The points may therefore come as
+sets, one per calibrated input amplitude (`rig calibrate --amplitudes`); the set whose amplitude is
+nearest (in ratio) to the input's displacement amplitude, estimated as the acceleration amplitude over
+(2 pi f)^2, is used, changed only when another is nearer by SET_HYSTERESIS; on a change the band is
+that of the estimate in the new set.
+
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
 Skyhook / groundhook (two-state): from velocities estimated from measured signals only: the body
@@ -35,35 +43,42 @@ BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies
 BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
 # step of the input, not the switch's few percent
 MAX_POINTS = 8
+MAX_SETS = 6
+SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
+SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this long
 
-# parameters
-(P_MODE, P_N_POINTS, P_FIRST, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
- P_DERIV_ALPHA) = range(12)
-P_POINTS = 12
-P_POINT_HYST = P_POINTS + MAX_POINTS  # per-point hysteresis (fraction)
-N_PARAMS = P_POINT_HYST + MAX_POINTS
+# parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, points,
+# per-point hysteresis)
+(P_MODE, P_N_SETS, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
+ P_DERIV_ALPHA) = range(11)
+P_SETS = 11
+Q_AMPLITUDE, Q_N_POINTS, Q_FIRST = range(3)
+Q_POINTS = 3
+Q_POINT_HYST = Q_POINTS + MAX_POINTS
+SET_SIZE = Q_POINT_HYST + MAX_POINTS
+N_PARAMS = P_SETS + MAX_SETS * SET_SIZE
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
- S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH) = range(12)
-N_STATE = 12
+ S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP) = range(14)
+N_STATE = 14
 
 
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
          hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
-         smooth_width: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+         smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """`schedule`: (input amplitude m, points Hz, first setting) per calibrated amplitude; without it
+    the one set `points_hz`, `first_setting` serves every amplitude."""
     if mode not in MODES:
         raise ValueError(f"unknown damping mode {mode!r}; expected one of {sorted(MODES)}")
-    points = sorted(points_hz)
-    if len(points) > MAX_POINTS:
-        raise ValueError(f"at most {MAX_POINTS} switching points, got {len(points)}")
-    if any(f <= 0 for f in points):
-        raise ValueError(f"switching points must be positive frequencies, got {points}")
-    if first_setting not in ("min", "max"):
-        raise ValueError(f"first setting must be 'min' or 'max', got {first_setting!r}")
+    sets = list(schedule) if schedule else [(0.0, list(points_hz), first_setting)]
+    if len(sets) > MAX_SETS:
+        raise ValueError(f"at most {MAX_SETS} amplitudes in a switching schedule, got {len(sets)}")
+    if schedule and any(a <= 0 for a, _, _ in sets):
+        raise ValueError(f"schedule amplitudes must be positive, got {[a for a, _, _ in sets]}")
     p = np.zeros(N_PARAMS)
     p[P_MODE] = MODES[mode]
-    p[P_N_POINTS] = len(points)
-    p[P_FIRST] = 1.0 if first_setting == "max" else 0.0
+    p[P_N_SETS] = len(sets)
     p[P_HYST] = hysteresis
     p[P_DWELL] = dwell_s
     p[P_GATE] = gate_m_s2
@@ -73,51 +88,90 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
     p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
-    p[P_POINTS:P_POINTS + len(points)] = points
-    # hysteresis never wider than a quarter of the band on either side of a point, so a narrow band
-    # (comfort's 13.5-14.3 Hz) can still be entered
-    for i, f in enumerate(points):
-        h = hysteresis
-        if i > 0:
-            h = min(h, 0.25 * math.log(f / points[i - 1]))
-        if i + 1 < len(points):
-            h = min(h, 0.25 * math.log(points[i + 1] / f))
-        p[P_POINT_HYST + i] = h
+    for k, (amplitude, pts, first) in enumerate(sorted(sets, key=lambda x: x[0])):
+        points = sorted(pts)
+        if len(points) > MAX_POINTS:
+            raise ValueError(f"at most {MAX_POINTS} switching points, got {len(points)}")
+        if any(f <= 0 for f in points):
+            raise ValueError(f"switching points must be positive frequencies, got {points}")
+        if first not in ("min", "max"):
+            raise ValueError(f"first setting must be 'min' or 'max', got {first!r}")
+        q = P_SETS + SET_SIZE * k
+        p[q + Q_AMPLITUDE] = amplitude
+        p[q + Q_N_POINTS] = len(points)
+        p[q + Q_FIRST] = 1.0 if first == "max" else 0.0
+        p[q + Q_POINTS:q + Q_POINTS + len(points)] = points
+        # hysteresis never wider than a quarter of the band on either side of a point, so a narrow
+        # band (comfort's 13.5-14.3 Hz) can still be entered
+        for i, f in enumerate(points):
+            h = hysteresis
+            if i > 0:
+                h = min(h, 0.25 * math.log(f / points[i - 1]))
+            if i + 1 < len(points):
+                h = min(h, 0.25 * math.log(points[i + 1] / f))
+            p[q + Q_POINT_HYST + i] = h
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
     return p, s
 
 
 @njit(cache=True, inline="always")
-def _setting(p, band):
-    """0 or 1 for the band (alternating from the first setting)."""
-    first = p[P_FIRST]
+def _setting(p, q, band):
+    """0 or 1 for the band of the set at q (alternating from its first setting)."""
+    first = p[q + Q_FIRST]
     return first if band % 2 == 0 else 1.0 - first
 
 
 @njit(cache=True, inline="always")
-def _band_without_hysteresis(p, f):
-    n = int(p[P_N_POINTS])
+def _band_without_hysteresis(p, q, f):
+    n = int(p[q + Q_N_POINTS])
     b = 0
-    while b < n and f >= p[P_POINTS + b]:
+    while b < n and f >= p[q + Q_POINTS + b]:
         b += 1
     return b
 
 
 @njit(cache=True, inline="always")
-def _smooth_u(p, f):
-    n = int(p[P_N_POINTS])
+def _smooth_u(p, q, f):
+    n = int(p[q + Q_N_POINTS])
     w = p[P_WIDTH]
-    b = _band_without_hysteresis(p, f)
-    u = _setting(p, b)
+    b = _band_without_hysteresis(p, q, f)
+    u = _setting(p, q, b)
     # inside a ramp around a point the command blends the settings on either side
     for i in range(n):
-        lo = p[P_POINTS + i] * (1.0 - w)
-        hi = p[P_POINTS + i] * (1.0 + w)
+        lo = p[q + Q_POINTS + i] * (1.0 - w)
+        hi = p[q + Q_POINTS + i] * (1.0 + w)
         if lo < f < hi:
             x = (f - lo) / (hi - lo)
-            u = (1.0 - x) * _setting(p, i) + x * _setting(p, i + 1)
+            u = (1.0 - x) * _setting(p, q, i) + x * _setting(p, q, i + 1)
     return u
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _choose_set(s, p, f, amp):
+    """The set for the estimated input displacement amplitude amp / (2 pi f)^2; True if it changed."""
+    n_sets = int(p[P_N_SETS])
+    if n_sets < 2 or not (math.isfinite(f) and f > 0.0 and amp > 0.0):
+        return False
+    # the 0.5 s RMS swings by tens of percent below 1 Hz, and friction's harmonics add to it: the set
+    # follows a slow, log-smoothed displacement amplitude
+    x_now = math.log(amp / (2.0 * math.pi * f) ** 2)
+    if s[S_LOG_AMP] == 0.0:
+        s[S_LOG_AMP] = x_now
+    x = s[S_LOG_AMP] + p[P_DT] / SET_SMOOTH_S * (x_now - s[S_LOG_AMP])
+    s[S_LOG_AMP] = x
+    cur = int(s[S_SET])
+    best = cur
+    best_d = abs(x - math.log(p[P_SETS + SET_SIZE * cur + Q_AMPLITUDE])) - math.log(SET_HYSTERESIS)
+    for k in range(n_sets):
+        d = abs(x - math.log(p[P_SETS + SET_SIZE * k + Q_AMPLITUDE]))
+        if d < best_d:
+            best = k
+            best_d = d
+    if best != cur:
+        s[S_SET] = best
+        return True
+    return False
 
 
 @njit(cache=True, error_model="numpy")
@@ -150,21 +204,24 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp):
         elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
             gate_open = True
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
+        if _choose_set(s, p, f, amp):
+            s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
+        q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:
-            return _smooth_u(p, f) if gate_open else 0.0
+            return _smooth_u(p, q, f) if gate_open else 0.0
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
         band = int(s[S_BAND])
         frozen = t < s[S_FROZEN_UNTIL] and abs(math.log(f / s[S_F_AT_SWITCH])) <= math.log(BLANK_BEYOND) \
             if math.isfinite(f) and f > 0.0 and s[S_F_AT_SWITCH] > 0.0 else t < s[S_FROZEN_UNTIL]
         if math.isfinite(f) and f > 0.0 and not frozen:
-            n = int(p[P_N_POINTS])
-            while band < n and f > p[P_POINTS + band] * (1.0 + p[P_POINT_HYST + band]):
+            n = int(p[q + Q_N_POINTS])
+            while band < n and f > p[q + Q_POINTS + band] * (1.0 + p[q + Q_POINT_HYST + band]):
                 band += 1
-            while band > 0 and f < p[P_POINTS + band - 1] * (1.0 - p[P_POINT_HYST + band - 1]):
+            while band > 0 and f < p[q + Q_POINTS + band - 1] * (1.0 - p[q + Q_POINT_HYST + band - 1]):
                 band -= 1
             s[S_BAND] = band
-        target = _setting(p, band) if gate_open else 0.0
+        target = _setting(p, q, band) if gate_open else 0.0
         u = s[S_U]
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
             u = target

@@ -94,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--out", required=True, metavar="FILE.toml", help="configuration with the measured points")
     _stepped_sine_options(p)
+    p.add_argument("--amplitudes", type=_frequency_list, metavar="MM,...",
+                   help="calibrate at each of these input amplitudes (mm): points scheduled by amplitude")
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("study", help="stepped-sine study of min, max, adaptive and more (the paper's figs 8, 9)")
@@ -118,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spread", action="store_true",
                    help="also friction x0, x2 and both masses -15 %% / +15 %%")
     p.add_argument("--ideal-sensors", action="store_true", help="no sensor noise, offset or quantisation")
+    p.add_argument("--calibrate", action="store_true",
+                   help="first calibrate each plant at the matrix's amplitudes (rig calibrate --amplitudes) and "
+                        "switch at the measured points, scheduled by amplitude")
     p.add_argument("--settle", type=float, default=6.0, metavar="S", help="settling time per step (s)")
     p.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
     p.add_argument("--jobs", type=int, default=0, metavar="J", help="processes (default: every CPU)")
@@ -420,15 +425,30 @@ def cmd_calibrate(args) -> int:
     config = load_config(args.config, args.overrides, profile="stepped")
     out = Path(args.out)
     sessions = out.with_name(out.stem + "-sessions")
-    result = calibrate(config, sessions, args.frequencies, args.settle, args.measure, _step_progress)
+    if args.amplitudes:
+        from .study import calibrate_schedule
+
+        schedule, results = calibrate_schedule(config, sessions, [a / 1000.0 for a in args.amplitudes],
+                                               args.frequencies, args.settle, args.measure, _step_progress)
+        result = results[len(results) // 2]
+    else:
+        schedule = None
+        result = calibrate(config, sessions, args.frequencies, args.settle, args.measure, _step_progress)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(calibration_toml(config, result))
+    out.write_text(calibration_toml(config, result, schedule))
     table = Table(title="measured switching points (crossovers of min and max damping)")
     table.add_column("criterion")
+    if schedule:
+        table.add_column("amplitude", justify="right")
     table.add_column("points (Hz)")
     table.add_column("below the first")
-    for criterion, pts in result.points.items():
-        table.add_row(criterion, ", ".join(f"{p:.3f}" for p in pts.points_hz) or "none", pts.first)
+    if schedule:
+        for criterion, sets in schedule.items():
+            for a, pts, first in sets:
+                table.add_row(criterion, f"{a * 1000:g} mm", ", ".join(f"{p:.3f}" for p in pts) or "none", first)
+    else:
+        for criterion, pts in result.points.items():
+            table.add_row(criterion, ", ".join(f"{p:.3f}" for p in pts.points_hz) or "none", pts.first)
     console.print(table)
     console.print(f"wrote {out} (sessions in {sessions})")
     return 0
@@ -484,7 +504,7 @@ def cmd_robustness(args) -> int:
     spec = rb.MatrixSpec(criteria=tuple(args.criterion or ("safety", "comfort")),
                          amplitudes_m=tuple(a / 1000.0 for a in args.amplitudes), n_frequencies=args.frequencies,
                          seed=args.seed, identifier=identifier, variants=variants, settle_s=args.settle,
-                         measure_s=args.measure)
+                         measure_s=args.measure, calibrate=args.calibrate)
     with _progress_bar() as bar:
         task = bar.add_task("robustness matrix", total=1)
         freqs, results = rb.run_matrix(config, spec, args.jobs or None,
@@ -494,7 +514,8 @@ def cmd_robustness(args) -> int:
     for criterion in spec.criteria:
         rb.plot_heatmap(out / f"heatmap-{criterion}.png", results, criterion)
     failed = [r for r in results if not r.passed]
-    table = Table(title=f"robustness, {identifier}, seed {args.seed}: frequencies "
+    table = Table(title=f"robustness, {identifier}, {'calibrated' if args.calibrate else 'configured'} points, "
+                        f"seed {args.seed}: frequencies "
                         + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
     for col in ("criterion", "step", "mm", "plant", "right", "switches", "median err", "settle (periods)",
                 "gain ratio", "ok"):

@@ -50,6 +50,9 @@ class SwitchingPoints:
     points_hz: list[float]
     first: str  # "min" or "max": the setting below the first point
     source: str  # "computed", "config" or "calibrated"
+    # by input amplitude: (amplitude m, points Hz, first setting); points_hz / first are then the
+    # set of the middle amplitude, for display
+    schedule: tuple[tuple[float, tuple[float, ...], str], ...] = ()
 
 
 def computed_points(linear_plant, criterion: str) -> SwitchingPoints:
@@ -58,9 +61,19 @@ def computed_points(linear_plant, criterion: str) -> SwitchingPoints:
     return SwitchingPoints(crossovers_hz(linear_plant, criterion), table[0]["setting"], "computed")
 
 
+def scheduled_points(schedule, source: str) -> SwitchingPoints:
+    middle = schedule[len(schedule) // 2]
+    return SwitchingPoints(list(middle[1]), middle[2], source, tuple(schedule))
+
+
 def switching_points(controller: ControllerConfig, criterion: str, linear_plant) -> SwitchingPoints:
     """The points the policy switches at, for a criterion, from where the configuration says."""
     sw = controller.switching
+    if sw.source == "config" and sw.amplitudes_m:
+        sets = getattr(sw, f"{criterion}_by_amplitude_hz")
+        firsts = getattr(sw, f"{criterion}_first_by_amplitude")
+        schedule = tuple((a, tuple(pts), first) for a, pts, first in zip(sw.amplitudes_m, sets, firsts, strict=True))
+        return scheduled_points(schedule, "config")
     if sw.source == "config":
         return SwitchingPoints(list(getattr(sw, f"{criterion}_hz")), getattr(sw, f"{criterion}_first"), "config")
     return computed_points(linear_plant, criterion)
@@ -79,7 +92,8 @@ class ClosedLoopController:
                                      controller.amplitude_gate_m_s2)
         self.pol_p, self.pol_s = policy.make(
             mode, sample_rate_hz, points.points_hz, points.first, controller.hysteresis, controller.dwell_s,
-            controller.amplitude_gate_m_s2, controller.gate_hysteresis, controller.smooth_width)
+            controller.amplitude_gate_m_s2, controller.gate_hysteresis, controller.smooth_width,
+            [(a, list(pts), first) for a, pts, first in points.schedule] or None)
         self.command = np.zeros(1)
         self.sample_rate_hz = sample_rate_hz
 

@@ -169,6 +169,11 @@ def describe(damping: FixedDamping | ClosedLoopController) -> str:
         return f"{damping.mode} (u = {damping.level:g})"
     if damping.mode in ("skyhook", "groundhook"):
         return f"{damping.mode} (two-state, velocities from measured signals)"
+    if damping.points.schedule:
+        sets = "; ".join(f"{a * 1000:g} mm: [" + ", ".join(f"{f:.3f}" for f in pts) + f"] ({first} below)"
+                         for a, pts, first in damping.points.schedule)
+        return (f"{damping.mode}, {damping.criterion} criterion, identifier {damping.identifier.name}, "
+                f"{damping.points.source} points by amplitude {sets}")
     pts = ", ".join(f"{f:.3f}" for f in damping.points.points_hz)
     return (f"{damping.mode}, {damping.criterion} criterion, identifier {damping.identifier.name}, "
             f"{damping.points.source} points [{pts}] Hz ({damping.points.first} below the first)")

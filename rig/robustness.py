@@ -197,7 +197,8 @@ def fixed_gains(config: Config, f1: float, f2: float, amplitude_m: float, settle
 
 def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
              gains: dict[str, dict[str, float]]) -> CaseResult:
-    cfg = _two_step(case.variant.apply(config), case.f1_hz, case.f2_hz, case.amplitude_m, settle_s, measure_s)
+    """`config`: the case's plant already (its variant applied), and the switching points to use."""
+    cfg = _two_step(config, case.f1_hz, case.f2_hz, case.amplitude_m, settle_s, measure_s)
     fs = cfg.session.sample_rate_hz
     damping = make_damping(cfg, "adaptive", case.criterion, case.identifier)
     signals = _simulate(cfg, damping)
@@ -238,6 +239,7 @@ class MatrixSpec:
     measure_s: float = 2.0
     f_lo_hz: float = 0.5
     f_hi_hz: float = 20.0
+    calibrate: bool = False  # switch at each plant's measured crossovers, scheduled by amplitude
 
 
 def _points(config: Config, criterion: str) -> list[float]:
@@ -246,12 +248,23 @@ def _points(config: Config, criterion: str) -> list[float]:
 
 def _gains_task(args):
     config, f1, f2, amp, variant, settle_s, measure_s = args
-    return (f1, f2, amp, variant), fixed_gains(variant.apply(config), f1, f2, amp, settle_s, measure_s)
+    return (f1, f2, amp, variant), fixed_gains(config, f1, f2, amp, settle_s, measure_s)
 
 
 def _case_task(args):
     config, case, settle_s, measure_s, gains = args
     return run_case(config, case, settle_s, measure_s, gains)
+
+
+def _calibrated_task(args):
+    import tempfile
+
+    from .study import calibrate_schedule, with_schedule
+
+    config, variant, amplitudes = args
+    with tempfile.TemporaryDirectory() as tmp:
+        schedule, _ = calibrate_schedule(config, Path(tmp), list(amplitudes))
+    return variant, with_schedule(config, schedule)
 
 
 def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
@@ -269,7 +282,8 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
                     cases.append(Case(criterion, f1, f2, amp, variant, spec.identifier))
     keys = sorted({(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant) for c in cases},
                   key=lambda k: (k[0], k[1], k[2], k[3].label))
-    total = len(keys) + len(cases)
+    plants = {v: v.apply(config) for v in spec.variants}
+    total = len(keys) + len(cases) + (len(plants) if spec.calibrate else 0)
     done = 0
     jobs = jobs or os.cpu_count() or 1
     gains: dict = {}
@@ -277,13 +291,19 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
     pool = ProcessPoolExecutor(jobs) if jobs > 1 else None
     try:
         mapper = pool.map if pool else map
-        for key, g in mapper(_gains_task, [(config, *k, spec.settle_s, spec.measure_s) for k in keys]):
+        if spec.calibrate:
+            for v, cfg in mapper(_calibrated_task, [(cfg, v, spec.amplitudes_m) for v, cfg in plants.items()]):
+                plants[v] = cfg
+                done += 1
+                if progress:
+                    progress(done, total)
+        for key, g in mapper(_gains_task, [(plants[k[3]], *k, spec.settle_s, spec.measure_s) for k in keys]):
             gains[key] = g
             done += 1
             if progress:
                 progress(done, total)
-        tasks = [(config, c, spec.settle_s, spec.measure_s, gains[(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant)])
-                 for c in cases]
+        tasks = [(plants[c.variant], c, spec.settle_s, spec.measure_s,
+                  gains[(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant)]) for c in cases]
         for r in mapper(_case_task, tasks):
             results.append(r)
             done += 1

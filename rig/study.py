@@ -114,7 +114,51 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
     return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m)
 
 
-def calibration_toml(config: Config, calibration: Calibration) -> str:
+Schedule = dict[str, list[tuple[float, list[float], str]]]
+
+
+def calibrate_schedule(config: Config, sessions_dir: Path, amplitudes_m: list[float],
+                       frequencies_hz: list[float] | None = None, settle_s: float = 8.0, measure_s: float = 2.0,
+                       progress: Progress | None = None) -> tuple[Schedule, list[Calibration]]:
+    """`calibrate` at each input amplitude: per criterion, (amplitude, points, first setting)."""
+    amplitudes_m = sorted(amplitudes_m)
+    if not amplitudes_m or any(a <= 0 for a in amplitudes_m):
+        raise ValueError(f"calibration amplitudes must be positive, got {amplitudes_m}")
+    base = config.profile if isinstance(config.profile, SteppedSineProfileConfig) else SteppedSineProfileConfig()
+    schedule: Schedule = {c: [] for c in CRITERION_OUTPUT}
+    results = []
+    for a in amplitudes_m:
+        if progress:
+            progress(f"amplitude {a * 1000:g} mm")
+        cfg = dataclasses.replace(config, profile=dataclasses.replace(base, amplitude_m=a))
+        cal = calibrate(cfg, sessions_dir / f"{a * 1000:g}mm", frequencies_hz, settle_s, measure_s, progress)
+        results.append(cal)
+        for c, pts in cal.points.items():
+            schedule[c].append((a, list(pts.points_hz), pts.first))
+    return schedule, results
+
+
+def schedule_switching(schedule: Schedule) -> dict:
+    """The [controller.switching] table of a schedule (each criterion's middle amplitude also as the
+    plain lists, for tools that read those)."""
+    sw: dict = {"source": "config", "amplitudes_m": [a for a, _, _ in next(iter(schedule.values()))]}
+    for c, sets in schedule.items():
+        mid = sets[len(sets) // 2]
+        sw[f"{c}_hz"] = [round(p, 4) for p in mid[1]]
+        sw[f"{c}_first"] = mid[2]
+        sw[f"{c}_by_amplitude_hz"] = [[round(p, 4) for p in pts] for _, pts, _ in sets]
+        sw[f"{c}_first_by_amplitude"] = [first for _, _, first in sets]
+    return sw
+
+
+def with_schedule(config: Config, schedule: Schedule) -> Config:
+    from controller.config import SwitchingConfig
+
+    sw = SwitchingConfig(**schedule_switching(schedule))
+    return dataclasses.replace(config, controller=dataclasses.replace(config.controller, switching=sw))
+
+
+def calibration_toml(config: Config, calibration: Calibration, schedule: Schedule | None = None) -> str:
     """The whole resolved configuration with the measured points in [controller.switching]: usable
     as it is with --config, or copy the table into another file."""
     data = config.to_dict()
@@ -122,6 +166,8 @@ def calibration_toml(config: Config, calibration: Calibration) -> str:
     for criterion, pts in calibration.points.items():
         sw[f"{criterion}_hz"] = [round(p, 4) for p in pts.points_hz]
         sw[f"{criterion}_first"] = pts.first
+    if schedule:
+        sw = schedule_switching(schedule)
     data["controller"]["switching"] = sw
     header = (f"# rig calibrate, {dt.datetime.now(dt.UTC).isoformat(timespec='seconds')}: crossovers of the\n"
               f"# min- and max-damping first-harmonic gains, stepped sine of {calibration.amplitude_m * 1000:g} mm at "
