@@ -19,8 +19,11 @@ from .dsp import dc_block, highpass_pole
 
 P_FS, P_FMIN, P_FMAX, P_N, P_EVERY, P_HP, P_KMIN, P_KMAX = range(8)
 N_PARAMS = 8
-S_COUNT, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP = range(5)
-S_BUFFER = 5  # ring buffer (N), then the Hann window (N), then cos and sin tables (N each)
+S_COUNT, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP, S_GUIDE = range(6)
+S_BUFFER = 6  # ring buffer (N), then the Hann window (N), then cos and sin tables (N each)
+# the identifier's filter bank writes its coarse frequency into S_GUIDE: the peak is searched only
+# within this factor of it (the strongest line can be a harmonic of friction, twice the fundamental)
+GUIDE_AGREE = 1.4
 
 
 def make(fs: float, f_min: float, f_max: float, window: int = 512, update_every: int = 16
@@ -80,6 +83,10 @@ def step(s, p, x):
     mean /= n
     kmin = int(p[P_KMIN])
     kmax = int(p[P_KMAX])
+    g = s[S_GUIDE]
+    if g > 0.0:
+        kmin = max(kmin, int(math.floor(g / GUIDE_AGREE * n / p[P_FS])))
+        kmax = max(min(kmax, int(math.ceil(g * GUIDE_AGREE * n / p[P_FS]))), kmin)
     best_k = -1
     best = 0.0
     below = _magnitude(s, n, kmin - 1, start, mean) if kmin > 1 else 0.0

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import amplitude, fft_peak, notch, sine_fit, sogi_fll, zero_crossing
+from . import amplitude, band_energy, fft_peak, notch, sine_fit, sogi_fll, zero_crossing
+from .dsp import highpass_pole
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,12 @@ class Estimator:
     module: object
     decimation: int
     description: str
+
+    @property
+    def guided(self) -> bool:
+        """Takes the filter bank's coarse frequency in its state slot S_GUIDE (zero_crossing runs
+        its own bank, with its channels' check of the steeper opinion)."""
+        return hasattr(self.module, "S_GUIDE")
 
 
 ESTIMATORS: dict[str, Estimator] = {
@@ -37,11 +44,20 @@ ESTIMATORS: dict[str, Estimator] = {
 }
 
 # dispatcher state: decimation counter and sum, last good sample, held estimate, refused samples,
-# samples since the last flush of subnormal numbers
-D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH = range(6)
+# samples since the last flush of subnormal numbers, the bank's DC blocker, the input's displacement
+# amplitude (m, from the bank's strongest band: the fundamental's, not the harmonics' or a ringing's),
+# the bank's coarse frequency; then the bank's state
+D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
+D_BANK = 10
 FLUSH_EVERY = 1024
-# common parameters: estimator code, decimation, f_min, f_max, amplitude gate
-C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE = range(5)
+# common parameters: estimator code, decimation, f_min, f_max, amplitude gate, guided (0/1), the bank's
+# DC blocker pole; then the bank's parameters
+C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_GUIDED, C_HP = range(7)
+C_BANK = 7
+
+
+# where each guided estimator reads the bank's coarse frequency (by estimator code; -1: not guided)
+GUIDE_SLOTS = np.array([-1, sogi_fll.S_GUIDE, notch.S_GUIDE, sine_fit.S_GUIDE, fft_peak.S_GUIDE], dtype=np.int64)
 
 
 # not cached: numba would not notice a change in the estimators' modules (it checks only this file)
@@ -75,20 +91,35 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
         disp[D_SINCE_FLUSH] = 0.0
         flush_subnormal(core_s)
         flush_subnormal(amp_s)
+        flush_subnormal(disp[D_BANK:])
     finite = math.isfinite(x)
     if finite:
         disp[D_LAST_X] = x
     else:
         disp[D_REFUSED] += 1.0
         x = disp[D_LAST_X]
+    # the bank: a coarse opinion for the guided estimators, and the fundamental's amplitude
+    hp = common[C_HP] * (disp[D_HP] + x - disp[D_X_PREV])
+    disp[D_X_PREV] = x
+    disp[D_HP] = hp
+    bank = disp[D_BANK:]
+    coarse = band_energy.step(bank, common[C_BANK:], hp)
+    disp[D_COARSE] = coarse
     decimation = common[C_DECIMATION]
     disp[D_SUM] += x
     disp[D_COUNT] += 1.0
     if disp[D_COUNT] >= decimation:
-        disp[D_F] = _core_step(int(common[C_CODE]), core_s, core_p, disp[D_SUM] / disp[D_COUNT])
+        code = int(common[C_CODE])
+        if common[C_GUIDED] != 0.0:
+            core_s[GUIDE_SLOTS[code]] = coarse if coarse > 0.0 else 0.0
+        disp[D_F] = _core_step(code, core_s, core_p, disp[D_SUM] / disp[D_COUNT])
         disp[D_SUM] = 0.0
         disp[D_COUNT] = 0.0
     f = disp[D_F]
+    if coarse > 0.0:
+        e = bank[band_energy.S_BASE + band_energy.SB_SIZE * int(bank[band_energy.S_BEST]) + band_energy.SB_E]
+        w = 2.0 * math.pi * (f if f > 0.0 else coarse)
+        disp[D_INPUT_AMP] = math.sqrt(2.0 * max(e, 0.0)) / (w * w)
     amp = amplitude.step(amp_s, amp_p, x)
     valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and amp >= common[C_GATE]
     return f, amp, valid
@@ -119,10 +150,18 @@ class Identifier:
         if f_max_hz >= 0.45 * core_fs:
             raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
         self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
-        self.common = np.array([est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2], dtype=float)
-        self.disp = np.zeros(6)
+        bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz)
+        head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2, 1.0 if est.guided else 0.0,
+                highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz)]
+        self.common = np.concatenate([np.array(head, dtype=float), bank_p])
+        self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan
         self.amp_p, self.amp_s = amplitude.make(sample_rate_hz, amplitude_window_s, f_min_hz)
+
+    @property
+    def input_amplitude_m(self) -> float:
+        """The input's displacement amplitude as the bank's strongest band has it (m)."""
+        return float(self.disp[D_INPUT_AMP])
 
     @property
     def refused_samples(self) -> int:

@@ -19,8 +19,14 @@ from .dsp import dc_block, highpass_pole
 
 P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
 N_PARAMS = 7
-S_K1, S_B0, S_B1, S_POWER, S_X_PREV, S_HP = range(6)
-N_STATE = 6
+S_K1, S_B0, S_B1, S_POWER, S_X_PREV, S_HP, S_GUIDE = range(7)
+S_LP = 7  # four one-pole low-pass states
+N_STATE = 11
+# the identifier's filter bank writes its coarse frequency into S_GUIDE: a notch further than this
+# factor from it is re-seeded there (after a large step down the gradient alone never came back)
+GUIDE_AGREE = 1.4
+PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
+# twice the fundamental in the wheel acceleration, comes out at a fifth of it
 
 
 def make(fs: float, f_min: float, f_max: float, mu: float = 0.02, relative_bandwidth: float = 0.6,
@@ -41,7 +47,18 @@ def make(fs: float, f_min: float, f_max: float, mu: float = 0.02, relative_bandw
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
+    g = s[S_GUIDE]
+    if g > 0.0:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
+        for i in range(S_LP, S_LP + 4):
+            hp = s[i] + alpha * (hp - s[i])
+            s[i] = hp
     k1 = s[S_K1]
+    if g > 0.0:
+        wg = 2.0 * math.pi * g / p[P_FS]
+        w_now = math.acos(-k1)
+        if w_now > GUIDE_AGREE * wg or w_now < wg / GUIDE_AGREE:
+            k1 = min(max(-math.cos(wg), p[P_KMIN]), p[P_KMAX])
     w0 = math.acos(-k1)
     half_bw = 0.5 * p[P_REL_BW] * w0
     t = math.tan(half_bw)

@@ -20,8 +20,14 @@ from .dsp import dc_block, highpass_pole
 
 P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = range(9)
 N_PARAMS = 9
-S_N, S_W, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP = range(6)
-S_BUFFER = 6  # ring buffer of NMAX samples follows
+S_N, S_W, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP, S_GUIDE = range(7)
+S_LP = 7  # four one-pole low-pass states
+S_BUFFER = 11  # ring buffer of NMAX samples follows
+# the identifier's filter bank writes its coarse frequency into S_GUIDE: a fit further than this
+# factor from it starts again from it, and a re-acquisition searches only around it (the strongest
+# line of the wheel acceleration can be a harmonic of friction, twice the fundamental)
+GUIDE_AGREE = 1.4
+PREFILTER = 2.0  # four one-pole low-passes at this many times the guide (its 3rd harmonic: a fifth)
 
 
 def make(fs: float, f_min: float, f_max: float, periods: float = 4.0, min_window_s: float = 0.5,
@@ -111,12 +117,17 @@ def _refine(s, p, n, w):
 
 @njit(cache=True, error_model="numpy")
 def _acquire(s, p, n):
-    """Coarse search over the whole range on a log grid, then refinement."""
+    """Coarse search on a log grid (the whole range, or around the guide), then refinement."""
     best_w = 0.0
     best_j = -1.0
     fmin = p[P_FMIN]
     fmax = p[P_FMAX]
     steps = 96
+    g = s[S_GUIDE]
+    if g > 0.0:
+        fmin = max(fmin, g / GUIDE_AGREE)
+        fmax = min(fmax, g * GUIDE_AGREE)
+        steps = 24
     for i in range(steps):
         f = fmin * (fmax / fmin) ** (i / (steps - 1))
         w = 2.0 * math.pi * f / p[P_FS]
@@ -131,6 +142,12 @@ def _acquire(s, p, n):
 def step(s, p, x):
     nmax = int(p[P_NMAX])
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
+    g = s[S_GUIDE]
+    if g > 0.0:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
+        for i in range(S_LP, S_LP + 4):
+            hp = s[i] + alpha * (hp - s[i])
+            s[i] = hp
     count = int(s[S_N])
     s[S_BUFFER + count % nmax] = hp
     count += 1
@@ -140,6 +157,11 @@ def step(s, p, x):
         return s[S_F_OUT]
     s[S_COUNTDOWN] = p[P_EVERY]
     w = s[S_W]
+    g = s[S_GUIDE]
+    if g > 0.0 and w > 0.0:
+        wg = 2.0 * math.pi * g / p[P_FS]
+        if w > GUIDE_AGREE * wg or w < wg / GUIDE_AGREE:
+            w = 0.0  # re-acquire around the guide
     if w > 0.0:
         n = int(p[P_PERIODS] * 2.0 * math.pi / w)
     else:

@@ -18,8 +18,16 @@ from .dsp import dc_block, highpass_pole
 
 P_FS, P_WMIN, P_WMAX, P_K, P_GAMMA, P_HP = range(6)
 N_PARAMS = 6
-S_V, S_Q, S_W, S_X_PREV, S_HP = range(5)
-N_STATE = 5
+S_V, S_Q, S_W, S_X_PREV, S_HP, S_GUIDE = range(6)
+S_LP = 6  # four one-pole low-pass states
+S_F_OUT = 10  # the estimate, smoothed over half a period (the FLL ripples at twice the input)
+N_STATE = 11
+# the identifier's filter bank writes its coarse frequency into S_GUIDE: an estimate further than
+# this factor from it is re-seeded there (a step the loop would follow slowly, or a harmonic it
+# was pulled onto: at minimum damping friction's 3rd harmonic can be twice the fundamental)
+GUIDE_AGREE = 1.4
+PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
+# twice the fundamental in the wheel acceleration, comes out at a fifth of it
 
 
 def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0.3,
@@ -40,9 +48,19 @@ def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0
 def step(s, p, x):
     dt = 1.0 / p[P_FS]
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
+    g = s[S_GUIDE]
+    if g > 0.0:
+        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
+        for i in range(S_LP, S_LP + 4):
+            hp = s[i] + alpha * (hp - s[i])
+            s[i] = hp
     v = s[S_V]
     q = s[S_Q]
     w = s[S_W]
+    if g > 0.0:
+        wg = 2.0 * math.pi * g
+        if w > GUIDE_AGREE * wg or w < wg / GUIDE_AGREE:
+            w = wg
     k = p[P_K]
     e = hp - v
     v = v + dt * (k * w * e - w * q)
@@ -54,4 +72,10 @@ def step(s, p, x):
     s[S_V] = v
     s[S_Q] = q
     s[S_W] = w
-    return 2.0 * math.asin(min(0.5 * w * dt, 1.0)) / dt / (2.0 * math.pi)
+    f = 2.0 * math.asin(min(0.5 * w * dt, 1.0)) / dt / (2.0 * math.pi)
+    prev = s[S_F_OUT]
+    if prev <= 0.0 or abs(f - prev) > 0.2 * prev:  # a re-seed or a start: no smoothing across it
+        s[S_F_OUT] = f
+    else:
+        s[S_F_OUT] = prev + (1.0 - math.exp(-2.0 * dt * f)) * (f - prev)
+    return s[S_F_OUT]
