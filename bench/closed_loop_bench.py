@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from controller import policy
-from controller.identifier import estimate_step
+from controller.identifier import D_INPUT_AMP, estimate_step
 from hil.plant import Plant
 from hil.profiles import make_profile
 from rig.strategies import make_damping
@@ -49,7 +49,7 @@ def run(config, quick: bool = False) -> dict:
     def decide(i, previous_row):
         a_body, a_wheel, defl_susp = previous_row[0], previous_row[1], previous_row[2]
         f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p, a_wheel)
-        return policy.decide(d.pol_s, d.pol_p, i / FS, f, amp, valid, a_body, defl_susp)
+        return policy.decide(d.pol_s, d.pol_p, i / FS, f, amp, valid, a_body, defl_susp, idf.disp[D_INPUT_AMP])
 
     t0 = time.perf_counter()
     ref.simulate(setpoint[:n_base], decide, "RK45", rtol=1e-6, atol=1e-9, per_sample=True)

@@ -149,6 +149,15 @@ def _interpolated(s, p, k, column):
     return math.exp(lf + delta * math.log(2.0) / BANDS_PER_OCTAVE)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def energy_at(s, p, f):
+    """The mean square (unweighted) of the band whose centre is nearest f."""
+    n = int(p[P_N_BANDS])
+    k = int(round(math.log2(f / p[P_BASE + PB_FC]) * BANDS_PER_OCTAVE))
+    k = min(max(k, 0), n - 1)
+    return s[S_BASE + SB_SIZE * k + SB_E]
+
+
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
     n = int(p[P_N_BANDS])
     return np.array([s[S_BASE + SB_SIZE * k + SB_E] for k in range(n)])

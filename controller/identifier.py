@@ -117,8 +117,10 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
         disp[D_COUNT] = 0.0
     f = disp[D_F]
     if coarse > 0.0:
-        e = bank[band_energy.S_BASE + band_energy.SB_SIZE * int(bank[band_energy.S_BEST]) + band_energy.SB_E]
-        w = 2.0 * math.pi * (f if f > 0.0 else coarse)
+        # the band of the estimate itself (not the strongest: that can be a ringing beside a weak input)
+        f_at = f if f > 0.0 else coarse
+        e = band_energy.energy_at(bank, common[C_BANK:], f_at)
+        w = 2.0 * math.pi * f_at
         disp[D_INPUT_AMP] = math.sqrt(2.0 * max(e, 0.0)) / (w * w)
     amp = amplitude.step(amp_s, amp_p, x)
     valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and amp >= common[C_GATE]

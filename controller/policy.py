@@ -25,7 +25,9 @@ Skyhook / groundhook (two-state): from velocities estimated from measured signal
 velocity by leaky integration of the body acceleration, the relative velocity by a filtered
 derivative of the suspension deflection, the wheel velocity as their sum.
 
-Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp) -> u`, one sample at a time.
+Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m) -> u`,
+one sample at a time; `input_amplitude_m` is the identifier's estimate of the input's displacement
+amplitude (its filter bank's strongest band, so a harmonic or a ringing does not count), 0 if none.
 """
 
 from __future__ import annotations
@@ -56,19 +58,45 @@ Q_AMPLITUDE, Q_N_POINTS, Q_FIRST = range(3)
 Q_POINTS = 3
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
 SET_SIZE = Q_POINT_HYST + MAX_POINTS
-N_PARAMS = P_SETS + MAX_SETS * SET_SIZE
+# the wheel's transmissibility |z_wheel / h| at min and max damping on a log grid: the identifier sees
+# the wheel's amplitude, and near the wheel mode that is 3.4 x a 1 mm input at min damping and 0.6 x at
+# max, so a schedule by the wheel's amplitude would switch itself between sets
+T_N = 64
+P_T_LOGF0 = P_SETS + MAX_SETS * SET_SIZE
+P_T_DLOGF = P_T_LOGF0 + 1
+P_T_MIN = P_T_DLOGF + 1
+P_T_MAX = P_T_MIN + T_N
+N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP) = range(14)
 N_STATE = 14
 
 
+def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
+    """The points less both ends of every band narrower than the hysteresis: the estimate's own
+    ripple would cross it both ways (a calibrated 14.01-14.18 Hz comfort band at 1 mm made 10
+    switches in 8 s), and a band that narrow is worth little gain. Dropping a pair keeps the
+    alternation of the settings around it."""
+    out = list(points)
+    i = 0
+    while i + 1 < len(out):
+        if out[i + 1] < out[i] * (1.0 + hysteresis):
+            del out[i:i + 2]
+        else:
+            i += 1
+    return out
+
+
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
          hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
-         smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None
+         smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None,
+         transmissibility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
          ) -> tuple[np.ndarray, np.ndarray]:
     """`schedule`: (input amplitude m, points Hz, first setting) per calibrated amplitude; without it
-    the one set `points_hz`, `first_setting` serves every amplitude."""
+    the one set `points_hz`, `first_setting` serves every amplitude. `transmissibility`: (frequencies
+    Hz on a log grid of T_N, |z_wheel/h| at min, at max damping), to take the wheel's amplitude back
+    to the input's (without it they are taken as equal)."""
     if mode not in MODES:
         raise ValueError(f"unknown damping mode {mode!r}; expected one of {sorted(MODES)}")
     sets = list(schedule) if schedule else [(0.0, list(points_hz), first_setting)]
@@ -89,7 +117,7 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
     p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
     for k, (amplitude, pts, first) in enumerate(sorted(sets, key=lambda x: x[0])):
-        points = sorted(pts)
+        points = without_narrow_bands(sorted(pts), hysteresis)
         if len(points) > MAX_POINTS:
             raise ValueError(f"at most {MAX_POINTS} switching points, got {len(points)}")
         if any(f <= 0 for f in points):
@@ -110,9 +138,30 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
             if i + 1 < len(points):
                 h = min(h, 0.25 * math.log(points[i + 1] / f))
             p[q + Q_POINT_HYST + i] = h
+    if transmissibility is not None:
+        f_t, t_min, t_max = (np.asarray(a, dtype=float) for a in transmissibility)
+        if f_t.shape != (T_N,) or t_min.shape != (T_N,) or t_max.shape != (T_N,):
+            raise ValueError(f"transmissibility: needs {T_N} frequencies and gains each")
+        p[P_T_LOGF0] = math.log(f_t[0])
+        p[P_T_DLOGF] = math.log(f_t[1] / f_t[0])
+        p[P_T_MIN:P_T_MIN + T_N] = t_min
+        p[P_T_MAX:P_T_MAX + T_N] = t_max
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
     return p, s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _transmissibility(p, f, u):
+    """|z_wheel / h| at f for the command u (1 without a table)."""
+    if p[P_T_DLOGF] <= 0.0:
+        return 1.0
+    x = (math.log(f) - p[P_T_LOGF0]) / p[P_T_DLOGF]
+    i = min(max(int(math.floor(x)), 0), T_N - 2)
+    w = min(max(x - i, 0.0), 1.0)
+    t_min = p[P_T_MIN + i] + w * (p[P_T_MIN + i + 1] - p[P_T_MIN + i])
+    t_max = p[P_T_MAX + i] + w * (p[P_T_MAX + i + 1] - p[P_T_MAX + i])
+    return (1.0 - u) * t_min + u * t_max
 
 
 @njit(cache=True, inline="always")
@@ -148,11 +197,15 @@ def _smooth_u(p, q, f):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _choose_set(s, p, f, amp):
-    """The set for the estimated input displacement amplitude amp / (2 pi f)^2; True if it changed."""
+def _choose_set(s, p, f, amp, input_amp):
+    """The set for the input's displacement amplitude (the identifier's, else amp / (2 pi f)^2);
+    True if it changed."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not (math.isfinite(f) and f > 0.0 and amp > 0.0):
         return False
+    if input_amp > 0.0:
+        amp = input_amp * (2.0 * math.pi * f) ** 2
+    amp /= _transmissibility(p, f, s[S_U])  # the wheel's amplitude back to the input's
     # the 0.5 s RMS swings by tens of percent below 1 Hz, and friction's harmonics add to it: the set
     # follows a slow, log-smoothed displacement amplitude
     x_now = math.log(amp / (2.0 * math.pi * f) ** 2)
@@ -175,7 +228,7 @@ def _choose_set(s, p, f, amp):
 
 
 @njit(cache=True, error_model="numpy")
-def decide(s, p, t, f, amp, valid, a_body, defl_susp):
+def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
     mode = int(p[P_MODE])
     dt = p[P_DT]
     # velocity estimates from measured signals (kept current in every mode)
@@ -204,7 +257,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp):
         elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
             gate_open = True
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
-        if _choose_set(s, p, f, amp):
+        if _choose_set(s, p, f, amp, input_amp):
             s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
         q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:

@@ -15,8 +15,8 @@ from numba import njit
 
 from controller import policy
 from controller.config import ControllerConfig
-from controller.identifier import FLUSH_EVERY, Identifier, estimate_step, flush_subnormal
-from controller.linear import crossovers_hz, switching_table
+from controller.identifier import D_INPUT_AMP, FLUSH_EVERY, Identifier, estimate_step, flush_subnormal
+from controller.linear import crossovers_hz, switching_table, wheel_transmissibility
 from hil import plant_kernel as pk
 from hil.sensors import N_SENSORS, SensorChain, SensorConfig, measure_one
 
@@ -42,7 +42,7 @@ def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command,
         if i % FLUSH_EVERY == 0:
             flush_subnormal(pol_s)
         command[0] = policy.decide(pol_s, pol_p, t, f, a, v, measured[i, pk.O_A_BODY],
-                                   measured[i, pk.O_DEFL_SUSP])
+                                   measured[i, pk.O_DEFL_SUSP], disp[D_INPUT_AMP])
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ class ClosedLoopController:
     """Identifier and policy for one lockstep run, with the state they carry between blocks."""
 
     def __init__(self, controller: ControllerConfig, mode: str, criterion: str, identifier: str,
-                 sample_rate_hz: float, points: SwitchingPoints):
+                 sample_rate_hz: float, points: SwitchingPoints, linear_plant=None):
         self.mode = mode
         self.criterion = criterion
         self.points = points
@@ -93,7 +93,8 @@ class ClosedLoopController:
         self.pol_p, self.pol_s = policy.make(
             mode, sample_rate_hz, points.points_hz, points.first, controller.hysteresis, controller.dwell_s,
             controller.amplitude_gate_m_s2, controller.gate_hysteresis, controller.smooth_width,
-            [(a, list(pts), first) for a, pts, first in points.schedule] or None)
+            [(a, list(pts), first) for a, pts, first in points.schedule] or None,
+            wheel_transmissibility(linear_plant, n=policy.T_N) if linear_plant is not None else None)
         self.command = np.zeros(1)
         self.sample_rate_hz = sample_rate_hz
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from controller import policy
 from controller.baselines import FixedDamping
-from controller.identifier import estimate_step
+from controller.identifier import D_INPUT_AMP, estimate_step
 from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
@@ -126,7 +126,7 @@ class RealTimeLoop:
         idf = d.identifier
         estimate_step(idf.common.copy(), idf.core_s.copy(), idf.core_p, idf.disp.copy(), idf.amp_s.copy(),
                       idf.amp_p, 0.0)
-        policy.decide(d.pol_s.copy(), d.pol_p, 0.0, 1.0, 1.0, True, 0.0, 0.0)
+        policy.decide(d.pol_s.copy(), d.pol_p, 0.0, 1.0, 1.0, True, 0.0, 0.0, 0.0)
 
     def arm(self) -> None:
         cfg = self.config.run
@@ -317,7 +317,7 @@ class RealTimeLoop:
                     f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
                                                   values[1])
                     t_ident += time.perf_counter() - a0
-                    u = policy.decide(d.pol_s, d.pol_p, t, f, amp, valid, values[0], values[2])
+                    u = policy.decide(d.pol_s, d.pol_p, t, f, amp, valid, values[0], values[2], idf.disp[D_INPUT_AMP])
                 else:
                     u = d.level
                 act = self.check_limits(values, t)

@@ -27,7 +27,8 @@ def make_damping(config: Config, spec: str, criterion: str | None = None, identi
         return fixed_damping(spec, config.controller.passive_level)
     criterion = criterion or config.controller.criterion
     identifier = identifier or config.controller.identifier
+    lp = linearised(config.plant)
     if points is None:
-        points = switching_points(config.controller, criterion, linearised(config.plant))
+        points = switching_points(config.controller, criterion, lp)
     return ClosedLoopController(config.controller, spec, criterion, identifier, config.session.sample_rate_hz,
-                                points)
+                                points, lp)

@@ -19,7 +19,7 @@ def run(p, s, freqs, amp=1.0, valid=True, a_body=None, defl=None, t0=0.0):
     defl = np.zeros(n) if defl is None else defl
     amps = np.broadcast_to(amp, (n,))
     valids = np.broadcast_to(valid, (n,))
-    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i])
+    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i], 0.0)
                      for i in range(n)])
 
 
