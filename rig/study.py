@@ -125,6 +125,12 @@ def calibrate_schedule(config: Config, sessions_dir: Path, amplitudes_m: list[fl
     if not amplitudes_m or any(a <= 0 for a in amplitudes_m):
         raise ValueError(f"calibration amplitudes must be positive, got {amplitudes_m}")
     base = config.profile if isinstance(config.profile, SteppedSineProfileConfig) else SteppedSineProfileConfig()
+    if frequencies_hz is None:
+        # twice the study's density: at small amplitudes friction moves a crossover into a stretch
+        # where the 24-step grid had 17 % between steps
+        lp = linearised(config.plant)
+        frequencies_hz = frequency_grid(sorted({p for c in CRITERION_OUTPUT for p in crossovers_hz(lp, c)}),
+                                        base_steps=48)
     schedule: Schedule = {c: [] for c in CRITERION_OUTPUT}
     results = []
     for a in amplitudes_m:

@@ -164,3 +164,18 @@ def test_the_mock_devices_rank_below_the_loop_they_serve():
     assert load_config(CONFIGS / "mock.toml", ["run.realtime_priority=0"]).emulator.realtime_priority == 40
     with pytest.raises(ConfigError, match="below run.realtime_priority"):
         load_config(CONFIGS / "mock.toml", ["run.realtime_priority=30"])
+
+
+def test_a_switching_schedule_needs_one_set_per_amplitude(tmp_path):
+    import pytest as _pytest
+
+    from rig.config import ConfigError, load_config
+
+    base = ["controller.switching.source=\"config\"", "controller.switching.amplitudes_m=[0.001,0.005]"]
+    with _pytest.raises(ConfigError, match="by_amplitude"):
+        load_config(None, base + ["controller.switching.safety_by_amplitude_hz=[[1.7,10.6]]"])
+    ok = base + [f"controller.switching.{c}_by_amplitude_hz=[[1.7,10.6],[1.6,10.6]]" for c in
+                 ("safety", "comfort", "travel")] + [f"controller.switching.{c}_first_by_amplitude=[\"max\",\"max\"]"
+                                                     for c in ("safety", "comfort", "travel")]
+    cfg = load_config(None, ok)
+    assert cfg.controller.switching.safety_by_amplitude_hz == [[1.7, 10.6], [1.6, 10.6]]

@@ -99,3 +99,53 @@ def test_bad_policy_parameters():
         policy.make("adaptive", FS, [-1.0])
     with pytest.raises(ValueError, match="at most"):
         policy.make("adaptive", FS, list(np.arange(1.0, 11.0)))
+
+
+def test_a_schedule_takes_the_set_of_the_input_amplitude():
+    # 1 mm: min everywhere above 10 Hz's point below it; 5 mm: max below 2 Hz. The set follows the
+    # input's amplitude (slowly, over about a second), and the band is that of the new set
+    schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
+    for amp_m, expected in ((0.001, 0.0), (0.005, 1.0)):
+        p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
+        u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m) for i in range(5000)]
+        assert u[-1] == expected, amp_m
+
+
+def test_the_schedule_uses_the_input_amplitude_not_the_wheels():
+    # at the wheel mode the wheel moves several times the input at min damping: with the
+    # transmissibility the same input amplitude keeps the same set whatever the setting
+    schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
+    f = np.geomspace(0.2, 50.0, policy.T_N)
+    t_min = np.full(policy.T_N, 4.0)  # the wheel moves 4 x the input at min damping
+    t_max = np.full(policy.T_N, 1.0)
+    p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule,
+                       transmissibility=(f, t_min, t_max))
+    # 1 mm input at min damping: the wheel shows 4 mm, which without the table would pick the 5 mm set
+    u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, 0.004) for i in range(5000)]
+    assert u[-1] == 0.0 and s[policy.S_SET] == 0
+
+
+def test_bands_narrower_than_the_hysteresis_are_dropped():
+    assert policy.without_narrow_bands([1.7, 14.0, 14.2], 0.03) == [1.7]
+    assert policy.without_narrow_bands([1.7, 13.5, 14.3], 0.03) == [1.7, 13.5, 14.3]
+    assert policy.without_narrow_bands([5.0, 5.05, 5.1, 9.0], 0.03) == [5.1, 9.0]
+
+
+def test_after_a_switch_the_policy_does_not_believe_what_the_switch_disturbed():
+    # an estimate that swings 7 % across the point right after each switch (as the wheel's phase
+    # does near the wheel mode) makes one switch, not a chatter
+    p, s = policy.make("adaptive", FS, [10.6], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0)
+    f = 9.0  # below the point: max
+    for i in range(1000):
+        u_prev = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
+    assert u_prev == 1.0
+    switches, f = 0, 11.4  # the input steps above: one switch to min is right
+    for i in range(1000, 9000):
+        u = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
+        if u != u_prev:
+            switches += 1
+            f = 11.4 if u == 1.0 else 9.9  # the switch's own disturbance: towards the switch back ...
+        elif i % 100 == 0:
+            f = 10.55  # ... then the true input, inside the hysteresis
+        u_prev = u
+    assert switches <= 1

@@ -82,3 +82,28 @@ def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, ca
 def test_cli_refuses_a_bad_identifier(capsys):
     assert main(["robustness", "--identifier", "kalman", "--frequencies", "3"]) == 2
     assert "identifier" in capsys.readouterr().err
+
+
+def test_cli_calibrates_each_plant_first(tmp_path, capsys):
+    out = tmp_path / "rb"
+    code = main(["robustness", "--criterion", "safety", "--frequencies", "3", "--amplitudes", "2", "--seed", "2",
+                 "--settle", "4", "--calibrate", "--jobs", "1", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert "calibrated points" in text
+    rows = list(csv.DictReader((out / "robustness.csv").open()))
+    assert rows and code == (0 if all(r["passed"] == "1" for r in rows) else 1)
+
+
+def test_calibrate_writes_a_schedule_the_loader_takes(tmp_path, capsys):
+    from rig.config import load_config as load
+
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "--amplitudes", "1,5", "--frequencies", "1,1.5,2,3,8,10,11,12,14,16",
+                 "--settle", "3", "--out", str(out)]) == 0
+    assert "5 mm" in capsys.readouterr().out
+    cfg = load(out)
+    sw = cfg.controller.switching
+    assert sw.source == "config" and sw.amplitudes_m == [0.001, 0.005]
+    assert len(sw.safety_by_amplitude_hz) == 2 and len(sw.comfort_first_by_amplitude) == 2
+    # the safety criterion's upper crossover is near 10.6 Hz at both amplitudes
+    assert all(any(9.5 < f < 11.5 for f in pts) for pts in sw.safety_by_amplitude_hz)
