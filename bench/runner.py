@@ -8,7 +8,7 @@ import time
 
 from rich.table import Table
 
-from . import closed_loop_bench, daq_bench, identifiers, plant_lockstep, realtime_bench
+from . import closed_loop_bench, daq_bench, estimators, identifiers, plant_lockstep, realtime_bench
 
 
 def machine() -> dict:
@@ -68,12 +68,12 @@ def run_all(config, quick: bool, console) -> dict:
     results["benchmarks"].append(ident)
     for table in _identifier_tables(ident):
         console.print(table)
-    best = min(r["rmse_over_crlb"][20] for r in ident["rows"])
-    zc = next(r for r in ident["rows"] if r["identifier"] == "zero_crossing")
     zc_loop = ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"]
-    console.print(f"best RMSE / CRLB at 20 dB: {best:.2f} (target <= 1.5); zero crossing settles in "
-                  f"{max(zc['settle_periods'].values()):.2f} periods at worst (target <= 2); closed loop with it "
-                  f"{zc_loop:.0f} x real time (target >= 1000)")
+    console.print(f"closed loop with the zero-crossing identifier {zc_loop:.0f} x real time (target >= 1000)")
+    console.print("estimators against the bound of their own span, and after steps ...")
+    est = estimators.run(quick=quick)
+    results["benchmarks"].append(est)
+    console.print(_estimator_table(est))
     console.print("closed loop vs the same loop around solve_ivp ...")
     loop = closed_loop_bench.run(config, quick=quick)
     results["benchmarks"].append(loop)
@@ -121,20 +121,29 @@ def summary_rows(results: dict) -> list[dict]:
     row("closed loop, lockstep", f"x real time, the first {seg['simulated_s']:g} s", seg["realtime_factor"],
         c["baseline"]["name"], c["baseline"]["realtime_factor"], c["speedup"], "-", None)
     ident = b["identifiers"]
-    crlb = ident["crlb_std_hz_0.5s"]
-    crlb20 = crlb.get(20, crlb.get("20"))
-    for r in ident["rows"]:
-        q = r["rmse_over_crlb"].get(20, r["rmse_over_crlb"].get("20"))
-        row(f"identifier {r['identifier']}", "frequency RMSE at 20 dB, 0.5 s (Hz)", q * crlb20, "Cramer-Rao bound",
-            crlb20, 1.0 / q, "-", None, ratio_text=f"{q:.2f} x the bound")
-    best = min(ident["rows"], key=lambda r: r["rmse_over_crlb"].get(20, r["rmse_over_crlb"].get("20")))
-    q = best["rmse_over_crlb"].get(20, best["rmse_over_crlb"].get("20"))
-    row("identifiers, the best", f"frequency RMSE at 20 dB ({best['identifier']})", q * crlb20, "Cramer-Rao bound",
-        crlb20, 1.0 / q, "<= 1.5 x the bound", q <= 1.5, ratio_text=f"{q:.2f} x the bound")
-    zc = next(r for r in ident["rows"] if r["identifier"] == "zero_crossing")
-    settle = max(zc["settle_periods"].values())
-    row("identifier zero_crossing", "settling after a frequency step (periods, worst)", settle, None, None, None,
-        "<= 2 periods", settle <= 2.0)
+    est = b["estimators"]
+    for r in est["rows"]:
+        q = r["rmse_over_crlb_median"]
+        note = " (below the bound: a bug in the comparison)" if r["any_below_the_bound"] else ""
+        row(f"identifier {r['identifier']}", f"frequency RMSE / CRLB of its own span, 20 dB, median over "
+            f"{len(r['accuracy'])} frequencies x {est['trials']} trials{note}", q, "Cramer-Rao bound", 1.0, 1.0 / q,
+            "-", None, ratio_text=f"{q:.2f} x the bound")
+    best = min(est["rows"], key=lambda r: r["rmse_over_crlb_median"])
+    q = best["rmse_over_crlb_median"]
+    row("identifiers, the best", f"frequency RMSE / CRLB of its own span ({best['identifier']})", q,
+        "Cramer-Rao bound", 1.0, 1.0 / q, "<= 1.5 x the bound", q <= 1.5 and not best["any_below_the_bound"],
+        ratio_text=f"{q:.2f} x the bound")
+    for r in est["rows"]:
+        st = r["steps"]
+        row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz, harmonics, 20 dB: re-acquired / {st['cases']}",
+            st["reacquired"], None, None, None, "all", st["reacquired"] == st["cases"])
+        if st["has_target"]:
+            w = st["worst"]
+            row(f"identifier {r['identifier']}", f"settled within its target / {st['cases']} (worst "
+                f"{w['f0']:g} -> {w['f1']:g} Hz: {w['settle_s']:.2f} s, target {w['target_s']:.2f} s)",
+                st["within_target"], None, None, None, "all", st["within_target"] == st["cases"])
+        row(f"identifier {r['identifier']}", "median error after settling, worst step (%)",
+            100 * st["median_error_max"], None, None, None, "<= 1 %", st["median_error_max"] <= 0.01)
     worst = max(ident["rows"], key=lambda r: r["us_per_sample"])
     row("identifiers, cost", f"us per sample (worst: {worst['identifier']})", worst["us_per_sample"],
         "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],
@@ -251,6 +260,24 @@ def _daq_table(r: dict) -> Table:
     t.add_row("ring vs multiprocessing.Queue, 16 floats at 1 kHz: latency p50 / p99 (us)",
               f"{rg['ring']['p50_us']:.0f} / {rg['ring']['p99_us']:.0f}",
               f"{rg['queue']['p50_us']:.0f} / {rg['queue']['p99_us']:.0f}", f"{rg['p99_ratio']:.1f} x (p99)")
+    return t
+
+
+def _estimator_table(result: dict) -> Table:
+    t = Table(title=f"estimators: RMSE / CRLB of their own span ({result['snr_db']:g} dB, {result['trials']} trials "
+                    "per frequency) and steps with harmonics")
+    for c in ("estimator", "frequency (Hz)", "span (s)", "RMSE / CRLB", "re-acquired", "within target",
+              "median error, worst"):
+        t.add_column(c, justify="left" if c == "estimator" else "right")
+    for r in result["rows"]:
+        st = r["steps"]
+        for i, a in enumerate(r["accuracy"]):
+            flag = " (!)" if a["below_the_bound"] else ""
+            t.add_row(r["identifier"] if i == 0 else "", f"{a['frequency_hz']:g}", f"{a['span_s']:.3f}",
+                      f"{a['rmse_over_crlb']:.2f}{flag}",
+                      f"{st['reacquired']} / {st['cases']}" if i == 0 else "",
+                      (f"{st['within_target']} / {st['cases']}" if st["has_target"] else "no target") if i == 0 else "",
+                      f"{100 * st['median_error_max']:.2f} %" if i == 0 else "")
     return t
 
 

@@ -63,7 +63,7 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert main(["bench", "--quick", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
     by_name = {b["benchmark"]: b for b in result["benchmarks"]}
-    assert set(by_name) == {"plant_lockstep", "identifiers", "closed_loop", "daq", "realtime"}
+    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "daq", "realtime"}
     plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
@@ -78,6 +78,13 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
         assert r["false_switches_20s"]["with_hysteresis"] <= r["false_switches_20s"]["without"]
         assert r["us_per_sample"] > 0
     assert ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"] > 0
+    est = by_name["estimators"]
+    for r in est["rows"]:
+        for a in r["accuracy"]:
+            # against the bound of the estimator's own span, which no estimator can beat
+            assert a["span_samples"] > 0 and a["rmse_over_crlb"] > 0
+            assert a["below_the_bound"] == (a["rmse_over_crlb"] < 1.0)
+        assert r["steps"]["cases"] > 0
     loop = by_name["closed_loop"]
     assert loop["ours"]["realtime_factor"] > 0 and loop["baseline"]["realtime_factor"] > 0
     same = loop["ours_on_the_baseline_segment"]  # compared on the same seconds of input

@@ -1,0 +1,159 @@
+"""Benchmark: every estimator against the Cramer-Rao bound of the data it actually uses, and after steps.
+
+Accuracy: Monte Carlo over TRIALS runs per frequency, each a unit sine of random phase in white noise
+at 20 dB SNR; the estimate at the end of each run (after it has settled) is one sample of the error.
+The bound is for the span of raw samples the estimate rests on (theory.md: var >= 12 fs^2 /
+((2 pi)^2 eta N (N^2 - 1))):
+- zero_crossing: the period it reports (two when the period is at most 0.1 s, which it then
+  averages), plus the memory of the four low-passes its crossings come out of (8 time constants at
+  the channel's corner, 95 % of their impulse response): without them it "beat" the bound;
+- sine_fit: its window (4 periods within 0.5-4 s); fft: its 512 samples at fs / 8 (4096 raw);
+- sogi_fll and notch have no window: their span is twice the e-folding time of their answer to a
+  small frequency step, measured here (an exponential memory of time constant tau has the noise
+  bandwidth of a window 2 tau long).
+A ratio below 1 beats the bound: that is a bug in the comparison and is flagged, never reported as a
+result.
+
+Steps: every ordered pair of SETTLE_FREQUENCIES (0.5-20 Hz), the wheel acceleration of a
+phase-continuous displacement sine of 1 mm with a 2nd harmonic of 10 %, a 3rd of 5 % and white noise
+at 20 dB of the second step. Settled: the last time the estimate was more than 2 % off; targets (issue
+11): zero_crossing and sogi_fll within 3 periods or 0.3 s, whichever is longer; the windowed ones
+within their window plus one period; notch: re-acquires (no settling target); every one a median
+error <= 1 % after settling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controller import sine_fit
+from controller.identifier import ESTIMATORS, Identifier
+
+FS = 1000.0
+SNR_DB = 20.0
+TRIALS = 100
+ACCURACY_FREQUENCIES = (0.7, 2.0, 5.0, 10.0, 15.0)
+SETTLE_FREQUENCIES = (0.5, 0.8, 1.3, 2.0, 3.2, 5.0, 8.0, 12.0, 16.0, 20.0)
+SETTLE_TOLERANCE = 0.02
+
+
+def crlb_std_hz(n: int, snr_db: float = SNR_DB, fs: float = FS) -> float:
+    eta = 10 ** (snr_db / 10)
+    return math.sqrt(12 * fs**2 / ((2 * math.pi) ** 2 * eta * n * (n**2 - 1)))
+
+
+def _noisy_sine(f: float, seconds: float, rng: np.random.Generator) -> np.ndarray:
+    t = np.arange(int(seconds * FS)) / FS
+    sigma = math.sqrt(0.5 / 10 ** (SNR_DB / 10))
+    return np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi)) + rng.normal(0.0, sigma, t.shape)
+
+
+def _recursive_span_s(name: str, f: float) -> float:
+    """Twice the e-folding time of the estimate after a 2 % frequency step (noise-free)."""
+    t_before, t_after = max(6.0, 12.0 / f), max(6.0, 12.0 / f)
+    n0 = int(t_before * FS)
+    freq = np.r_[np.full(n0, f), np.full(int(t_after * FS), f * 1.02)]
+    phase = 2 * np.pi * np.cumsum(freq) / FS
+    est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(np.sin(phase))[0]
+    err = np.abs(est[n0:] - f * 1.02) / (0.02 * f)
+    below = np.nonzero(err <= math.exp(-1.0))[0]
+    return 2.0 * (below[0] + 1) / FS if below.size else t_after
+
+
+def span_s(name: str, f: float) -> float:
+    if name == "zero_crossing":
+        from controller import zero_crossing as zc
+
+        corners = zc.channel_corners_hz(0.4, 25.0, FS)
+        corner = corners[corners <= zc.TRACK * f][-1] if np.any(corners <= zc.TRACK * f) else corners[0]
+        periods = 2.0 if 1.0 / f <= zc.AVERAGE_BELOW_S * 1.001 else 1.0
+        return periods / f + 8.0 / (2.0 * math.pi * corner)
+    if name == "sine_fit":
+        return min(max(4.0 / f, 0.5), 4.0)
+    if name == "fft":
+        return 4096 / FS
+    return _recursive_span_s(name, f)
+
+
+def accuracy(name: str, trials: int, freqs) -> list[dict]:
+    rows = []
+    for k, f in enumerate(freqs):
+        span = span_s(name, f)
+        seconds = span + max(4.0, 8.0 / f)
+        rng = np.random.default_rng(1000 + k)
+        errors = []
+        for _ in range(trials):
+            est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(_noisy_sine(f, seconds, rng))[0]
+            errors.append(est[-1] - f)
+        errors = np.asarray(errors)
+        n = int(round(span * FS))
+        bound = crlb_std_hz(n)
+        rmse = float(np.sqrt(np.nanmean(errors**2))) if np.all(np.isfinite(errors)) else math.inf
+        rows.append({"frequency_hz": f, "span_s": span, "span_samples": n, "trials": trials, "rmse_hz": rmse,
+                     "crlb_hz": bound, "rmse_over_crlb": rmse / bound,
+                     "below_the_bound": bool(rmse / bound < 1.0)})
+    return rows
+
+
+def _step_signal(f0: float, f1: float, t0: float, t1: float, seed: int) -> np.ndarray:
+    freq = np.r_[np.full(int(t0 * FS) + 2, f0), np.full(int(t1 * FS) + 2, f1)]
+    rng = np.random.default_rng(seed)
+    ph = 2 * np.pi * np.cumsum(freq) / FS + rng.uniform(0, 2 * np.pi)
+    d = 1e-3 * np.sin(ph)
+    a = np.gradient(np.gradient(d, 1 / FS), 1 / FS)  # the acceleration of a continuous displacement
+    amp = (2 * np.pi * freq) ** 2 * 1e-3
+    a = a + amp * (0.10 * np.sin(2 * ph + 1.0) + 0.05 * np.sin(3 * ph + 2.0))
+    a = a + rng.normal(0.0, 1.0, a.shape) * amp[-1] * math.sqrt(0.5 / 10 ** (SNR_DB / 10))
+    return a[2:-2]
+
+
+def settle_target_s(name: str, f: float) -> float | None:
+    if name in ("zero_crossing", "sogi_fll"):
+        return max(3.0 / f, 0.3)
+    if name == "sine_fit":
+        return min(max(sine_fit.make(FS / 8, 0.4, 25.0)[0][sine_fit.P_PERIODS] / f, 0.5), 4.0) + 1.0 / f
+    if name == "fft":
+        return 4096 / FS + 1.0 / f
+    return None
+
+
+def steps(name: str, freqs) -> dict:
+    cases = []
+    for i, f0 in enumerate(freqs):
+        for j, f1 in enumerate(freqs):
+            if f0 == f1:
+                continue
+            t0, t1 = max(6.0, 8.0 / f0), max(8.0, 12.0 / f1)
+            est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(_step_signal(f0, f1, t0, t1, 31 * i + j))[0]
+            n0 = int(t0 * FS)
+            err = np.abs(est[n0:] / f1 - 1.0)
+            off = np.nonzero(~(err <= SETTLE_TOLERANCE))[0]
+            settle = (off[-1] + 1) / FS if off.size else 0.0
+            reacquired = settle < t1 - 1.0
+            median = float(np.nanmedian(err[int(settle * FS):])) if reacquired else math.inf
+            target = settle_target_s(name, f1)
+            cases.append({"f0": f0, "f1": f1, "settle_s": settle, "settle_periods": settle * f1, "target_s": target,
+                          "within": None if target is None else settle <= target, "reacquired": reacquired,
+                          "median_error": median})
+    within = [c["within"] for c in cases if c["within"] is not None]
+    worst = max(cases, key=lambda c: c["settle_s"] / (c["target_s"] or 1.0))
+    return {"cases": len(cases), "reacquired": sum(c["reacquired"] for c in cases),
+            "within_target": sum(within) if within else None, "has_target": bool(within),
+            "worst": worst, "median_error_max": max(c["median_error"] for c in cases)}
+
+
+def run(quick: bool = False) -> dict:
+    trials = 30 if quick else TRIALS
+    acc_freqs = (2.0, 10.0) if quick else ACCURACY_FREQUENCIES
+    settle_freqs = (0.8, 2.0, 5.0, 12.0, 20.0) if quick else SETTLE_FREQUENCIES
+    rows = []
+    for name in ESTIMATORS:
+        acc = accuracy(name, trials, acc_freqs)
+        rows.append({"identifier": name, "accuracy": acc,
+                     "rmse_over_crlb_median": float(np.median([a["rmse_over_crlb"] for a in acc])),
+                     "any_below_the_bound": any(a["below_the_bound"] for a in acc),
+                     "steps": steps(name, settle_freqs)})
+    return {"benchmark": "estimators", "sample_rate_hz": FS, "snr_db": SNR_DB, "trials": trials, "rows": rows,
+            "targets": {"best_rmse_over_crlb_max": 1.5, "median_error_max": 0.01}}
