@@ -91,6 +91,37 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert np.mean(control["damping"][(f_at > 2.0) & (f_at < 9.0) & (ct < 20)]) < 0.1
 
 
+@pytest.mark.timeout(300)
+def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp_path):
+    # issue 11: the same as lockstep on mock hardware, with the realistic sensor chain of mock.toml:
+    # 1.3 Hz (max), 5 Hz (min), 13 Hz (max) at 3 mm, each the table's setting >= 97 % of the time from
+    # 1 s + 2 periods after its step to its end
+    out = tmp_path / "s"
+    proc = start_run(out, "--profile", "stepped", "--viewer", "none",
+                     "--set", "profile.frequencies_hz=[1.3, 5.0, 13.0]", "--set", "profile.amplitude_m=0.003",
+                     "--set", "profile.settle_s=4.0", "--set", "profile.measure_s=2.0")
+    try:
+        stdout, stderr = proc.communicate(timeout=240)  # a cold numba cache compiles first
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    with h5py.File(out / "session.h5", "r") as f:
+        sig = read_group(f, "signals")
+        truth = read_group(f, "truth")
+        control = read_group(f, "control")
+    n = len(sig["time"])
+    f_true = truth["frequency_hz"][:n]
+    ct = control["time"]
+    f_at = np.interp(ct, sig["time"], f_true)
+    for f_step, setting in ((1.3, 1.0), (5.0, 0.0), (13.0, 1.0)):
+        in_step = np.nonzero(np.isclose(f_at, f_step))[0]
+        start, end = ct[in_step[0]], ct[in_step[-1]]
+        window = (ct >= start + 1.0 + 2.0 / f_step) & (ct <= end)
+        right = np.mean(np.abs(control["damping"][window] - setting) < 0.5)
+        assert right >= 0.97, (f_step, right)
+
+
 def test_ctrl_c_is_a_tapered_stop(tmp_path):
     out = tmp_path / "s"
     proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0")
