@@ -27,3 +27,18 @@ def dc_block(state, i_x_prev, i_y, pole, x):
 
 def highpass_pole(corner_hz: float, sample_rate_hz: float) -> float:
     return math.exp(-2.0 * math.pi * corner_hz / sample_rate_hz)
+
+
+@njit(cache=True, inline="always")
+def guided_lowpass(state, i_first, corner_hz, sample_rate_hz, x):
+    """Four one-pole low-passes (24 dB per octave) at corner_hz, their memory in state[i_first:+4]:
+    before an estimator that a harmonic stronger than the fundamental would pull off (its corner set
+    by the identifier's filter bank, never by the estimator's own output). corner_hz <= 0: bypassed."""
+    if corner_hz <= 0.0:
+        return x
+    alpha = 1.0 - math.exp(-2.0 * math.pi * corner_hz / sample_rate_hz)
+    y = x
+    for i in range(i_first, i_first + 4):
+        y = state[i] + alpha * (y - state[i])
+        state[i] = y
+    return y

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole
 
 P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
 N_PARAMS = 7
@@ -48,11 +48,7 @@ def make(fs: float, f_min: float, f_max: float, mu: float = 0.02, relative_bandw
 def step(s, p, x):
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     g = s[S_GUIDE]
-    if g > 0.0:
-        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
-        for i in range(S_LP, S_LP + 4):
-            hp = s[i] + alpha * (hp - s[i])
-            s[i] = hp
+    hp = guided_lowpass(s, S_LP, PREFILTER * g, p[P_FS], hp)
     k1 = s[S_K1]
     if g > 0.0:
         wg = 2.0 * math.pi * g / p[P_FS]

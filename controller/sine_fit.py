@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole
 
 P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = range(9)
 N_PARAMS = 9
@@ -143,11 +143,7 @@ def step(s, p, x):
     nmax = int(p[P_NMAX])
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     g = s[S_GUIDE]
-    if g > 0.0:
-        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
-        for i in range(S_LP, S_LP + 4):
-            hp = s[i] + alpha * (hp - s[i])
-            s[i] = hp
+    hp = guided_lowpass(s, S_LP, PREFILTER * g, p[P_FS], hp)
     count = int(s[S_N])
     s[S_BUFFER + count % nmax] = hp
     count += 1

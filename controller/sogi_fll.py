@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole
 
 P_FS, P_WMIN, P_WMAX, P_K, P_GAMMA, P_HP = range(6)
 N_PARAMS = 6
@@ -49,11 +49,7 @@ def step(s, p, x):
     dt = 1.0 / p[P_FS]
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     g = s[S_GUIDE]
-    if g > 0.0:
-        alpha = 1.0 - math.exp(-2.0 * math.pi * PREFILTER * g / p[P_FS])
-        for i in range(S_LP, S_LP + 4):
-            hp = s[i] + alpha * (hp - s[i])
-            s[i] = hp
+    hp = guided_lowpass(s, S_LP, PREFILTER * g, p[P_FS], hp)
     v = s[S_V]
     q = s[S_Q]
     w = s[S_W]

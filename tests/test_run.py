@@ -28,6 +28,20 @@ def start_run(out, *args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def finished_session(proc, out, timeout_s):
+    """Wait for the run to end (killed past timeout_s), check it ended well; the session's groups."""
+    try:
+        _, stderr = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    with h5py.File(out / "session.h5", "r") as f:
+        groups = {name: read_group(f, name) for name in ("signals", "truth", "control")}
+        groups["events"] = [e["message"].decode() for e in f["events"][()]]
+    return groups
+
+
 def demo_arguments():
     """What `make demo` runs: `rig run` on mock hardware (the test shortens it with --duration)."""
     import shlex
@@ -100,16 +114,8 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
     proc = start_run(out, "--profile", "stepped", "--viewer", "none",
                      "--set", "profile.frequencies_hz=[1.3, 5.0, 13.0]", "--set", "profile.amplitude_m=0.003",
                      "--set", "profile.settle_s=4.0", "--set", "profile.measure_s=2.0")
-    try:
-        stdout, stderr = proc.communicate(timeout=240)  # a cold numba cache compiles first
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr
-    with h5py.File(out / "session.h5", "r") as f:
-        sig = read_group(f, "signals")
-        truth = read_group(f, "truth")
-        control = read_group(f, "control")
+    g = finished_session(proc, out, 240)  # a cold numba cache compiles first
+    sig, truth, control = g["signals"], g["truth"], g["control"]
     n = len(sig["time"])
     f_true = truth["frequency_hz"][:n]
     ct = control["time"]
@@ -133,15 +139,9 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
             time.sleep(0.1)
         time.sleep(5.0)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr
-    with h5py.File(out / "session.h5", "r") as f:
-        sig = read_group(f, "signals")
-        truth = read_group(f, "truth")
-        events = [e["message"].decode() for e in f["events"][()]]
+        g = finished_session(proc, out, 60)
+    sig, truth, events = g["signals"], g["truth"], g["events"]
     assert any("stop requested" in e for e in events)
     n = len(sig["time"])
     assert 6000 < n < 12000  # stopped long before the 30 s
