@@ -160,15 +160,18 @@ def step(s, p, x):
             w = 0.0  # re-acquire around the guide
     if w > 0.0:
         n = int(p[P_PERIODS] * 2.0 * math.pi / w)
+    elif g > 0.0:  # re-acquiring: over the window of the guide's frequency, not the whole (old) buffer
+        n = int(p[P_PERIODS] * p[P_FS] / g)
     else:
         n = nmax
     n = min(max(n, int(p[P_NMIN])), nmax, count)
+    n_acquire = n if g > 0.0 else min(nmax, count)
     if w > 0.0:
         w, fit = _refine(s, p, n, w)
         if fit < p[P_MIN_FIT]:
-            w, fit = _acquire(s, p, min(nmax, count))
+            w, fit = _acquire(s, p, n_acquire)
     else:
-        w, fit = _acquire(s, p, min(nmax, count))
+        w, fit = _acquire(s, p, n_acquire)
     if fit < p[P_MIN_FIT]:
         s[S_W] = 0.0
         s[S_F_OUT] = np.nan
