@@ -101,22 +101,25 @@ def step(s, p, x):
         e = s[sb + SB_E] + p[pb + PB_ALPHA] * (y * y - s[sb + SB_E])
         s[sb + SB_E] = e
         e = e * p[pb + PB_W]
-        if e > e_max:
+        if 0 < k < n - 1 and e > e_max:  # the outermost bands are not searched (below)
             e_max = e
     if not e_max > 0.0:
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
+    # the outermost bands (a third of an octave beyond f_min and f_max) only shape the interpolation
+    # at the ends of the range: a peak there is not an input (after a step down from 20 Hz the ringing
+    # of the velocity jump held the lowest band for 4.5 s)
     floor = p[P_SHARE] * e_max
-    k = 0
-    while k < n - 1 and _weighted(s, p, k, PB_W) < floor:
+    k = 1
+    while k < n - 2 and _weighted(s, p, k, PB_W) < floor:
         k += 1
-    while k < n - 1 and _weighted(s, p, k + 1, PB_W) > _weighted(s, p, k, PB_W):
+    while k < n - 2 and _weighted(s, p, k + 1, PB_W) > _weighted(s, p, k, PB_W):
         k += 1  # climb the skirt to its peak
     s[S_BEST] = k
     s[S_F] = _interpolated(s, p, k, PB_W)
-    k_low = 0
-    for j in range(1, n):
+    k_low = 1
+    for j in range(2, n - 1):
         if _weighted(s, p, j, PB_W_LOW) > _weighted(s, p, k_low, PB_W_LOW):
             k_low = j
     s[S_F_LOW] = _interpolated(s, p, k_low, PB_W_LOW)
