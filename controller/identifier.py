@@ -85,7 +85,9 @@ def flush_subnormal(state):
 
 @njit(error_model="numpy")
 def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
-    """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out."""
+    """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out. The amplitude is the
+    paper's (sliding RMS x sqrt 2); validity and the policy's gate use the fundamental's amplitude
+    (disp[D_INPUT_AMP] x (2 pi f)^2)."""
     disp[D_SINCE_FLUSH] += 1.0
     if disp[D_SINCE_FLUSH] >= FLUSH_EVERY:  # amortised: a few operations per sample
         disp[D_SINCE_FLUSH] = 0.0
@@ -116,14 +118,18 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
         disp[D_SUM] = 0.0
         disp[D_COUNT] = 0.0
     f = disp[D_F]
+    fundamental = 0.0  # the acceleration amplitude of the fundamental (m/s^2)
     if coarse > 0.0:
         # the band of the estimate itself (not the strongest: that can be a ringing beside a weak input)
         f_at = f if f > 0.0 else coarse
-        e = band_energy.energy_at(bank, common[C_BANK:], f_at)
+        fundamental = math.sqrt(2.0 * max(band_energy.energy_at(bank, common[C_BANK:], f_at), 0.0))
         w = 2.0 * math.pi * f_at
-        disp[D_INPUT_AMP] = math.sqrt(2.0 * max(e, 0.0)) / (w * w)
+        disp[D_INPUT_AMP] = fundamental / (w * w)
     amp = amplitude.step(amp_s, amp_p, x)
-    valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and amp >= common[C_GATE]
+    # the gate judges the fundamental's amplitude, smoothed over a period by the bank: the sliding
+    # RMS (the paper's amplitude, still returned) holds sensor noise and friction's harmonics and at
+    # 0.8 Hz swings across a 0.02 m/s^2 gate within its 0.5 s window
+    valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and fundamental >= common[C_GATE]
     return f, amp, valid
 
 

@@ -250,6 +250,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         u = 1.0 if vw * v_rel > 0.0 else 0.0
     else:
         gate_open = s[S_GATE_OPEN] != 0.0
+        if input_amp > 0.0 and math.isfinite(f):
+            amp = input_amp * (2.0 * math.pi * f) ** 2  # the fundamental's (see identifier.estimate_step)
         if not valid or not math.isfinite(f):
             gate_open = False
         elif gate_open and amp < p[P_GATE]:
