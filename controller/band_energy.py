@@ -1,18 +1,21 @@
-"""A coarse, energy-based opinion of the input's frequency: the lowest strong band of a filter bank.
+"""A coarse, energy-based opinion of the input's frequency: the strongest peak of a filter bank.
 
 Why: at minimum damping the suspension sticks by friction for part of every cycle, and each
 stick/slip puts odd harmonics into the wheel acceleration that can be two to three times the
 fundamental (3.2 Hz at 1 mm: the 5th harmonic at 16 Hz is 2.1 x the 3.2 Hz line). Any estimator that
-follows the strongest component, or a tracking filter that follows its own estimate, then locks onto
-a harmonic. Harmonics always lie *above* the fundamental, so the fundamental is the lowest band
-holding a fair share of the strongest band's energy.
+follows the strongest component of the acceleration, or a tracking filter that follows its own
+estimate, then locks onto a harmonic. Weighted as velocities (energy x f^-2) the fundamental is the
+strongest line in every case measured (a harmonic at most 0.69 of it; as displacements 0.23, but
+that weighting lets noise and the ringing of the lowest bands win).
 
 The bank: bandpass filters a third of an octave apart over [f_min / 1.26, f_max * 1.26], each two
 cascaded biquads (skirts of 12 dB per octave, so a strong line leaks little into distant bands),
-their outputs squared and smoothed over one period of the band's centre. The estimate is the lowest
-band with at least `share` of the largest energy, climbed up to the local peak it belongs to (a
-skirt of the fundamental's own peak rises into it), refined by a parabola through the logarithms of
-the peak and its neighbours. The bank never sees its own estimate, so it cannot lock onto an error.
+their outputs squared and smoothed over one period of the band's centre. The estimate is the
+strongest local maximum of the weighted energies among the inner bands (the outermost two only shape
+the interpolation at the ends; a velocity jump leaves a falling slope from the lowest band, which is
+no peak), refined by a parabola through the logarithms of the peak and its neighbours. A second,
+steeper weighting's peak is kept beside it (S_F_LOW), for the zero-crossing identifier to test. The
+bank never sees an estimator's output, so it cannot lock onto an error.
 
 Kernel: `step(state, params, x) -> frequency_hz` (NaN until a band has energy); the per-band
 energies stay readable in the state.
@@ -29,8 +32,8 @@ BANDS_PER_OCTAVE = 3
 Q = 2.0  # of each of the two biquads of a band
 
 # parameters: header, then per band (b0, a1, a2, smoothing alpha, centre Hz); b1 = 0, b2 = -b0
-P_N_BANDS, P_SHARE, P_WEIGHT, P_WEIGHT_LOW = range(4)
-P_BASE = 4
+P_N_BANDS, P_WEIGHT, P_WEIGHT_LOW = range(3)
+P_BASE = 3
 PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW = range(7)
 PB_SIZE = 7
 # state: header, then per band (two biquads of two delays each, energy)
@@ -47,8 +50,8 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
     return 2.0 ** (lo + np.arange(n) / BANDS_PER_OCTAVE)
 
 
-def make(fs: float, f_min: float, f_max: float, share: float = 1.0, weight: float = 2.0,
-         weight_low: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float = 3.0
+         ) -> tuple[np.ndarray, np.ndarray]:
     """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
     second, steeper weighting whose peak is kept beside (`S_F_LOW`, always the strongest band)."""
     fc = centres_hz(f_min, f_max)
@@ -56,7 +59,6 @@ def make(fs: float, f_min: float, f_max: float, share: float = 1.0, weight: floa
     n = len(fc)
     p = np.zeros(P_BASE + PB_SIZE * n)
     p[P_N_BANDS] = n
-    p[P_SHARE] = share
     p[P_WEIGHT] = weight
     p[P_WEIGHT_LOW] = weight_low
     for k, f in enumerate(fc):
@@ -108,22 +110,35 @@ def step(s, p, x):
         s[S_F_LOW] = np.nan
         return s[S_F]
     # the outermost bands (a third of an octave beyond f_min and f_max) only shape the interpolation
-    # at the ends of the range: a peak there is not an input (after a step down from 20 Hz the ringing
-    # of the velocity jump held the lowest band for 4.5 s)
-    floor = p[P_SHARE] * e_max
-    k = 1
-    while k < n - 2 and _weighted(s, p, k, PB_W) < floor:
-        k += 1
-    while k < n - 2 and _weighted(s, p, k + 1, PB_W) > _weighted(s, p, k, PB_W):
-        k += 1  # climb the skirt to its peak
+    # at the ends of the range, and only a local maximum is an input: a velocity jump (a step down
+    # from 20 Hz) leaves every band ringing, lowest longest, a slope falling from the lowest band
+    # that held the estimate near 0.4 Hz for seconds, while a sine makes a peak of its own
+    k = _strongest_peak(s, p, PB_W)
+    if k < 0:
+        s[S_F] = np.nan
+        s[S_F_LOW] = np.nan
+        return s[S_F]
     s[S_BEST] = k
     s[S_F] = _interpolated(s, p, k, PB_W)
-    k_low = 1
-    for j in range(2, n - 1):
-        if _weighted(s, p, j, PB_W_LOW) > _weighted(s, p, k_low, PB_W_LOW):
-            k_low = j
+    k_low = _strongest_peak(s, p, PB_W_LOW)
+    if k_low < 0:
+        k_low = k
     s[S_F_LOW] = _interpolated(s, p, k_low, PB_W_LOW)
     return s[S_F]
+
+
+@njit(cache=True, inline="always")
+def _strongest_peak(s, p, column):
+    """The strongest band (1 .. n-2) at least as strong as both neighbours; -1 if none."""
+    n = int(p[P_N_BANDS])
+    best = -1
+    best_e = 0.0
+    for k in range(1, n - 1):
+        e = _weighted(s, p, k, column)
+        if e > best_e and e >= _weighted(s, p, k - 1, column) and e >= _weighted(s, p, k + 1, column):
+            best = k
+            best_e = e
+    return best
 
 
 @njit(cache=True, inline="always")

@@ -74,7 +74,7 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     if len(corners) > MAX_CHANNELS:
         raise ValueError(f"zero_crossing: {f_min:g}-{f_max:g} Hz needs {len(corners)} channels, at most "
                          f"{MAX_CHANNELS}")
-    bank_p, bank_s = band_energy.make(fs, f_min, f_max, 1.0, 2.0, 3.0)
+    bank_p, bank_s = band_energy.make(fs, f_min, f_max, 2.0, 3.0)
     p = np.zeros(P_BANK + bank_p.shape[0])
     p[P_FS] = fs
     p[P_FMIN] = f_min
