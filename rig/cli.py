@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--out", required=True, metavar="FILE.toml", help="configuration with the measured points")
     _stepped_sine_options(p)
-    p.add_argument("--amplitudes", type=_frequency_list, metavar="MM,...",
+    p.add_argument("--amplitudes", type=_amplitude_list, metavar="MM,...",
                    help="calibrate at each of these input amplitudes (mm): points scheduled by amplitude")
     p.set_defaults(func=cmd_calibrate)
 
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="draws the frequencies: each seed is a new grid")
     p.add_argument("--frequencies", type=int, default=10, metavar="N",
                    help="how many frequencies to draw over 0.5-20 Hz (stratified log-uniform)")
-    p.add_argument("--amplitudes", type=_frequency_list, default=[1.0, 2.0, 5.0], metavar="MM,...",
+    p.add_argument("--amplitudes", type=_amplitude_list, default=[1.0, 2.0, 5.0], metavar="MM,...",
                    help="input amplitudes in mm (default 1,2,5)")
     p.add_argument("--spread", action="store_true",
                    help="also friction x0, x2 and both masses -15 %% / +15 %%")
@@ -177,14 +177,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _frequency_list(text: str) -> list[float]:
+def _number_list(text: str, what: str, unit: str, high: float) -> list[float]:
+    parts = text.split(",")
     try:
-        values = [float(v) for v in text.split(",") if v.strip()]
+        if any(not p.strip() for p in parts):
+            raise ValueError
+        values = [float(v) for v in parts]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated frequencies in Hz, got {text!r}") from None
-    if not values or any(not 0 < v <= 200 for v in values) or sorted(values) != values:
-        raise argparse.ArgumentTypeError(f"expected increasing frequencies in (0, 200] Hz, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected comma-separated {what} in {unit}, got {text!r}") from None
+    if any(not 0 < v <= high for v in values) or any(b <= a for a, b in zip(values, values[1:], strict=False)):
+        raise argparse.ArgumentTypeError(f"expected increasing {what} in (0, {high:g}] {unit}, got {text!r}")
     return values
+
+
+def _frequency_list(text: str) -> list[float]:
+    return _number_list(text, "frequencies", "Hz", 200.0)
+
+
+def _amplitude_list(text: str) -> list[float]:
+    """Input amplitudes in mm, within the reference vibrator's 50 mm stroke."""
+    return _number_list(text, "amplitudes", "mm", 50.0)
 
 
 def _positive(name: str, value: float) -> None:
@@ -422,6 +434,8 @@ def cmd_calibrate(args) -> int:
     if args.settle < 0:
         raise UsageError(f"--settle must be >= 0 s, got {args.settle}")
     _positive("--measure", args.measure)
+    if args.frequencies is not None and len(args.frequencies) < 2:
+        raise UsageError("--frequencies: a crossover lies between two steps: give at least two")
     config = load_config(args.config, args.overrides, profile="stepped")
     out = Path(args.out)
     sessions = out.with_name(out.stem + "-sessions")
@@ -489,6 +503,10 @@ def cmd_robustness(args) -> int:
     if args.settle < 1.0:
         raise UsageError(f"--settle must be >= 1 s (the right-state window starts 1 s after the step), "
                          f"got {args.settle}")
+    if args.frequencies < 2:
+        raise UsageError(f"--frequencies: a pair needs at least 2 frequencies, got {args.frequencies}")
+    if args.jobs < 0:
+        raise UsageError(f"--jobs must be >= 0 (0: every CPU), got {args.jobs}")
     config = load_config(args.config, args.overrides)
     if args.ideal_sensors:
         config = dataclasses.replace(config, sensors=SensorConfig())
@@ -511,7 +529,8 @@ def cmd_robustness(args) -> int:
                                        lambda done, total: bar.update(task, completed=done, total=total))
     out = Path(args.out)
     rb.write_csv(out / "robustness.csv", results)
-    for criterion in spec.criteria:
+    drawn = [c for c in spec.criteria if any(r.case.criterion == c for r in results)]
+    for criterion in drawn:
         rb.plot_heatmap(out / f"heatmap-{criterion}.png", results, criterion)
     failed = [r for r in results if not r.passed]
     table = Table(title=f"robustness, {identifier}, {'calibrated' if args.calibrate else 'configured'} points, "
@@ -529,6 +548,9 @@ def cmd_robustness(args) -> int:
     console.print(table)
     for criterion in spec.criteria:
         rs = [r for r in results if r.case.criterion == criterion]
+        if not rs:
+            console.print(f"{criterion}: no pair of the drawn frequencies crosses a switching point of this criterion "
+                          f"({'as calibrated' if args.calibrate else 'computed: try --calibrate'}): no case")
         if rs:
             console.print(f"{criterion}: {sum(r.passed for r in rs)} of {len(rs)} cases meet every target "
                           f"(right >= {100 * rb.RIGHT_TARGET:g} %, <= {rb.SWITCH_TARGET} switch, gain <= "
@@ -536,8 +558,11 @@ def cmd_robustness(args) -> int:
                           f"{100 * min(r.right_fraction for r in rs):.1f} %, "
                           f"most switches {max(r.switches for r in rs)}, worst gain ratio "
                           f"{max(r.gain_ratio for r in rs):.3f}")
-    console.print(f"wrote {out}/robustness.csv and " + ", ".join(f"heatmap-{c}.png" for c in spec.criteria)
+    console.print(f"wrote {out}/robustness.csv" + "".join(f", heatmap-{c}.png" for c in drawn)
                   + (" (the 25 worst cases above)" if len(results) > 25 else ""))
+    if not results:
+        _error("robustness", "no case to run: no pair crosses a switching point")
+        return 1
     return 1 if failed else 0
 
 

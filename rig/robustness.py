@@ -271,20 +271,10 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
                progress: Callable[[int, int], None] | None = None) -> tuple[list[float], list[CaseResult]]:
     """Every case of the matrix, worst first; with `jobs` > 1 over that many processes."""
     freqs = draw_frequencies(spec.n_frequencies, spec.seed, spec.f_lo_hz, spec.f_hi_hz)
-    cases = []
     for criterion in spec.criteria:
         if criterion not in CRITERION_SIGNAL:
             raise ValueError(f"unknown criterion {criterion!r}; expected one of {sorted(CRITERION_SIGNAL)}")
-        pts = _points(config, criterion)
-        for f1, f2 in crossing_pairs(freqs, pts):
-            for amp in spec.amplitudes_m:
-                for variant in spec.variants:
-                    cases.append(Case(criterion, f1, f2, amp, variant, spec.identifier))
-    keys = sorted({(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant) for c in cases},
-                  key=lambda k: (k[0], k[1], k[2], k[3].label))
     plants = {v: v.apply(config) for v in spec.variants}
-    total = len(keys) + len(cases) + (len(plants) if spec.calibrate else 0)
-    done = 0
     jobs = jobs or os.cpu_count() or 1
     gains: dict = {}
     results: list[CaseResult] = []
@@ -294,9 +284,22 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
         if spec.calibrate:
             for v, cfg in mapper(_calibrated_task, [(cfg, v, spec.amplitudes_m) for v, cfg in plants.items()]):
                 plants[v] = cfg
-                done += 1
-                if progress:
-                    progress(done, total)
+        cases = []
+        for criterion in spec.criteria:
+            # the pairs cross a point of the linear model or, calibrated, of any amplitude's set
+            pts = set(_points(config, criterion))
+            if spec.calibrate:
+                for cfg in plants.values():
+                    sw = cfg.controller.switching
+                    pts.update(f for sets in getattr(sw, f"{criterion}_by_amplitude_hz") for f in sets)
+            for f1, f2 in crossing_pairs(freqs, sorted(pts)):
+                for amp in spec.amplitudes_m:
+                    for variant in spec.variants:
+                        cases.append(Case(criterion, f1, f2, amp, variant, spec.identifier))
+        keys = sorted({(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant) for c in cases},
+                      key=lambda k: (k[0], k[1], k[2], k[3].label))
+        total = len(keys) + len(cases)
+        done = 0
         for key, g in mapper(_gains_task, [(plants[k[3]], *k, spec.settle_s, spec.measure_s) for k in keys]):
             gains[key] = g
             done += 1

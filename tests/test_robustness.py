@@ -107,3 +107,24 @@ def test_calibrate_writes_a_schedule_the_loader_takes(tmp_path, capsys):
     assert len(sw.safety_by_amplitude_hz) == 2 and len(sw.comfort_first_by_amplitude) == 2
     # the safety criterion's upper crossover is near 10.6 Hz at both amplitudes
     assert all(any(9.5 < f < 11.5 for f in pts) for pts in sw.safety_by_amplitude_hz)
+
+
+def test_a_criterion_without_a_crossing_says_so_and_fails(tmp_path, capsys):
+    # travel: max damping everywhere in the linear model, no point, so no pair crosses one
+    code = main(["robustness", "--criterion", "travel", "--frequencies", "3", "--jobs", "1", "--out", str(tmp_path)])
+    text = capsys.readouterr()
+    assert code == 1 and "no case" in text.out and "no case to run" in text.err
+    assert not (tmp_path / "heatmap-travel.png").exists()
+
+
+@pytest.mark.parametrize("argv", [["robustness", "--amplitudes", "1,x"], ["robustness", "--amplitudes", "5,1"],
+                                  ["robustness", "--amplitudes", "1,,2"], ["robustness", "--amplitudes", "80"],
+                                  ["robustness", "--frequencies", "1"], ["robustness", "--jobs", "-1"],
+                                  ["calibrate", "--frequencies", "1", "--out", "x.toml"]])
+def test_bad_arguments_are_refused_with_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        code = main(argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert ("amplitudes" in err and "mm" in err) or "frequencies" in err or "jobs" in err
