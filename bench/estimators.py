@@ -91,8 +91,8 @@ def accuracy(name: str, trials: int, freqs) -> list[dict]:
         n = int(round(span * FS))
         bound = crlb_std_hz(n)
         rmse = float(np.sqrt(np.nanmean(errors**2))) if np.all(np.isfinite(errors)) else math.inf
-        rows.append({"frequency_hz": f, "span_s": span, "span_samples": n, "trials": trials, "rmse_hz": rmse,
-                     "crlb_hz": bound, "rmse_over_crlb": rmse / bound,
+        rows.append({"frequency_hz": float(f), "span_s": float(span), "span_samples": int(n), "trials": trials,
+                     "rmse_hz": rmse, "crlb_hz": float(bound), "rmse_over_crlb": float(rmse / bound),
                      "below_the_bound": bool(rmse / bound < 1.0)})
     return rows
 
@@ -134,14 +134,14 @@ def steps(name: str, freqs) -> dict:
             reacquired = settle < t1 - 1.0
             median = float(np.nanmedian(err[int(settle * FS):])) if reacquired else math.inf
             target = settle_target_s(name, f1)
-            cases.append({"f0": f0, "f1": f1, "settle_s": settle, "settle_periods": settle * f1, "target_s": target,
-                          "within": None if target is None else settle <= target, "reacquired": reacquired,
-                          "median_error": median})
+            cases.append({"f0": f0, "f1": f1, "settle_s": float(settle), "settle_periods": float(settle * f1),
+                          "target_s": target, "within": None if target is None else bool(settle <= target),
+                          "reacquired": bool(reacquired), "median_error": float(median)})
     within = [c["within"] for c in cases if c["within"] is not None]
     worst = max(cases, key=lambda c: c["settle_s"] / (c["target_s"] or 1.0))
-    return {"cases": len(cases), "reacquired": sum(c["reacquired"] for c in cases),
-            "within_target": sum(within) if within else None, "has_target": bool(within),
-            "worst": worst, "median_error_max": max(c["median_error"] for c in cases)}
+    return {"cases": len(cases), "reacquired": int(sum(c["reacquired"] for c in cases)),
+            "within_target": int(sum(within)) if within else None, "has_target": bool(within),
+            "worst": worst, "median_error_max": float(max(c["median_error"] for c in cases))}
 
 
 def run(quick: bool = False) -> dict:

@@ -20,3 +20,31 @@ def mock_config():
 @pytest.fixture
 def configs_dir() -> Path:
     return CONFIGS
+
+
+def offline_identifier_lag_periods(t0_s: float, t1_s: float, duration_s: float) -> float:
+    """How late (in periods of the input) the configured identifier reads the default sweep between t0
+    and t1, measured offline:
+    the same closed loop in lockstep on the same input, the lag that best aligns its estimate with the
+    input's frequency. Real-time tests compare with the truth this long ago, so that they judge the
+    real-time path (frames, gaps, clock) and not the identifier's own latency, which a period estimate
+    out of a low-pass channel has (about 1.1 periods at 1 Hz)."""
+    import dataclasses
+
+    import numpy as np
+
+    from hil.profiles import make_profile
+    from rig import robustness as rb
+    from rig.strategies import make_damping
+
+    config = load_config(CONFIGS / "mock.toml")
+    config = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=duration_s))
+    fs = config.session.sample_rate_hz
+    sim = rb._simulate(config, make_damping(config, "adaptive"))
+    truth = make_profile(config.profile, fs, config.plant.vibrator).generate(0, len(sim["time"])).frequency_hz
+    t = sim["time"]
+    m = (t > t0_s) & (t < t1_s) & np.isfinite(sim["f_est"])
+    f_now = np.interp(t[m], t, truth)
+    lags = np.linspace(0.0, 2.0, 201)
+    errors = [np.median(np.abs(sim["f_est"][m] / np.interp(t[m] - lag / f_now, t, truth) - 1.0)) for lag in lags]
+    return float(lags[int(np.argmin(errors))])

@@ -90,12 +90,16 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert n == pytest.approx(22_000, abs=100)  # 20 s plus the 2 s taper at 1 kHz
     np.testing.assert_allclose(np.diff(sig["time"]), 1e-3, atol=1e-6)  # the sample clock, no gaps
     assert any("state running" in e for e in events) and any("state closed" in e for e in events)
-    # estimates track the truth once settled; a period measured between crossings is the mean frequency
-    # of the last period, so on a sweep it is compared with the truth about 3/4 of a period earlier
+    # estimates track the truth once settled, as well as the same identifier does offline: on a sweep
+    # a period estimate is late (the mean of the last period, held to the next crossing, out of a
+    # low-pass channel), so it is compared with the truth that much earlier, the lag measured offline
+    from .conftest import offline_identifier_lag_periods
+
+    lag = offline_identifier_lag_periods(5.0, 19.0, 20.0)
     t = est["time"]
     m = (t > 5.0) & (t < 19.0) & est["valid"]
     f_now = np.interp(t[m], sig["time"], truth["frequency_hz"][:n])
-    f_true = np.interp(t[m] - 0.75 / f_now, sig["time"], truth["frequency_hz"][:n])
+    f_true = np.interp(t[m] - lag / f_now, sig["time"], truth["frequency_hz"][:n])
     err = np.abs(est["frequency_hz"][m] / f_true - 1)
     assert np.median(err) < 0.02
     # damping in the bands of the safety table (max below 1.66 Hz, min above): the sweep reaches ~3 Hz

@@ -82,8 +82,12 @@ def test_lost_frames_leave_gaps_the_identifier_does_not_feel(tmp_path):
     t, est, valid = with_est
     sig_t, truth_f = f.signals["time"], f.truth["frequency_hz"][: len(f.signals["time"])]
     m = (t > 5.0) & (t < 15.0) & valid
+    from ..conftest import offline_identifier_lag_periods
+
+    # on a sweep the estimate lags the truth by the identifier's own latency, measured offline on the
+    # same input without gaps: what is left is what the gaps did
     f_now = np.interp(t[m], sig_t, truth_f)
-    f_true = np.interp(t[m] - 1.0 / f_now, sig_t, truth_f)  # on this sweep it lags the truth by a period
+    f_true = np.interp(t[m] - offline_identifier_lag_periods(5.0, 15.0, 16.0) / f_now, sig_t, truth_f)
     err = np.median(est[m] / f_true - 1)
     assert abs(err) < 0.01, err  # without the fault: 0.05 %
     record("5 % of frames lost (sequence gaps)", kept=f"{len(sig_t)} rows, {missed} gaps counted",
