@@ -27,12 +27,6 @@ class Estimator:
     decimation: int
     description: str
 
-    @property
-    def guided(self) -> bool:
-        """Takes the filter bank's coarse frequency in its state slot S_GUIDE (zero_crossing runs
-        its own bank, with its channels' check of the steeper opinion)."""
-        return hasattr(self.module, "S_GUIDE")
-
 
 ESTIMATORS: dict[str, Estimator] = {
     "zero_crossing": Estimator(0, zero_crossing, 1, "the paper's: period between zero crossings of the "
@@ -45,19 +39,22 @@ ESTIMATORS: dict[str, Estimator] = {
 
 # dispatcher state: decimation counter and sum, last good sample, held estimate, refused samples,
 # samples since the last flush of subnormal numbers, the bank's DC blocker, the input's displacement
-# amplitude (m, from the bank's strongest band: the fundamental's, not the harmonics' or a ringing's),
-# the bank's coarse frequency; then the bank's state
+# amplitude (m, from the bank's band at the estimate: the fundamental's, not the harmonics' or a
+# ringing's), the bank's coarse frequency; then the bank's state
 D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
 D_BANK = 10
 FLUSH_EVERY = 1024
-# common parameters: estimator code, decimation, f_min, f_max, amplitude gate, guided (0/1), the bank's
-# DC blocker pole; then the bank's parameters
-C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_GUIDED, C_HP = range(7)
-C_BANK = 7
+# common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
+# pole; then the bank's parameters
+C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_HP = range(6)
+C_BANK = 6
 
 
-# where each guided estimator reads the bank's coarse frequency (by estimator code; -1: not guided)
-GUIDE_SLOTS = np.array([-1, sogi_fll.S_GUIDE, notch.S_GUIDE, sine_fit.S_GUIDE, fft_peak.S_GUIDE], dtype=np.int64)
+# where each estimator reads the bank's coarse frequency, and (-1: does not) its steeper opinion, by
+# estimator code: every one is guided by the same bank, run once here
+GUIDE_SLOTS = np.array([zero_crossing.S_GUIDE, sogi_fll.S_GUIDE, notch.S_GUIDE, sine_fit.S_GUIDE,
+                        fft_peak.S_GUIDE], dtype=np.int64)
+GUIDE_LOW_SLOTS = np.array([zero_crossing.S_GUIDE_LOW, -1, -1, -1, -1], dtype=np.int64)
 
 
 # not cached: numba would not notice a change in the estimators' modules (it checks only this file)
@@ -100,7 +97,7 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     else:
         disp[D_REFUSED] += 1.0
         x = disp[D_LAST_X]
-    # the bank: a coarse opinion for the guided estimators, and the fundamental's amplitude
+    # the bank: a coarse opinion for the estimators, and the fundamental's amplitude
     hp = common[C_HP] * (disp[D_HP] + x - disp[D_X_PREV])
     disp[D_X_PREV] = x
     disp[D_HP] = hp
@@ -112,8 +109,10 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     disp[D_COUNT] += 1.0
     if disp[D_COUNT] >= decimation:
         code = int(common[C_CODE])
-        if common[C_GUIDED] != 0.0:
-            core_s[GUIDE_SLOTS[code]] = coarse if coarse > 0.0 else 0.0
+        core_s[GUIDE_SLOTS[code]] = coarse if coarse > 0.0 else 0.0
+        if GUIDE_LOW_SLOTS[code] >= 0:
+            low = bank[band_energy.S_F_LOW]
+            core_s[GUIDE_LOW_SLOTS[code]] = low if low > 0.0 else 0.0
         disp[D_F] = _core_step(code, core_s, core_p, disp[D_SUM] / disp[D_COUNT])
         disp[D_SUM] = 0.0
         disp[D_COUNT] = 0.0
@@ -159,7 +158,7 @@ class Identifier:
             raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
         self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz)
-        head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2, 1.0 if est.guided else 0.0,
+        head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
                 highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz)]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
@@ -168,7 +167,7 @@ class Identifier:
 
     @property
     def input_amplitude_m(self) -> float:
-        """The input's displacement amplitude as the bank's strongest band has it (m)."""
+        """The input's displacement amplitude as the bank's band at the estimate has it (m)."""
         return float(self.disp[D_INPUT_AMP])
 
     @property

@@ -7,9 +7,10 @@ puts odd harmonics into the wheel acceleration that can be two to three times th
 tracking low-pass that follows its own estimate follows it up onto a harmonic and holds itself there
 (3.2 Hz at 1 mm read as 13 Hz, the damper chattering). So here:
 
-- a coarse opinion comes from the energy of a filter bank (`band_energy`: the strongest band in
-  velocity weighting, where friction's harmonics stay below the fundamental), never from this
-  estimator's own output;
+- a coarse opinion comes from the energy of the identifier's filter bank (`band_energy`: the strongest
+  peak in velocity weighting, where friction's harmonics stay below the fundamental, and a steeper
+  weighting's peak beside it), written into S_GUIDE and S_GUIDE_LOW by the identifier before each
+  step, never from this estimator's own output;
 - the acceleration (DC-blocked) feeds a set of fixed channels half an octave apart, each four
   one-pole low-passes (24 dB per octave) and its own crossing timer, all running all the time. The
   coarse opinion only chooses which channel is read: the one whose corner lies within
@@ -34,21 +35,20 @@ import math
 import numpy as np
 from numba import njit
 
-from . import band_energy
 from .dsp import highpass_pole
 
-# parameters: header, per-channel low-pass coefficients, then the bank's
+# parameters: header, then per-channel low-pass coefficients
 P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0 = range(8)
 P_ALPHA = 8  # one per channel, up to MAX_CHANNELS
 MAX_CHANNELS = 16
-P_BANK = P_ALPHA + MAX_CHANNELS
-# state: header, channels of C_SIZE, then the bank's
-S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE = range(5)
-S_CH = 5
+N_PARAMS = P_ALPHA + MAX_CHANNELS
+# state: header (the two guides are the identifier's bank's opinions), then channels of C_SIZE
+S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW = range(7)
+S_CH = 7
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
  C_HALF4) = range(13)
 C_SIZE = 13
-S_BANK = S_CH + MAX_CHANNELS * C_SIZE
+N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
 TRACK = 2.0  # the chosen channel's corner is at most this many times the coarse frequency
@@ -74,8 +74,7 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     if len(corners) > MAX_CHANNELS:
         raise ValueError(f"zero_crossing: {f_min:g}-{f_max:g} Hz needs {len(corners)} channels, at most "
                          f"{MAX_CHANNELS}")
-    bank_p, bank_s = band_energy.make(fs, f_min, f_max, 2.0, 3.0)
-    p = np.zeros(P_BANK + bank_p.shape[0])
+    p = np.zeros(N_PARAMS)
     p[P_FS] = fs
     p[P_FMIN] = f_min
     p[P_FMAX] = f_max
@@ -85,10 +84,8 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     p[P_N_CH] = len(corners)
     p[P_FC0] = corners[0]
     p[P_ALPHA:P_ALPHA + len(corners)] = 1.0 - np.exp(-2.0 * np.pi * corners / fs)
-    p[P_BANK:] = bank_p
-    s = np.zeros(S_BANK + bank_s.shape[0])
+    s = np.zeros(N_STATE)
     s[S_CHOSEN] = len(corners) - 1  # the widest until the bank has an opinion
-    s[S_BANK:] = bank_s
     return p, s
 
 
@@ -168,14 +165,14 @@ def step(s, p, x):
     hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
     s[S_X_PREV] = x
     s[S_HP] = hp
-    coarse = band_energy.step(s[S_BANK:], p[P_BANK:], hp)
+    coarse = s[S_GUIDE]
     n_ch = int(p[P_N_CH])
     # the steeper weighting's peak, if well below: a weak low input beside a strong ringing above it
     # (a suspension stuck by friction rings as one mass on the tyre at 4.25 Hz, ten times a 0.63 Hz
     # input's acceleration). It is believed only if its own channel's crossings confirm it: what a
     # step leaves ringing in a low band's filter is not in the signal, whose crossings there come at
     # the real, higher frequency
-    low = s[S_BANK + band_energy.S_F_LOW]
+    low = s[S_GUIDE_LOW]
     if coarse > 0.0 and low > 0.0 and low * AGREE < coarse:
         f_low = _channel_frequency(s, p, _channel_for(p, low, n_ch))
         if f_low > 0.0 and abs(math.log(f_low / low)) <= math.log(AGREE):
