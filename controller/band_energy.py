@@ -31,14 +31,15 @@ from numba import njit
 BANDS_PER_OCTAVE = 3
 Q = 2.0  # of each of the two biquads of a band
 
-# parameters: header, then per band (b0, a1, a2, smoothing alpha, centre Hz); b1 = 0, b2 = -b0
-P_N_BANDS, P_WEIGHT, P_WEIGHT_LOW = range(3)
-P_BASE = 3
+# parameters: the number of bands, then per band (b0, a1, a2, smoothing alpha, centre Hz, the two
+# weights of its energy); b1 = 0, b2 = -b0
+P_N_BANDS = 0
+P_BASE = 1
 PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW = range(7)
 PB_SIZE = 7
-# state: header, then per band (two biquads of two delays each, energy)
-S_BEST, S_F, S_F_LOW = range(3)
-S_BASE = 3
+# state: the two opinions (Hz), then per band (two biquads of two delays each, energy)
+S_F, S_F_LOW = range(2)
+S_BASE = 2
 SB_Z1, SB_Z2, SB_Z3, SB_Z4, SB_E = range(5)
 SB_SIZE = 5
 
@@ -53,14 +54,12 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
 def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float = 3.0
          ) -> tuple[np.ndarray, np.ndarray]:
     """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
-    second, steeper weighting whose peak is kept beside (`S_F_LOW`, always the strongest band)."""
+    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`)."""
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
     n = len(fc)
     p = np.zeros(P_BASE + PB_SIZE * n)
     p[P_N_BANDS] = n
-    p[P_WEIGHT] = weight
-    p[P_WEIGHT_LOW] = weight_low
     for k, f in enumerate(fc):
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
@@ -91,7 +90,6 @@ def _biquad(s, i1, i2, b0, a1, a2, x):
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     n = int(p[P_N_BANDS])
-    e_max = 0.0
     for k in range(n):
         pb = P_BASE + PB_SIZE * k
         sb = S_BASE + SB_SIZE * k
@@ -100,25 +98,16 @@ def step(s, p, x):
         a2 = p[pb + PB_A2]
         y = _biquad(s, sb + SB_Z1, sb + SB_Z2, b0, a1, a2, x)
         y = _biquad(s, sb + SB_Z3, sb + SB_Z4, b0, a1, a2, y)
-        e = s[sb + SB_E] + p[pb + PB_ALPHA] * (y * y - s[sb + SB_E])
-        s[sb + SB_E] = e
-        e = e * p[pb + PB_W]
-        if 0 < k < n - 1 and e > e_max:  # the outermost bands are not searched (below)
-            e_max = e
-    if not e_max > 0.0:
-        s[S_F] = np.nan
-        s[S_F_LOW] = np.nan
-        return s[S_F]
+        s[sb + SB_E] += p[pb + PB_ALPHA] * (y * y - s[sb + SB_E])
     # the outermost bands (a third of an octave beyond f_min and f_max) only shape the interpolation
     # at the ends of the range, and only a local maximum is an input: a velocity jump (a step down
     # from 20 Hz) leaves every band ringing, lowest longest, a slope falling from the lowest band
     # that held the estimate near 0.4 Hz for seconds, while a sine makes a peak of its own
     k = _strongest_peak(s, p, PB_W)
-    if k < 0:
+    if k < 0:  # no band has energy yet
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
-    s[S_BEST] = k
     s[S_F] = _interpolated(s, p, k, PB_W)
     k_low = _strongest_peak(s, p, PB_W_LOW)
     if k_low < 0:
@@ -177,5 +166,6 @@ def energy_at(s, p, f):
 
 
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The bands' mean squares (unweighted), for inspection."""
     n = int(p[P_N_BANDS])
     return np.array([s[S_BASE + SB_SIZE * k + SB_E] for k in range(n)])

@@ -153,7 +153,6 @@ def step(s, p, x):
         return s[S_F_OUT]
     s[S_COUNTDOWN] = p[P_EVERY]
     w = s[S_W]
-    g = s[S_GUIDE]
     if g > 0.0 and w > 0.0:
         wg = 2.0 * math.pi * g / p[P_FS]
         if w > GUIDE_AGREE * wg or w < wg / GUIDE_AGREE:
