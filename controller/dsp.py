@@ -30,6 +30,13 @@ def highpass_pole(corner_hz: float, sample_rate_hz: float) -> float:
 
 
 @njit(cache=True, inline="always")
+def within_factor(x, ref, factor):
+    """x within [ref / factor, ref * factor] (both positive): how the estimators and the policy judge
+    whether two frequencies tell the same story."""
+    return ref / factor <= x <= ref * factor
+
+
+@njit(cache=True, inline="always")
 def guided_lowpass(state, i_first, corner_hz, sample_rate_hz, x):
     """Four one-pole low-passes (24 dB per octave) at corner_hz, their memory in state[i_first:+4]:
     before an estimator that a harmonic stronger than the fundamental would pull off (its corner set

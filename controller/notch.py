@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, guided_lowpass, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole, within_factor
 
 P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
 N_PARAMS = 7
@@ -53,7 +53,7 @@ def step(s, p, x):
     if g > 0.0:
         wg = 2.0 * math.pi * g / p[P_FS]
         w_now = math.acos(-k1)
-        if w_now > GUIDE_AGREE * wg or w_now < wg / GUIDE_AGREE:
+        if not within_factor(w_now, wg, GUIDE_AGREE):
             k1 = min(max(-math.cos(wg), p[P_KMIN]), p[P_KMAX])
     w0 = math.acos(-k1)
     half_bw = 0.5 * p[P_REL_BW] * w0

@@ -37,7 +37,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole, one_pole_alpha
+from .dsp import highpass_pole, one_pole_alpha, within_factor
 
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
 BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
@@ -197,14 +197,12 @@ def _smooth_u(p, q, f):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _choose_set(s, p, f, amp, input_amp):
-    """The set for the input's displacement amplitude (the identifier's, else amp / (2 pi f)^2);
-    True if it changed."""
+def _choose_set(s, p, f, amp):
+    """The set for the input's displacement amplitude, amp / (2 pi f)^2 taken back from the wheel to
+    the input; True if it changed."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not (math.isfinite(f) and f > 0.0 and amp > 0.0):
         return False
-    if input_amp > 0.0:
-        amp = input_amp * (2.0 * math.pi * f) ** 2
     amp /= _transmissibility(p, f, s[S_U])  # the wheel's amplitude back to the input's
     # the 0.5 s RMS swings by tens of percent below 1 Hz, and friction's harmonics add to it: the set
     # follows a slow, log-smoothed displacement amplitude
@@ -259,7 +257,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
             gate_open = True
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
-        if _choose_set(s, p, f, amp, input_amp):
+        if _choose_set(s, p, f, amp):
             s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
         q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:
@@ -267,9 +265,11 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
         band = int(s[S_BAND])
-        frozen = t < s[S_FROZEN_UNTIL] and abs(math.log(f / s[S_F_AT_SWITCH])) <= math.log(BLANK_BEYOND) \
-            if math.isfinite(f) and f > 0.0 and s[S_F_AT_SWITCH] > 0.0 else t < s[S_FROZEN_UNTIL]
-        if math.isfinite(f) and f > 0.0 and not frozen:
+        known = math.isfinite(f) and f > 0.0
+        frozen = t < s[S_FROZEN_UNTIL]
+        if frozen and known and s[S_F_AT_SWITCH] > 0.0 and not within_factor(f, s[S_F_AT_SWITCH], BLANK_BEYOND):
+            frozen = False  # a real step of the input, not the switch's few percent
+        if known and not frozen:
             n = int(p[q + Q_N_POINTS])
             while band < n and f > p[q + Q_POINTS + band] * (1.0 + p[q + Q_POINT_HYST + band]):
                 band += 1

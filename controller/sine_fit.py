@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, guided_lowpass, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole, within_factor
 
 P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = range(9)
 N_PARAMS = 9
@@ -155,7 +155,7 @@ def step(s, p, x):
     w = s[S_W]
     if g > 0.0 and w > 0.0:
         wg = 2.0 * math.pi * g / p[P_FS]
-        if w > GUIDE_AGREE * wg or w < wg / GUIDE_AGREE:
+        if not within_factor(w, wg, GUIDE_AGREE):
             w = 0.0  # re-acquire around the guide
     if w > 0.0:
         n = int(p[P_PERIODS] * 2.0 * math.pi / w)

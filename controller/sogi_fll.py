@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import dc_block, guided_lowpass, highpass_pole
+from .dsp import dc_block, guided_lowpass, highpass_pole, within_factor
 
 P_FS, P_WMIN, P_WMAX, P_K, P_GAMMA, P_HP = range(6)
 N_PARAMS = 6
@@ -55,7 +55,7 @@ def step(s, p, x):
     w = s[S_W]
     if g > 0.0:
         wg = 2.0 * math.pi * g
-        if w > GUIDE_AGREE * wg or w < wg / GUIDE_AGREE:
+        if not within_factor(w, wg, GUIDE_AGREE):
             w = wg
     k = p[P_K]
     e = hp - v

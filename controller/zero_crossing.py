@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole
+from .dsp import highpass_pole, within_factor
 
 # parameters: header, then per-channel low-pass coefficients
 P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0 = range(8)
@@ -175,7 +175,7 @@ def step(s, p, x):
     low = s[S_GUIDE_LOW]
     if coarse > 0.0 and low > 0.0 and low * AGREE < coarse:
         f_low = _channel_frequency(s, p, _channel_for(p, low, n_ch))
-        if f_low > 0.0 and abs(math.log(f_low / low)) <= math.log(AGREE):
+        if f_low > 0.0 and within_factor(f_low, low, AGREE):
             coarse = low
     s[S_COARSE] = coarse
     chosen = int(s[S_CHOSEN])
@@ -197,6 +197,6 @@ def step(s, p, x):
         if c == chosen:
             fine = f
     if fine > 0.0:
-        if not coarse > 0.0 or abs(math.log(fine / coarse)) <= math.log(AGREE):
+        if not coarse > 0.0 or within_factor(fine, coarse, AGREE):
             return fine
     return coarse if coarse > 0.0 else np.nan
