@@ -479,7 +479,9 @@ def cmd_study(args) -> int:
     result = run_study(config, criterion, out, args.frequencies, args.settle, args.measure, args.random_duration,
                        _step_progress)
     write_study(result, criterion, out)
-    target = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}[criterion]
+    from viewer.gains import CRITERION_SIGNAL
+
+    target = CRITERION_SIGNAL[criterion]
     table = Table(title=f"worst gain ratio to min(min, max) over {len(result.frequencies_hz)} steps")
     table.add_column("strategy")
     for name in ("defl_tyre", "a_body", "defl_susp"):

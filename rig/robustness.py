@@ -35,11 +35,11 @@ from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import SteppedSineProfileConfig, make_profile
 from hil.sensors import N_SENSORS, SensorChain, SensorConfig
+from viewer.gains import CRITERION_SIGNAL, Step, hann_gain, whole_periods
 
 from .config import Config
 from .strategies import linearised, make_damping
 
-CRITERION_SIGNAL = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}
 RIGHT_TARGET = 0.97
 SWITCH_TARGET = 1
 GAIN_TARGET = 1.03
@@ -162,26 +162,12 @@ def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
     return signals
 
 
-def windowed_gain(t: np.ndarray, x: np.ndarray, y: np.ndarray, f: float) -> complex:
-    """First-harmonic gain y/x by lock-in over the samples given (whole periods), Hann-weighted.
-
-    A rectangular lock-in over three periods leaks what rings at another frequency into the
-    first harmonic: after a step a suspension stuck by friction rings as one mass on the tyre at
-    4.25 Hz (tyre damping alone, tau ~ 16 s), millimetres of tyre deflection beside the 0.02 mm of a
-    0.63 Hz input. Hann sidelobes fall by 18 dB per octave, so that leak is gone."""
-    w = np.hanning(len(t))
-    phasor = np.exp(-2j * np.pi * f * t) * w
-    return complex(np.dot(y, phasor) / np.dot(x, phasor))
-
-
 def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str) -> float:
     fs = config.session.sample_rate_hz
     s = make_profile(config.profile, fs, config.plant.vibrator).steps()[1]
-    periods = int(math.floor((s.end_s - s.measure_start_s) * s.frequency_hz + 1e-9))
-    i0 = int(math.ceil(s.measure_start_s * fs - 1e-9))
-    window = slice(i0, i0 + int(round(periods / s.frequency_hz * fs)))
-    return abs(windowed_gain(signals["time"][window], signals["x_input"][window], signals[name][window],
-                             s.frequency_hz))
+    window, _ = whole_periods(Step(s.frequency_hz, s.measure_start_s, s.end_s), fs, len(signals["time"]))
+    return abs(hann_gain(signals["time"][window], signals["x_input"][window], signals[name][window],
+                         s.frequency_hz))
 
 
 def fixed_gains(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float

@@ -24,7 +24,7 @@ from hil.profiles import (
     SteppedSineProfileConfig,
     make_profile,
 )
-from viewer.gains import GAIN_OUTPUTS, Step, StepGain, stepped_sine_gains
+from viewer.gains import CRITERION_SIGNAL, GAIN_OUTPUTS, Step, StepGain, stepped_sine_gains
 
 from .closed_loop import SwitchingPoints, computed_points
 from .config import Config
@@ -80,6 +80,12 @@ def crossovers_from_gains(freqs: list[float], g_min: list[float], g_max: list[fl
     return points, first
 
 
+def calibration_grid(config: Config, base_steps: int = 24) -> list[float]:
+    """The frequency grid, denser around the linearised plant's crossovers of every criterion."""
+    lp = linearised(config.plant)
+    return frequency_grid(sorted({p for c in CRITERION_OUTPUT for p in crossovers_hz(lp, c)}), base_steps=base_steps)
+
+
 @dataclass(frozen=True)
 class Calibration:
     points: dict[str, SwitchingPoints]
@@ -93,9 +99,8 @@ class Calibration:
 def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | None = None,
               settle_s: float = 8.0, measure_s: float = 2.0, progress: Progress | None = None) -> Calibration:
     """Stepped sines at minimum and maximum damping; the crossovers per criterion from their gains."""
-    lp = linearised(config.plant)
     if frequencies_hz is None:
-        frequencies_hz = frequency_grid(sorted({p for c in CRITERION_OUTPUT for p in crossovers_hz(lp, c)}))
+        frequencies_hz = calibration_grid(config)
     cfg = stepped_config(config, frequencies_hz, settle_s, measure_s)
     gains = {}
     summaries = {}
@@ -106,8 +111,8 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
         summaries[setting] = run_lockstep(cfg, path, make_damping(cfg, setting))
         gains[setting] = session_gains(path, cfg)
     points = {}
-    for criterion, output in CRITERION_OUTPUT.items():
-        out = {"tyre_defl": "defl_tyre", "body_acc": "a_body", "susp_defl": "defl_susp"}[output]
+    for criterion in CRITERION_OUTPUT:
+        out = CRITERION_SIGNAL[criterion]
         pts, first = crossovers_from_gains(frequencies_hz, [abs(g.gains[out]) for g in gains["min"]],
                                            [abs(g.gains[out]) for g in gains["max"]])
         points[criterion] = SwitchingPoints(pts, first, "calibrated")
@@ -128,9 +133,7 @@ def calibrate_schedule(config: Config, sessions_dir: Path, amplitudes_m: list[fl
     if frequencies_hz is None:
         # twice the study's density: at small amplitudes friction moves a crossover into a stretch
         # where the 24-step grid had 17 % between steps
-        lp = linearised(config.plant)
-        frequencies_hz = frequency_grid(sorted({p for c in CRITERION_OUTPUT for p in crossovers_hz(lp, c)}),
-                                        base_steps=48)
+        frequencies_hz = calibration_grid(config, base_steps=48)
     schedule: Schedule = {c: [] for c in CRITERION_OUTPUT}
     results = []
     for a in amplitudes_m:
@@ -277,7 +280,7 @@ def write_study(result: StudyResult, criterion: str, out_dir: Path) -> None:
     plot_gain_curves(out_dir / "gains.png", result.frequencies_hz, curves, calibrated.points_hz,
                      f"adaptive damping, {criterion} criterion, calibrated switching points "
                      + ", ".join(f"{p:.2f}" for p in calibrated.points_hz) + " Hz")
-    target = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}[criterion]
+    target = CRITERION_SIGNAL[criterion]
     md = [f"# Adaptive damping study: {criterion} criterion", "",
           f"Stepped sine, {len(result.frequencies_hz)} steps {result.frequencies_hz[0]:g}-"
           f"{result.frequencies_hz[-1]:g} Hz, nonlinear plant. Switching points: calibrated "

@@ -16,6 +16,8 @@ import numpy as np
 
 # Outputs reported against the input displacement x_input, in this order.
 GAIN_OUTPUTS = ("defl_tyre", "a_body", "defl_susp")
+# the signal whose gain each criterion judges
+CRITERION_SIGNAL = {"safety": "defl_tyre", "comfort": "a_body", "travel": "defl_susp"}
 HARMONICS = 5  # distortion from the 2nd to the 5th harmonic
 
 
@@ -50,17 +52,34 @@ def distortion(phasors: np.ndarray) -> float:
     return float(np.sqrt(np.sum(np.abs(phasors[1:]) ** 2)) / fundamental) if fundamental > 0 else math.nan
 
 
-def step_gain(t: np.ndarray, signals: dict[str, np.ndarray], step: Step, sample_rate_hz: float,
-              outputs: tuple[str, ...] = GAIN_OUTPUTS) -> StepGain:
+def whole_periods(step: Step, sample_rate_hz: float, n_samples: int) -> tuple[slice, int]:
+    """The step's measuring window cut to a whole number of periods: (samples, periods)."""
     f = step.frequency_hz
     periods = int(math.floor((step.end_s - step.measure_start_s) * f + 1e-9))
     if periods < 1:
         raise ValueError(f"step at {f} Hz: the measuring window holds no whole period")
     i0 = int(math.ceil(step.measure_start_s * sample_rate_hz - 1e-9))
     n = int(round(periods / f * sample_rate_hz))
-    if i0 + n > len(t):
+    if i0 + n > n_samples:
         raise ValueError(f"step at {f} Hz: the session ends before the step's window does")
-    window = slice(i0, i0 + n)
+    return slice(i0, i0 + n), periods
+
+
+def hann_gain(t: np.ndarray, x: np.ndarray, y: np.ndarray, frequency_hz: float) -> complex:
+    """First-harmonic gain y/x by a Hann-weighted lock-in over the samples given (whole periods).
+
+    A rectangular lock-in over a few periods leaks what rings at another frequency into the first
+    harmonic: after a step a suspension stuck by friction rings as one mass on the tyre at 4.25 Hz
+    (tyre damping alone, tau ~ 16 s), millimetres of tyre deflection beside the 0.02 mm of a 0.63 Hz
+    input. Hann sidelobes fall by 18 dB per octave, so that leak is gone."""
+    phasor = np.exp(-2j * np.pi * frequency_hz * t) * np.hanning(len(t))
+    return complex(np.dot(y, phasor) / np.dot(x, phasor))
+
+
+def step_gain(t: np.ndarray, signals: dict[str, np.ndarray], step: Step, sample_rate_hz: float,
+              outputs: tuple[str, ...] = GAIN_OUTPUTS) -> StepGain:
+    f = step.frequency_hz
+    window, periods = whole_periods(step, sample_rate_hz, len(t))
     tw = t[window]
     x = harmonic_phasors(tw, signals["x_input"][window], f, HARMONICS)
     gains, thd = {}, {}
