@@ -553,7 +553,7 @@ def cmd_robustness(args) -> int:
         if not rs:
             console.print(f"{criterion}: no pair of the drawn frequencies crosses a switching point of this criterion "
                           f"({'as calibrated' if args.calibrate else 'computed: try --calibrate'}): no case")
-        if rs:
+        else:
             console.print(f"{criterion}: {sum(r.passed for r in rs)} of {len(rs)} cases meet every target "
                           f"(right >= {100 * rb.RIGHT_TARGET:g} %, <= {rb.SWITCH_TARGET} switch, gain <= "
                           f"{rb.GAIN_TARGET:g} x the envelope); worst right "
