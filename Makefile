@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench lint clean clean-cache
+.PHONY: setup tools demo test bench lint clean clean-cache
 
 setup: $(STAMP)
 
@@ -14,10 +14,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
 
+# Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py);
+# installed when this is a Debian machine and we may (root), otherwise those tests are skipped
+tools:
+	@command -v h5dump >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	  && apt-get update -qq && apt-get install -y -qq hdf5-tools; } \
+	  || echo "note: h5dump not installed (apt-get install hdf5-tools): the HDF5-tool tests will be skipped"
+
 demo: setup
 	$(BIN)/rig run --out demo
 
-test: setup
+test: setup tools
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 

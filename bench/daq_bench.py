@@ -111,14 +111,14 @@ def _logger_run(path: Path, rate_hz: int, channels: int, seconds: float, whole_c
     """`whole_chunks`: the session writer's own buffer (daq.session), chunk = one second, flushed
     every second; otherwise the baseline: every 10-row block resized into the file as it comes."""
     from daq.channels import Column
-    from daq.session import _GroupBuffer, writer_cache
+    from daq.session import LIBVER, _GroupBuffer, writer_cache
 
     block = 10  # rows per arrival: a 1 kHz tick at 10 kHz sampling
     n_blocks = int(rate_hz * seconds / block)
     data = np.random.default_rng(0).normal(size=(block, channels)).astype(np.float32)
     columns = tuple(Column(f"c{i}", "1", "bench channel", np.float32) for i in range(channels))
     cpu0 = time.process_time()
-    with h5py.File(path, "w", libver="latest", **writer_cache(rate_hz)) as f:  # as the session writer
+    with h5py.File(path, "w", libver=LIBVER, **writer_cache(rate_hz)) as f:  # as the session writer
         if whole_chunks:
             buffer = _GroupBuffer(f.create_group("signals"), columns, rate_hz, None)
         else:

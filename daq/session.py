@@ -32,6 +32,10 @@ from .channels import (
 )
 
 DEFAULT_CHUNK_ROWS = 8192
+# The lowest file-format bound SWMR needs, as both bounds: h5py bundles HDF5 2.0, whose newest
+# bound writes enum, bool and compound datatypes that HDF5 1.10-1.14 readers (h5dump, MATLAB,
+# HDFView, PyTables) cannot decode.
+LIBVER = ("v110", "v110")
 
 
 def writer_cache(chunk_rows: int) -> dict:
@@ -49,9 +53,12 @@ class _GroupBuffer:
         self.columns = {c.name: c for c in columns}
         self.chunk_rows = chunk_rows
         self.datasets = {}
+        # deflate is in every HDF5 build (lzf is h5py's own: h5dump and MATLAB cannot read it);
+        # level 1 with shuffle keeps most of the gain at a fraction of the default level's cost
+        filters = {"compression": "gzip", "compression_opts": 1, "shuffle": True} if compression else {}
         for c in columns:
             ds = group.create_dataset(c.name, shape=(0,), maxshape=(None,), dtype=c.dtype,
-                                      chunks=(chunk_rows,), compression=compression)
+                                      chunks=(chunk_rows,), **filters)
             ds.attrs["unit"] = c.unit
             ds.attrs["description"] = c.description
             self.datasets[c.name] = ds
@@ -109,9 +116,11 @@ class SessionWriter:
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
         if backend not in ("mock", "rig"):
             raise ValueError(f"backend must be 'mock' or 'rig', got {backend!r}")
+        if compression not in (None, "gzip"):
+            raise ValueError(f"compression must be None or 'gzip' (readable by every HDF5 tool), got {compression!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(self.path, "w", libver="latest", **writer_cache(chunk_rows))
+        self.file = h5py.File(self.path, "w", libver=LIBVER, **writer_cache(chunk_rows))
         a = self.file.attrs
         a["format"] = FORMAT
         a["format_version"] = FORMAT_VERSION
@@ -209,7 +218,7 @@ def open_session(path: str | Path, require_format: bool = True) -> h5py.File:
         f = h5py.File(path, "r")
     except OSError:
         try:
-            f = h5py.File(path, "r", libver="latest", swmr=True)
+            f = h5py.File(path, "r", libver=LIBVER, swmr=True)
         except OSError as exc:
             raise OSError(f"{path}: not a readable HDF5 session file ({exc})") from None
     if require_format and f.attrs.get("format") != FORMAT:
@@ -233,7 +242,7 @@ def recover(source: str | Path, destination: str | Path) -> dict[str, int]:
     if destination.resolve() == source.resolve():
         raise ValueError("recover writes a copy: give another output path")
     rows: dict[str, int] = {}
-    with open_session(source) as src, h5py.File(destination, "w") as dst:
+    with open_session(source) as src, h5py.File(destination, "w", libver=LIBVER) as dst:
         for key, value in src.attrs.items():
             dst.attrs[key] = value
         dst.attrs["recovered_from"] = str(source)

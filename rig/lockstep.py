@@ -105,7 +105,7 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
     sensors = SensorChain(config.sensors)
     with SessionWriter(out_path, mode="lockstep", backend=config.session.backend, sample_rate_hz=fs,
                        config_toml=config.to_toml(), software_version=software_version(),
-                       truth_states=TRUTH_STATES, compression="lzf") as writer:
+                       truth_states=TRUTH_STATES, compression="gzip") as writer:
         writer.event(0.0, "info", "lockstep", f"session started: {profile.config.kind} profile, "
                      f"{duration_s:g} s at {fs:g} Hz, damping {describe(damping)}")
         for start in range(0, n_total, BLOCK_SAMPLES):

@@ -17,6 +17,20 @@ def mock_config():
     return load_config(CONFIGS / "mock.toml")
 
 
+@pytest.fixture(scope="session")
+def short_mock_run(tmp_path_factory) -> Path:
+    """The directory of one short `rig run` on mock hardware with the .rrd sink (3 s plus the taper),
+    shared by the tests that read its files back."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("run") / "s"
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--duration", "3",
+                           "--viewer", "rrd"], cwd=REPO, capture_output=True, text=True, timeout=100)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
 @pytest.fixture
 def configs_dir() -> Path:
     return CONFIGS

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import h5py
 import numpy as np
 import pytest
@@ -12,8 +9,6 @@ from rerun.chunk import RrdReader
 
 from daq.session import read_group
 from rig.cli import main
-
-from .conftest import REPO
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -47,13 +42,9 @@ def scalars(batches, timeline="time"):
     return t[order], v[order]
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run") / "s"
-    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--duration", "3",
-                           "--viewer", "rrd"], cwd=REPO, capture_output=True, text=True, timeout=100)
-    assert proc.returncode == 0, proc.stderr
-    return out
+@pytest.fixture
+def session(short_mock_run):
+    return short_mock_run
 
 
 def test_the_live_rrd_matches_the_session_file(session):
