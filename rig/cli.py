@@ -227,6 +227,18 @@ def _error(command: str, message) -> None:
 
 # --- rig run -------------------------------------------------------------------------------------
 
+def _recording_line(path: Path, status: dict) -> str:
+    """A recording and how its optimisation at the end went."""
+    done = {r["file"]: r for r in status.get("recordings", [])}.get(path.name)
+    if done is None:
+        return str(path)
+    if done["error"] is not None:
+        return f"{path} (not optimised: {done['error']})"
+    chunks = (f"{done['chunks_before']:,} -> {done['chunks_after']:,} chunks, " if done["chunks_after"] is not None
+              else "")
+    return f"{path} (optimised: {chunks}{done['seconds']:.1f} s)"
+
+
 def cmd_run(args) -> int:
     from .supervisor import run_session
 
@@ -244,7 +256,8 @@ def cmd_run(args) -> int:
     c = status.get("counters", {})
     tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
-            *([("live dashboard", ", ".join(sorted(str(f) for f in result.out_dir.glob("session*.rrd"))))]
+            *([("live dashboard", "\n".join(_recording_line(f, status) for f in
+                                             sorted(result.out_dir.glob("session*.rrd"))))]
               if args.viewer != "none" else []),
             ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
                                                                             f"{c.get('skipped_ticks')}"),
@@ -570,11 +583,18 @@ def cmd_robustness(args) -> int:
 
 def cmd_replay(args) -> int:
     from viewer.replay import replay
+    from viewer.rrd_file import optimize_rrd
 
     config = load_config(args.config, args.overrides)
     rows = replay(args.session, args.rrd, config.controller.amplitude_gate_m_s2)
+    with err_console.status(f"optimising {args.rrd}"):
+        optimized = optimize_rrd(args.rrd)
     console.print(f"recording {rows['recording_id']}: {rows['signals']} samples, {rows['estimates']} estimates, "
                   f"{rows['control']} commands, {rows['events']} events; wrote {args.rrd}")
+    if optimized.error is not None:
+        _error("replay", f"the recording is complete but was not optimised: {optimized.error}")
+    else:
+        console.print(f"optimised {optimized.describe()}")
     return 0
 
 

@@ -29,6 +29,7 @@ from rich.table import Table
 
 from hil.emulator import EmulatorProcess
 from viewer import ring_consumer
+from viewer.rrd_file import Optimized, optimize_rrd
 
 from . import logger_role, rt_process
 from . import rt_shared as rs
@@ -78,6 +79,7 @@ class Supervisor:
         self.viewer_ready = self.ctx.Event()
         self.emulator: EmulatorProcess | None = None
         self.web = None  # the web viewer of --viewer serve
+        self.recordings: list[Optimized] = []  # the .rrd files optimised at the end
         self.roles: dict[str, mp.Process] = {}
         self.fault: str | None = None
         self.report: dict = {}
@@ -110,6 +112,9 @@ class Supervisor:
             "timing": {"latency_p99_s": num(s[rs.S_LATENCY_P99]), "lateness_p99_s": num(s[rs.S_LATENESS_P99]),
                        "elapsed_s": num(s[rs.S_ELAPSED]), "duration_s": num(s[rs.S_DURATION])},
             "session": str(self.session_path),
+            "recordings": [{"file": r.path.name, "seconds": r.seconds, "bytes_before": r.bytes_before,
+                            "bytes_after": r.bytes_after, "chunks_before": r.chunks_before,
+                            "chunks_after": r.chunks_after, "error": r.error} for r in self.recordings],
             "updated": time.time(),
             **({"mock_hardware": self.emulator.final_counters}
                if self.emulator is not None and self.emulator.final_counters else {}),
@@ -311,7 +316,7 @@ class Supervisor:
                 rt.kill()  # the devices' watchdogs take over
                 rt.join(5)
 
-    def finish(self) -> None:
+    def finish(self, optimize_recordings: bool = True) -> None:
         self.logger_done.set()
         self.viewer_stop.set()
         if self.handover is not None:
@@ -327,8 +332,20 @@ class Supervisor:
             self.emulator.stop()
         if self.web is not None:
             self.web.stop()
+        if optimize_recordings:
+            self.optimize_recordings()
         self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED
         self.write_status()
+
+    def optimize_recordings(self) -> None:
+        """Every role has stopped and the rig is at rest: compact the dashboard's .rrd files (about a
+        second for a 10-minute session); a failure leaves a file as recorded and says so."""
+        for path in sorted(self.out_dir.glob("session*.rrd")):
+            with self.console.status(f"optimising the dashboard recording {path.name}"):
+                result = optimize_rrd(path)
+            self.recordings.append(result)
+            if result.error is not None:
+                self.console.print(f"[yellow]warning:[/] {result.describe()}")
 
 
 def _view(sup: Supervisor):
@@ -368,6 +385,7 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
             if not isinstance(exc, Exception):
                 raise  # interrupted from outside: cleaned up, and the interruption goes on
             return RunResult(1, "fault", sup.fault, sup.out_dir, sup.session_path)
+        interrupted = False
         try:
             if sup.console.is_terminal:
                 with Live(_view(sup), console=sup.console, refresh_per_second=4, transient=True) as live:
@@ -379,10 +397,11 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
         except BaseException as exc:
             # interrupted from outside (SystemExit, a test's timeout): the session still stops safely
             # and no role is left running, waiting for a stop that would never come; then it goes on
+            interrupted = True
             sup.abort(f"the supervisor was interrupted: {type(exc).__name__}")
             raise
         finally:
-            sup.finish()
+            sup.finish(optimize_recordings=not interrupted)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -91,3 +91,71 @@ def test_replay_of_a_lockstep_session(tmp_path, capsys):
     t, v = scalars(got["/signals/x_input"])
     assert len(t) == 5000
     assert "/truth/frequency_hz" in got
+
+
+def chunk_ratio(path) -> tuple[int, int]:
+    """(effective chunks, theoretical lower bound) as the SDK's own `rerun rrd stats` reports them."""
+    import re
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "stats", str(path)], capture_output=True,
+                         text=True, timeout=60, check=True).stdout
+
+    def number(label):
+        m = re.search(label + r":\s*([\d\s\u202f]+?) chunks", out)
+        assert m, out[-2000:]
+        return int(re.sub(r"\D", "", m.group(1)))
+
+    return number("effective"), number("theoretical lower bound")
+
+
+def test_recordings_are_optimised_at_the_end_of_a_session_and_after_replay(session, tmp_path, capsys):
+    import json
+
+    status = json.loads((session / "status.json").read_text())
+    (done,) = status["recordings"]
+    assert done["file"] == "session.rrd" and done["error"] is None and done["chunks_after"] > 0
+    effective, bound = chunk_ratio(session / "session.rrd")
+    assert effective <= 4 * bound, (effective, bound)
+    rrd = tmp_path / "replay.rrd"
+    assert main(["replay", str(session / "session.h5"), "--rrd", str(rrd)]) == 0
+    assert "optimised" in capsys.readouterr().out
+    effective, bound = chunk_ratio(rrd)
+    assert effective <= 4 * bound, (effective, bound)
+    assert not list(tmp_path.glob("*.optimizing")) and not list(session.glob("*.optimizing"))
+
+
+def test_the_file_stream_gathers_live_batches_into_few_chunks_and_loses_nothing(tmp_path):
+    from viewer.dashboard import FILE_BATCH_S, DashboardLogger
+
+    rng = np.random.default_rng(3)
+    path = tmp_path / "live.rrd"
+    dash = DashboardLogger("gathered", 0.5, rrd_path=str(path))
+    fs, batch, seconds = 1000, 37, 65.0  # batches as the viewer role pops them, an odd size
+    n = int(seconds * fs)
+    t_all = np.arange(n) / fs
+    v_all = rng.normal(size=n)
+    for i in range(0, n, batch):
+        dash.control(t_all[i:i + batch], v_all[i:i + batch])
+        if i % 1000 == 0:
+            dash.publish_gain(float(t_all[i]))
+    dash.close()
+    got = entities(path)
+    t, v = scalars(got["/control/damping"])
+    np.testing.assert_array_equal(v, v_all)
+    np.testing.assert_allclose(t, t_all, atol=1e-9)
+    # one chunk per FILE_BATCH_S of sample time (and the rest), not one per batch
+    assert len(got["/control/damping"]) <= int(np.ceil(seconds / FILE_BATCH_S)) + 1
+    assert len(got["/gain/defl_tyre"]) < 65 / 4  # rows logged one by one are gathered too
+
+
+def test_a_recording_the_optimiser_cannot_read_is_left_as_it_was(tmp_path):
+    from viewer.rrd_file import optimize_rrd
+
+    path = tmp_path / "broken.rrd"
+    path.write_bytes(b"not a recording" * 1000)
+    result = optimize_rrd(path)
+    assert result.error is not None and "left as recorded" in result.describe()
+    assert path.read_bytes() == b"not a recording" * 1000
+    assert list(tmp_path.iterdir()) == [path]

@@ -3,10 +3,17 @@
 Used the same way live (the viewer role, fed from the rings) and in replay (from a session file),
 so both give the same entities and the same layout. Everything is sent in columns
 (`send_columns`), a batch per call.
+
+A live viewer (gRPC) gets each batch as it comes. The .rrd file gets its own stream of the same
+recording, which gathers `FILE_BATCH_S` of sample time per entity into one chunk: `send_columns`
+bypasses the SDK's batcher, so batch by batch a 10-minute file held ~200,000 chunks, slow to open
+and to optimise. A viewer killed outright loses at most that span of its file; the session file has
+everything, and `rig replay` rebuilds the recording from it.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 
 import numpy as np
@@ -18,6 +25,9 @@ SIGNALS = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
 # the live gain curve: bins of input frequency, log-spaced over the sweep's range
 GAIN_BINS_HZ = np.geomspace(0.5, 20.0, 41)
 GAIN_OUTPUT = "defl_tyre"
+
+FILE_BATCH_S = 20.0  # sample time per chunk of the .rrd file
+FILE_CHUNK_ROWS = 1 << 17  # ...or this many rows (2 MiB of time and value), Rerun's own chunk target
 
 COLORS = {"estimate": (214, 39, 40), "truth": (90, 90, 90), "gate": (255, 127, 14), "damping": (31, 119, 180)}
 
@@ -79,11 +89,65 @@ class GainAccumulator:
         return np.sqrt(self.bins[:-1] * self.bins[1:])
 
 
-class DashboardLogger:
-    """Logs session data to a Rerun recording under the dashboard's entity paths."""
+class _Output:
+    """One recording stream of the dashboard and how it batches columns: with `batch_s` 0 each
+    batch is sent as it comes, otherwise gathered per entity over `batch_s` of sample time."""
 
-    def __init__(self, recording: rr.RecordingStream, amplitude_gate: float):
-        self.rec = recording
+    def __init__(self, rec: rr.RecordingStream, batch_s: float):
+        self.rec = rec
+        self.batch_s = batch_s
+        self.pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.pending_rows: dict[str, int] = {}
+
+    def columns(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
+        if len(t) == 0:
+            return
+        if self.batch_s <= 0:
+            self._send(path, t, values)
+            return
+        parts = self.pending.setdefault(path, [])
+        parts.append((np.array(t, dtype=np.float64), np.array(values, dtype=np.float64)))
+        self.pending_rows[path] = self.pending_rows.get(path, 0) + len(t)
+        if t[-1] - parts[0][0][0] >= self.batch_s or self.pending_rows[path] >= FILE_CHUNK_ROWS:
+            self._send_pending(path)
+
+    def _send_pending(self, path: str) -> None:
+        parts = self.pending.pop(path)
+        self.pending_rows.pop(path)
+        self._send(path, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+    def _send(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+
+    def close(self) -> None:
+        for path in list(self.pending):
+            self._send_pending(path)
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def _stream(recording_id: str, sink, batcher: rr.ChunkBatcherConfig | None = None) -> rr.RecordingStream:
+    """One application id for the project, one recording id per session (shared by every process
+    and stream, so Rerun shows them as one recording)."""
+    rec = rr.RecordingStream("rig-session", recording_id=recording_id, batcher_config=batcher)
+    rec.set_sinks(sink)
+    return rec
+
+
+class DashboardLogger:
+    """Logs session data under the dashboard's entity paths: to an .rrd file, to a viewer's gRPC
+    proxy, or both. Call `close()` at the end: it writes what the file's stream still gathers."""
+
+    def __init__(self, recording_id: str, amplitude_gate: float, rrd_path: str | None = None,
+                 grpc_url: str | None = None):
+        self.outputs: list[_Output] = []
+        if grpc_url is not None:
+            self.outputs.append(_Output(_stream(recording_id, rr.GrpcSink(grpc_url)), 0.0))
+        if rrd_path is not None:
+            # rows logged one by one (events, the gain chart once a second) gathered the same way
+            batcher = rr.ChunkBatcherConfig(flush_tick=dt.timedelta(seconds=FILE_BATCH_S), flush_num_bytes=2 << 20)
+            self.outputs.append(_Output(_stream(recording_id, rr.FileSink(rrd_path), batcher), FILE_BATCH_S))
         self.gate = amplitude_gate
         self.gain = GainAccumulator()
         self.pending_f: np.ndarray | None = None
@@ -93,14 +157,21 @@ class DashboardLogger:
                  "/estimate/amplitude_gate": ("gate", COLORS["gate"]),
                  "/control/damping": ("damping", COLORS["damping"])}
         for path, (name, color) in names.items():
-            self.rec.log(path, rr.SeriesLines(names=[name], colors=[color]), static=True)
+            self._log(path, rr.SeriesLines(names=[name], colors=[color]), static=True)
         for name in SIGNALS:
-            self.rec.log(f"/signals/{name}", rr.SeriesLines(names=[name]), static=True)
-        self.rec.send_blueprint(blueprint())
+            self._log(f"/signals/{name}", rr.SeriesLines(names=[name]), static=True)
+        for out in self.outputs:
+            out.rec.send_blueprint(blueprint())
+
+    def _log(self, path: str, entity, static: bool = False, t: float | None = None) -> None:
+        for out in self.outputs:
+            if t is not None:
+                out.rec.set_time(TIMELINE, duration=t)
+            out.rec.log(path, entity, static=static)
 
     def _columns(self, path: str, t: np.ndarray, values: np.ndarray) -> None:
-        self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+        for out in self.outputs:
+            out.columns(path, t, values)
 
     def signals(self, t: np.ndarray, columns: dict[str, np.ndarray]) -> None:
         for name in SIGNALS:
@@ -128,25 +199,12 @@ class DashboardLogger:
         self._columns("/truth/amplitude_m", t, amplitude_m)
 
     def event(self, t: float, level: str, source: str, message: str) -> None:
-        if math.isfinite(t):
-            self.rec.set_time(TIMELINE, duration=t)
-        self.rec.log("/events", rr.TextLog(f"[{source}] {message}", level=level.upper()))
+        self._log("/events", rr.TextLog(f"[{source}] {message}", level=level.upper()),
+                  t=t if math.isfinite(t) else None)
 
     def publish_gain(self, t: float) -> None:
-        self.rec.set_time(TIMELINE, duration=t)
-        self.rec.log("/gain/defl_tyre", rr.BarChart(self.gain.gains(), abscissa=self.gain.centres_hz()))
+        self._log("/gain/defl_tyre", rr.BarChart(self.gain.gains(), abscissa=self.gain.centres_hz()), t=t)
 
-
-def open_recording(recording_id: str, rrd_path: str | None = None, grpc_url: str | None = None
-                   ) -> rr.RecordingStream:
-    """One application id for the project, one recording id per session (shared by every process);
-    to an .rrd file, to a viewer's gRPC proxy, or both."""
-    rec = rr.RecordingStream("rig-session", recording_id=recording_id)
-    sinks = []
-    if grpc_url is not None:
-        sinks.append(rr.GrpcSink(grpc_url))
-    if rrd_path is not None:
-        sinks.append(rr.FileSink(rrd_path))
-    if sinks:
-        rec.set_sinks(*sinks)
-    return rec
+    def close(self) -> None:
+        for out in self.outputs:
+            out.close()

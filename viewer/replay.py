@@ -9,7 +9,7 @@ import numpy as np
 
 from daq.session import open_session, read_group
 
-from .dashboard import DashboardLogger, open_recording
+from .dashboard import DashboardLogger
 
 BATCH = 50_000  # rows per send_columns call
 
@@ -21,8 +21,7 @@ def replay(session: str | Path, rrd_path: str | Path, amplitude_gate: float) -> 
         groups = {g: read_group(f, g) for g in ("signals", "estimates", "control", "timing") if g in f}
         truth = read_group(f, "truth") if "truth" in f else None
         events = f["events"][()] if "events" in f else []
-    rec = open_recording(recording_id, str(rrd_path))
-    dash = DashboardLogger(rec, amplitude_gate)
+    dash = DashboardLogger(recording_id, amplitude_gate, rrd_path=str(rrd_path))
     sig = groups["signals"]
     est = groups.get("estimates", {})
     n = len(sig["time"])
@@ -47,8 +46,7 @@ def replay(session: str | Path, rrd_path: str | Path, amplitude_gate: float) -> 
     for e in events:
         dash.event(float(e["time"]), e["level"].decode() if isinstance(e["level"], bytes) else str(e["level"]),
                    _text(e["source"]), _text(e["message"]))
-    rec.flush()
-    rec.disconnect()
+    dash.close()
     return {"recording_id": recording_id, "signals": n, "estimates": len(est.get("time", [])),
             "control": len(ctl.get("time", [])) if ctl else 0, "events": len(events)}
 

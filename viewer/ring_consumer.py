@@ -23,10 +23,9 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
     parent = ParentWatch()  # the live view ends with its supervisor; the session file is the logger's
     dash = None
     if rrd_path is not None:
-        from .dashboard import DashboardLogger, open_recording
+        from .dashboard import DashboardLogger
 
-        rec = open_recording(recording_id, rrd_path, grpc_url)
-        dash = DashboardLogger(rec, amplitude_gate)
+        dash = DashboardLogger(recording_id, amplitude_gate, rrd_path=rrd_path, grpc_url=grpc_url)
     if ready_event is not None:
         ready_event.set()  # set up (rerun imported, sink open): the session may start
     blocks = 0
@@ -56,8 +55,7 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
             dash.publish_gain(last_t)
     finally:
         if dash is not None:
-            dash.rec.flush()
-            dash.rec.disconnect()
+            dash.close()
         for c in consumers.values():
             c.close()
 
