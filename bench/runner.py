@@ -8,7 +8,7 @@ import time
 
 from rich.table import Table
 
-from . import closed_loop_bench, daq_bench, estimators, identifiers, plant_lockstep, realtime_bench
+from . import closed_loop_bench, daq_bench, estimators, identifiers, plant_lockstep, realtime_bench, recording_bench
 
 
 def machine() -> dict:
@@ -81,6 +81,10 @@ def run_all(config, quick: bool, console) -> dict:
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
     console.print(_daq_table(daq))
+    console.print("the dashboard's recording of a long session ...")
+    rec = recording_bench.run(quick=quick)
+    results["benchmarks"].append(rec)
+    console.print(_recording_table(rec))
     console.print("real-time session on mock hardware ...")
     rt = realtime_bench.run(config, quick=quick)
     results["benchmarks"].append(rt)
@@ -172,7 +176,31 @@ def summary_rows(results: dict) -> list[dict]:
     dec = d["decode"]
     row("frame decoding", "frames per s", dec["frames_per_s_large_reads"], "frame by frame",
         dec["frames_per_s_frame_by_frame"], dec["ratio"], ">= 20 kHz of frames", dec["frames_per_s_large_reads"] >= 2e4)
+    r = b["recording"]
+    ours, base = r["ours"], r["baseline"]
+    minutes = f"{r['session_s'] / 60:g}-min session"
+    compact = ours["ratio_optimized"] <= r["targets"]["ratio_to_bound_max"] and not ours["optimize_error"]
+    row(f"dashboard .rrd, {minutes}", "chunks / the SDK's lower bound, at the end", ours["ratio_optimized"],
+        "written batch by batch, not optimised", base["ratio_to_bound"],
+        base["ratio_to_bound"] / ours["ratio_optimized"], "<= 4 x the bound", compact)
+    row(f"dashboard .rrd, {minutes}", "rrd optimize at the end (s)", ours["optimize_s"],
+        "optimising the batch-by-batch file", base["optimize_s"], base["optimize_s"] / ours["optimize_s"],
+        "<= 5 s", ours["optimize_s"] <= r["targets"]["optimize_s_max"])
+    row(f"dashboard .rrd, {minutes}", "viewer CPU writing it (s)", ours["writer_cpu_s"], "batch by batch",
+        base["writer_cpu_s"], base["writer_cpu_s"] / ours["writer_cpu_s"], "-", None)
     return rows
+
+
+def _recording_table(r: dict) -> Table:
+    t = Table(title=f"dashboard recording of a {r['session_s']:g} s session (rerun rrd stats / optimize)")
+    for c in ("file stream", "writer CPU (s)", "chunks", "x bound", "MiB", "optimize (s)", "chunks after",
+              "x bound after", "MiB after"):
+        t.add_column(c)
+    for name, x in (("gathered (ours)", r["ours"]), ("batch by batch", r["baseline"])):
+        t.add_row(name, f"{x['writer_cpu_s']:.1f}", f"{x['chunks']:,}", f"{x['ratio_to_bound']:.1f}", f"{x['mib']:.0f}",
+                  f"{x['optimize_s']:.1f}", f"{x['chunks_optimized']:,}", f"{x['ratio_optimized']:.1f}",
+                  f"{x['mib_optimized']:.0f}")
+    return t
 
 
 def _num(x) -> str:

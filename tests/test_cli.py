@@ -63,7 +63,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert main(["bench", "--quick", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
     by_name = {b["benchmark"]: b for b in result["benchmarks"]}
-    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "daq", "realtime"}
+    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "daq", "realtime",
+                            "recording"}
     plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
@@ -96,6 +97,10 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert all(r["frames_per_s"] > 0 for r in daq["reader"])
     rt = by_name["realtime"]
     assert rt["without_viewer"]["latency_p99_s"] > 0
+    rec = by_name["recording"]
+    for x in (rec["ours"], rec["baseline"]):  # the SDK's own figures of both files, before and after optimising
+        assert x["optimize_error"] is None and x["lower_bound"] > 0 and x["chunks_optimized"] <= x["chunks"]
+    assert rec["ours"]["chunks"] < rec["baseline"]["chunks"]
     # one table: every benchmark with its baseline from this run
     summary = result["summary"]
     assert {r["benchmark"] for r in summary} >= {"plant alone, lockstep", "closed loop, lockstep", "real-time loop",

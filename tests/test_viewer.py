@@ -93,35 +93,20 @@ def test_replay_of_a_lockstep_session(tmp_path, capsys):
     assert "/truth/frequency_hz" in got
 
 
-def chunk_ratio(path) -> tuple[int, int]:
-    """(effective chunks, theoretical lower bound) as the SDK's own `rerun rrd stats` reports them."""
-    import re
-    import subprocess
-    import sys
-
-    out = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "stats", str(path)], capture_output=True,
-                         text=True, timeout=60, check=True).stdout
-
-    def number(label):
-        m = re.search(label + r":\s*([\d\s\u202f]+?) chunks", out)
-        assert m, out[-2000:]
-        return int(re.sub(r"\D", "", m.group(1)))
-
-    return number("effective"), number("theoretical lower bound")
-
-
 def test_recordings_are_optimised_at_the_end_of_a_session_and_after_replay(session, tmp_path, capsys):
     import json
+
+    from viewer.rrd_file import chunk_stats
 
     status = json.loads((session / "status.json").read_text())
     (done,) = status["recordings"]
     assert done["file"] == "session.rrd" and done["error"] is None and done["chunks_after"] > 0
-    effective, bound = chunk_ratio(session / "session.rrd")
+    effective, bound = chunk_stats(session / "session.rrd")
     assert effective <= 4 * bound, (effective, bound)
     rrd = tmp_path / "replay.rrd"
     assert main(["replay", str(session / "session.h5"), "--rrd", str(rrd)]) == 0
     assert "optimised" in capsys.readouterr().out
-    effective, bound = chunk_ratio(rrd)
+    effective, bound = chunk_stats(rrd)
     assert effective <= 4 * bound, (effective, bound)
     assert not list(tmp_path.glob("*.optimizing")) and not list(session.glob("*.optimizing"))
 

@@ -140,14 +140,16 @@ class DashboardLogger:
     proxy, or both. Call `close()` at the end: it writes what the file's stream still gathers."""
 
     def __init__(self, recording_id: str, amplitude_gate: float, rrd_path: str | None = None,
-                 grpc_url: str | None = None):
+                 grpc_url: str | None = None, file_batch_s: float = FILE_BATCH_S):
         self.outputs: list[_Output] = []
         if grpc_url is not None:
             self.outputs.append(_Output(_stream(recording_id, rr.GrpcSink(grpc_url)), 0.0))
         if rrd_path is not None:
             # rows logged one by one (events, the gain chart once a second) gathered the same way
-            batcher = rr.ChunkBatcherConfig(flush_tick=dt.timedelta(seconds=FILE_BATCH_S), flush_num_bytes=2 << 20)
-            self.outputs.append(_Output(_stream(recording_id, rr.FileSink(rrd_path), batcher), FILE_BATCH_S))
+            # (file_batch_s 0: every batch its own chunk, as a live viewer gets them)
+            batcher = (rr.ChunkBatcherConfig(flush_tick=dt.timedelta(seconds=file_batch_s), flush_num_bytes=2 << 20)
+                       if file_batch_s > 0 else None)
+            self.outputs.append(_Output(_stream(recording_id, rr.FileSink(rrd_path), batcher), file_batch_s))
         self.gate = amplitude_gate
         self.gain = GainAccumulator()
         self.pending_f: np.ndarray | None = None

@@ -67,3 +67,18 @@ def optimize_rrd(path: str | Path, timeout_s: float = OPTIMIZE_TIMEOUT_S) -> Opt
     match = _CHUNK_COUNT.search(proc.stderr)
     counts = (_count(match.group(1)), _count(match.group(2))) if match else (None, None)
     return Optimized(path, seconds, before, path.stat().st_size, *counts)
+
+
+def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
+    """(effective chunks, theoretical lower bound) of a recording, as the SDK's own `rerun rrd stats`
+    judges them (its bound: 2 MiB chunks)."""
+    out = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "stats", str(path)], capture_output=True,
+                         text=True, timeout=timeout_s, check=True).stdout
+
+    def number(label: str) -> int:
+        m = re.search(label + r":\s*([\d\s\u202f]+?) chunks", out)
+        if m is None:
+            raise ValueError(f"rerun rrd stats did not report '{label}' for {path}")
+        return _count(m.group(1))
+
+    return number("effective"), number("theoretical lower bound")
