@@ -10,10 +10,9 @@ import time
 
 import numpy as np
 
-from controller import policy
-from controller.identifier import D_INPUT_AMP, estimate_step
 from hil.plant import Plant
 from hil.profiles import make_profile
+from rig.closed_loop import PlantLoop
 from rig.strategies import make_damping
 
 from .plant_reference import ReferencePlant
@@ -28,28 +27,26 @@ def run(config, quick: bool = False) -> dict:
     setpoint = profile.generate(0, int(ours_s * FS)).setpoint_m
     cfg = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=ours_s))
 
-    loop = make_damping(cfg, "adaptive", "safety")
+    loop = PlantLoop(make_damping(cfg, "adaptive", "safety"))
     plant = Plant(cfg.plant, FS)
     out = np.empty((len(setpoint), len(plant.outputs)))
     loop.run(plant, setpoint[:100], 0.0, out[:100])  # compile outside the timing
     best = np.inf
     for _ in range(1 if quick else 3):
-        loop = make_damping(cfg, "adaptive", "safety")
+        loop = PlantLoop(make_damping(cfg, "adaptive", "safety"))
         plant = Plant(cfg.plant, FS)
         t0 = time.perf_counter()
         loop.run(plant, setpoint, 0.0, out)
         best = min(best, time.perf_counter() - t0)
 
-    # the baseline: the same identifier and policy kernels, called per sample around solve_ivp
+    # the baseline: the same controller, called per sample around solve_ivp
     d = make_damping(cfg, "adaptive", "safety")
-    idf = d.identifier
     ref = ReferencePlant(plant.params, plant.spring, plant.damper)
     n_base = int(base_s * FS)
 
     def decide(i, previous_row):
         a_body, a_wheel, defl_susp = previous_row[0], previous_row[1], previous_row[2]
-        f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p, a_wheel)
-        return policy.decide(d.pol_s, d.pol_p, i / FS, f, amp, valid, a_body, defl_susp, idf.disp[D_INPUT_AMP])
+        return d.update(i / FS, a_wheel, a_body, defl_susp).u
 
     t0 = time.perf_counter()
     ref.simulate(setpoint[:n_base], decide, "RK45", rtol=1e-6, atol=1e-9, per_sample=True)
@@ -58,7 +55,7 @@ def run(config, quick: bool = False) -> dict:
     # than its middle), repeated until the timing means something
     same = np.inf
     for _ in range(20):
-        loop = make_damping(cfg, "adaptive", "safety")
+        loop = PlantLoop(make_damping(cfg, "adaptive", "safety"))
         plant = Plant(cfg.plant, FS)
         t0 = time.perf_counter()
         loop.run(plant, setpoint[:n_base], 0.0, out[:n_base])

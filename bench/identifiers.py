@@ -144,6 +144,7 @@ def closed_loop_speed(config, quick: bool) -> dict:
 
     from hil.plant import Plant
     from hil.profiles import make_profile
+    from rig.closed_loop import PlantLoop
     from rig.lockstep import run_lockstep
     from rig.strategies import make_damping
 
@@ -155,7 +156,7 @@ def closed_loop_speed(config, quick: bool) -> dict:
     for identifier in ESTIMATORS:
         best = math.inf
         for _ in range(1 if quick else 3):
-            loop = make_damping(cfg, "adaptive", "safety", identifier)
+            loop = PlantLoop(make_damping(cfg, "adaptive", "safety", identifier))
             plant = Plant(cfg.plant, FS)
             out = np.empty((len(setpoint), len(plant.outputs)))
             loop.run(plant, setpoint[:100], 0.0, out[:100])  # compile outside the timing

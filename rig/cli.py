@@ -284,7 +284,7 @@ def _progress_bar() -> Progress:
 
 
 def cmd_sim(args) -> int:
-    from .lockstep import describe, run_lockstep
+    from .lockstep import run_lockstep
     from .strategies import make_damping
 
     config = load_config(args.config, args.overrides, profile=args.profile, duration_s=args.duration)
@@ -307,7 +307,7 @@ def cmd_sim(args) -> int:
         table.add_row(name, f"{summary.rms[name] * scale:.3f}", f"{summary.peak[name] * scale:.3f}", unit)
     table.add_row("dynamic tyre load", f"{summary.dynamic_tyre_load_rms_n:.1f}", "", "N")
     console.print(table)
-    console.print(f"damping {describe(damping)}: mean u = {summary.mean_command:.3f}"
+    console.print(f"damping {damping.describe()}: mean u = {summary.mean_command:.3f}"
                   + (f", {summary.switches} switches" if summary.switches else ""))
     console.print(f"{summary.duration_s:g} s, {summary.samples} samples; tyre off the ground "
                   f"{100 * summary.lift_off_fraction:.2f} % "

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.baselines import FixedDamping
+from controller.damping_controller import DampingController
 from daq.channels import CRITERIA, MODES, TRUTH_STATES
 from daq.session import SessionWriter
 from hil import plant_kernel as pk
@@ -18,7 +18,7 @@ from hil.plant import Plant
 from hil.profiles import make_profile
 from hil.sensors import N_SENSORS, SensorChain
 
-from .closed_loop import ClosedLoopController
+from .closed_loop import PlantLoop
 from .config import Config
 
 BLOCK_SAMPLES = 1000
@@ -77,16 +77,16 @@ class SimSummary:
     switches: int  # band switches of the policy (closed loops)
 
 
-def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | ClosedLoopController,
+def run_lockstep(config: Config, out_path: str | Path, damping: DampingController,
                  progress: Callable[[int, int], None] | None = None) -> SimSummary:
-    """Run the configured profile through the plant and the damping strategy; write the session.
+    """Run the configured profile through the plant and the damping controller; write the session.
 
     `damping` is a fixed command (min, max, passive, fixed:U) or a closed loop (identifier and
     policy: adaptive, smooth, skyhook, groundhook) stepped with the plant sample by sample.
     """
     fs = config.session.sample_rate_hz
-    fixed = isinstance(damping, FixedDamping)
-    plant = Plant(config.plant, fs, initial_damping=damping.level if fixed else 0.0)
+    loop = PlantLoop(damping)
+    plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
     profile = make_profile(config.profile, fs, config.plant.vibrator)
     duration_s = config.session.duration_s or profile.duration_s
     n_total = int(round(duration_s * fs))
@@ -97,8 +97,7 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
     gap_c = config.plant.bump_stops.compression_gap_m
     gap_r = config.plant.bump_stops.rebound_gap_m
     mode_code = MODES.index(damping.mode)
-    uses_criterion = not fixed and damping.mode in ("adaptive", "smooth")
-    criterion_code = CRITERIA.index(damping.criterion if uses_criterion else "none")
+    criterion_code = CRITERIA.index(damping.criterion_in_force)
     at_max = 0.0
     out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
     measured = np.empty((BLOCK_SAMPLES, N_SENSORS))
@@ -107,20 +106,16 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
                        config_toml=config.to_toml(), software_version=software_version(),
                        truth_states=TRUTH_STATES, compression="gzip") as writer:
         writer.event(0.0, "info", "lockstep", f"session started: {profile.config.kind} profile, "
-                     f"{duration_s:g} s at {fs:g} Hz, damping {describe(damping)}")
+                     f"{duration_s:g} s at {fs:g} Hz, damping {damping.describe()}")
         for start in range(0, n_total, BLOCK_SAMPLES):
             n = min(BLOCK_SAMPLES, n_total - start)
             block = profile.generate(start, n)
             t = (start + np.arange(n)) / fs
-            if fixed:
-                command = np.full(n, damping.level)
-                rows = plant.step(block.setpoint_m, command, out[:n])
-                meas = sensors.measure(rows[:, :N_SENSORS])
-            else:
-                rows = out[:n]
-                meas = measured[:n]
-                command, freq, amp, valid = damping.run(plant, block.setpoint_m, start / fs, rows, sensors, meas)
-                writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
+            rows = out[:n]
+            meas = measured[:n]
+            command, freq, amp, valid = loop.run(plant, block.setpoint_m, start / fs, rows, sensors, meas)
+            # (a fixed command runs no identifier: its estimates are NaN and invalid, as in real time)
+            writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
             at_max += float(command.sum())
             cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
             # /signals as the sensors read them (as in a real-time session); the plant's own
@@ -160,20 +155,7 @@ def run_lockstep(config: Config, out_path: str | Path, damping: FixedDamping | C
         stuck_fraction=stuck / n_total if n_total else 0.0,
         setpoint_beyond_vibrator=beyond,
         mean_command=at_max / n_total if n_total else 0.0,
-        switches=0 if fixed else damping.switches,
+        switches=damping.switches,
     )
 
 
-def describe(damping: FixedDamping | ClosedLoopController) -> str:
-    if isinstance(damping, FixedDamping):
-        return f"{damping.mode} (u = {damping.level:g})"
-    if damping.mode in ("skyhook", "groundhook"):
-        return f"{damping.mode} (two-state, velocities from measured signals)"
-    if damping.points.schedule:
-        sets = "; ".join(f"{a * 1000:g} mm: [" + ", ".join(f"{f:.3f}" for f in pts) + f"] ({first} below)"
-                         for a, pts, first in damping.points.schedule)
-        return (f"{damping.mode}, {damping.criterion} criterion, identifier {damping.identifier.name}, "
-                f"{damping.points.source} points by amplitude {sets}")
-    pts = ", ".join(f"{f:.3f}" for f in damping.points.points_hz)
-    return (f"{damping.mode}, {damping.criterion} criterion, identifier {damping.identifier.name}, "
-            f"{damping.points.source} points [{pts}] Hz ({damping.points.first} below the first)")

@@ -37,6 +37,7 @@ from hil.profiles import SteppedSineProfileConfig, make_profile
 from hil.sensors import N_SENSORS, SensorChain, SensorConfig
 from viewer.gains import CRITERION_SIGNAL, Step, hann_gain, whole_periods
 
+from .closed_loop import PlantLoop
 from .config import Config
 from .strategies import linearised, make_damping
 
@@ -135,8 +136,8 @@ def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s
 def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
     """The whole two-step session in memory: true signals, command, estimate."""
     fs = config.session.sample_rate_hz
-    fixed = not hasattr(damping, "run")
-    plant = Plant(config.plant, fs, initial_damping=damping.level if fixed else 0.0)
+    loop = PlantLoop(damping)
+    plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
     profile = make_profile(config.profile, fs, config.plant.vibrator)
     n_total = profile.n_samples
     sensors = SensorChain(config.sensors)
@@ -147,14 +148,8 @@ def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
     for start in range(0, n_total, BLOCK):
         n = min(BLOCK, n_total - start)
         setpoint = profile.generate(start, n).setpoint_m
-        rows = out[start:start + n]
-        if fixed:
-            u[start:start + n] = damping.level
-            plant.step(setpoint, u[start:start + n], rows)
-        else:
-            cmd, f, _, _ = damping.run(plant, setpoint, start / fs, rows, sensors, measured[:n])
-            u[start:start + n] = cmd
-            f_est[start:start + n] = f
+        u[start:start + n], f_est[start:start + n], _, _ = loop.run(plant, setpoint, start / fs, out[start:start + n],
+                                                                    sensors, measured[:n])
     signals = {name: out[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
     signals["u"] = u
     signals["f_est"] = f_est

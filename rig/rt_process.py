@@ -21,9 +21,6 @@ import tomllib
 
 import numpy as np
 
-from controller import policy
-from controller.baselines import FixedDamping
-from controller.identifier import D_INPUT_AMP, estimate_step
 from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
@@ -119,14 +116,8 @@ class RealTimeLoop:
 
     # --- arming ------------------------------------------------------------------------------
     def warm_up(self) -> None:
-        """Compile the identifier and policy kernels now (on copies), not on the first tick."""
-        d = self.damping
-        if isinstance(d, FixedDamping):
-            return
-        idf = d.identifier
-        estimate_step(idf.common.copy(), idf.core_s.copy(), idf.core_p, idf.disp.copy(), idf.amp_s.copy(),
-                      idf.amp_p, 0.0)
-        policy.decide(d.pol_s.copy(), d.pol_p, 0.0, 1.0, 1.0, True, 0.0, 0.0, 0.0)
+        """Compile the controller's kernels now (on copies of its state), not on the first tick."""
+        self.damping.warm_up()
 
     def arm(self) -> None:
         cfg = self.config.run
@@ -247,13 +238,7 @@ class RealTimeLoop:
     def run(self) -> int:
         cfg = self.config.run
         d = self.damping
-        closed_loop = not isinstance(d, FixedDamping)
-        if closed_loop:
-            idf = d.identifier
-            mode_code = MODES.index(d.mode)
-            crit_code = CRITERIA.index(d.criterion)
-        else:
-            mode_code, crit_code = MODES.index(d.mode), CRITERIA.index("none")
+        mode_code, crit_code = MODES.index(d.mode), CRITERIA.index(d.criterion_in_force)
         n_total = int(round(self.duration_s * self.fs))
         taper_ticks = max(1, int(cfg.taper_s * self.fs))
         # the input goes on under the taper (a decaying oscillation, never a frozen offset)
@@ -303,23 +288,17 @@ class RealTimeLoop:
                 values = block.values[i, :5] - self.tare
                 t_sample = float(block.board_time_s[i]) - board_t0
                 a0 = time.perf_counter()
-                if closed_loop:
-                    seq = int(block.sequence[i])
-                    gap = (seq - last_seq - 1) & 0xFFFFFFFF if last_seq is not None else 0
-                    if 0 < gap <= MAX_GAP_FILL:
-                        # frames lost on the link: the identifier counts time in samples, so it gets
-                        # the missing ones interpolated (the file keeps only what was measured)
-                        for j in range(1, gap + 1):
-                            w = j / (gap + 1)
-                            estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
-                                          (1.0 - w) * last_a_wheel + w * values[1])
-                    last_seq, last_a_wheel = seq, values[1]
-                    f, amp, valid = estimate_step(idf.common, idf.core_s, idf.core_p, idf.disp, idf.amp_s, idf.amp_p,
-                                                  values[1])
-                    t_ident += time.perf_counter() - a0
-                    u = policy.decide(d.pol_s, d.pol_p, t, f, amp, valid, values[0], values[2], idf.disp[D_INPUT_AMP])
-                else:
-                    u = d.level
+                seq = int(block.sequence[i])
+                gap = (seq - last_seq - 1) & 0xFFFFFFFF if last_seq is not None else 0
+                if 0 < gap <= MAX_GAP_FILL:
+                    # frames lost on the link: the identifier counts time in samples, so it gets
+                    # the missing ones interpolated (the file keeps only what was measured)
+                    for j in range(1, gap + 1):
+                        w = j / (gap + 1)
+                        d.fill((1.0 - w) * last_a_wheel + w * values[1])
+                last_seq, last_a_wheel = seq, values[1]
+                u, f, amp, valid = d.update(t_sample, values[1], values[0], values[2])
+                t_ident += time.perf_counter() - a0
                 act = self.check_limits(values, t)
                 action = act if act is not None else action
                 truth_i = min(k, last_index)

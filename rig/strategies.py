@@ -1,12 +1,13 @@
-"""Turning `--damping`, `--criterion` and `--identifier` into the damping strategy of a session."""
+"""Turning `--damping`, `--criterion` and `--identifier` into the damping controller of a session."""
 
 from __future__ import annotations
 
-from controller.baselines import FixedDamping, fixed_damping
+from controller.baselines import fixed_damping
+from controller.damping_controller import DampingController
 from controller.linear import LinearPlant
+from controller.switching import SwitchingPoints, switching_points
 from hil.plant_config import PlantConfig
 
-from .closed_loop import ClosedLoopController, SwitchingPoints, switching_points
 from .config import Config
 
 CLOSED_LOOP_MODES = ("adaptive", "smooth", "skyhook", "groundhook")
@@ -21,14 +22,14 @@ def linearised(plant: PlantConfig) -> LinearPlant:
 
 
 def make_damping(config: Config, spec: str, criterion: str | None = None, identifier: str | None = None,
-                 points: SwitchingPoints | None = None) -> FixedDamping | ClosedLoopController:
+                 points: SwitchingPoints | None = None) -> DampingController:
     """A fixed command or a closed loop; criterion and identifier default to the configuration's."""
+    fs = config.session.sample_rate_hz
     if spec not in CLOSED_LOOP_MODES:
-        return fixed_damping(spec, config.controller.passive_level)
+        return DampingController.fixed(fixed_damping(spec, config.controller.passive_level), fs)
     criterion = criterion or config.controller.criterion
     identifier = identifier or config.controller.identifier
     lp = linearised(config.plant)
     if points is None:
         points = switching_points(config.controller, criterion, lp)
-    return ClosedLoopController(config.controller, spec, criterion, identifier, config.session.sample_rate_hz,
-                                points, lp)
+    return DampingController.closed_loop(config.controller, spec, criterion, identifier, fs, points, lp)

@@ -17,6 +17,7 @@ import numpy as np
 import tomli_w
 
 from controller.linear import CRITERION_OUTPUT, crossovers_hz
+from controller.switching import SwitchingPoints, computed_points
 from daq.session import open_session, read_group
 from hil.profiles import (
     MultisineProfileConfig,
@@ -26,7 +27,6 @@ from hil.profiles import (
 )
 from viewer.gains import CRITERION_SIGNAL, GAIN_OUTPUTS, Step, StepGain, stepped_sine_gains
 
-from .closed_loop import SwitchingPoints, computed_points
 from .config import Config
 from .lockstep import SimSummary, run_lockstep
 from .strategies import linearised, make_damping

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from rig.config import load_config
+
+# CI draws the same cases on every run (.ci/run sets HYPOTHESIS_PROFILE=ci); locally they vary
+settings.register_profile("ci", derandomize=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = REPO / "configs"

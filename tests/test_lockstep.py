@@ -93,19 +93,19 @@ def test_fixed_damping_and_duration(tmp_path):
 def test_summary_rms_matches_the_file(tmp_path, mock_config):
     import dataclasses
 
-    from controller.baselines import fixed_damping
     from hil.sensors import SensorConfig
     from rig.lockstep import run_lockstep
+    from rig.strategies import make_damping
 
     # the summary is of the plant's own signals; with ideal sensors the file's /signals are those
     ideal = dataclasses.replace(mock_config, sensors=SensorConfig())
-    summary = run_lockstep(ideal, tmp_path / "s.h5", fixed_damping("max", 0.35))
+    summary = run_lockstep(ideal, tmp_path / "s.h5", make_damping(ideal, "max"))
     with open_session(tmp_path / "s.h5") as f:
         for name, rms in summary.rms.items():
             assert rms == pytest.approx(float(np.sqrt(np.mean(f[f"signals/{name}"][()] ** 2))), rel=1e-9)
     # with the configured chain they are what the sensors read: the same motion, the noise, offset
     # and ADC step of the [sensors] table on top
-    run_lockstep(mock_config, tmp_path / "m.h5", fixed_damping("max", 0.35))
+    run_lockstep(mock_config, tmp_path / "m.h5", make_damping(mock_config, "max"))
     with open_session(tmp_path / "s.h5") as f, open_session(tmp_path / "m.h5") as g:
         for i, name in enumerate(("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")):
             diff = g[f"signals/{name}"][()] - f[f"signals/{name}"][()]

@@ -1,0 +1,170 @@
+"""The damping controller: the identifier, its amplitude gate and the switching policy — or a fixed
+command — behind one call, used the same way in lockstep, in real time and offline.
+
+    ctrl = DampingController.closed_loop(config, "adaptive", "safety", "zero_crossing", 1000.0,
+                                         points, linear_plant)
+    d = ctrl.update(t, a_wheel, a_body, defl_susp)   # Decision(u, frequency_hz, amplitude, valid)
+
+Parameters of `update`, one sample at a time:
+    t          the sample's time (s) on the sample clock (the board's in real time), for the policy's
+               dwell time; never the wall clock
+    a_wheel    the measured wheel acceleration (m/s^2): all the identifier reads
+    a_body     the measured body acceleration (m/s^2): skyhook and groundhook only
+    defl_susp  the measured suspension deflection (m): skyhook and groundhook only
+Returns a Decision:
+    u             the damping command for the next sample, 0 = minimum .. 1 = maximum
+    frequency_hz  the input's frequency as identified; NaN until the identifier has one, and for a
+                  fixed command (which runs no identifier)
+    amplitude     the wheel acceleration's amplitude (m/s^2, the paper's: sliding RMS x sqrt 2)
+    valid         the estimate is usable: finite input, in [f_min, f_max], and the fundamental's
+                  amplitude above the gate; an invalid one makes the policy fall back to minimum
+
+State, as `scipy.signal.lfilter` keeps `zi`: everything the controller remembers is in
+`ctrl.state`, a tuple of float64 arrays (dispatcher and filter bank, estimator, amplitude, policy),
+and its constants in `ctrl.params` (the same four parts' parameters); the numba kernel `step(state,
+params, t, a_wheel, a_body, defl_susp) -> (u, f, amplitude, valid)` is what `update` calls and
+what the lockstep loop calls inside its own compiled loop, so both take the same decisions. A lost
+sample is bridged with `fill(a_wheel)`: the identifier counts time in samples and needs every one,
+the policy only the real ones.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from . import policy
+from .baselines import FixedDamping
+from .config import ControllerConfig
+from .identifier import D_INPUT_AMP, D_SINCE_FLUSH, Identifier, estimate_step, flush_subnormal
+from .linear import wheel_transmissibility
+from .switching import SwitchingPoints
+
+BAND_SWITCHING = ("adaptive", "smooth")  # the modes that switch by a criterion's points
+
+
+class Decision(NamedTuple):
+    u: float
+    frequency_hz: float
+    amplitude: float
+    valid: bool
+
+
+# not cached: numba would not notice a change in the kernels this calls (it checks only this file)
+@njit(error_model="numpy")
+def step(state, params, t, a_wheel, a_body, defl_susp):
+    disp, core_s, amp_s, pol_s = state
+    common, core_p, amp_p, pol_p = params
+    f, amp, valid = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+    if disp[D_SINCE_FLUSH] == 0.0:  # when the identifier flushed its own (every FLUSH_EVERY samples)
+        flush_subnormal(pol_s)
+    u = policy.decide(pol_s, pol_p, t, f, amp, valid, a_body, defl_susp, disp[D_INPUT_AMP])
+    return u, f, amp, valid
+
+
+@njit(error_model="numpy")
+def fill(state, params, a_wheel):
+    disp, core_s, amp_s, _ = state
+    common, core_p, amp_p, _ = params
+    estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+
+
+@njit(error_model="numpy")
+def step_block(state, params, t, a_wheel, a_body, defl_susp, u_out, f_out, amp_out, valid_out):
+    for i in range(a_wheel.shape[0]):
+        u, f, a, v = step(state, params, t[i], a_wheel[i], a_body[i], defl_susp[i])
+        u_out[i] = u
+        f_out[i] = f
+        amp_out[i] = a
+        valid_out[i] = v
+
+
+class DampingController:
+    """One session's damping: a closed loop (identifier + gate + policy) or a fixed command."""
+
+    def __init__(self, mode: str, sample_rate_hz: float, *, level: float | None = None,
+                 criterion: str | None = None, identifier: Identifier | None = None,
+                 points: SwitchingPoints | None = None, pol: tuple[np.ndarray, np.ndarray] | None = None):
+        self.mode = mode
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.level = level  # a fixed command's u; None for a closed loop
+        self.criterion = criterion  # the criterion the points are of (None for a fixed command)
+        self.identifier = identifier
+        self.points = points
+        if identifier is not None:
+            pol_p, pol_s = pol
+            self.state = (identifier.disp, identifier.core_s, identifier.amp_s, pol_s)
+            self.params = (identifier.common, identifier.core_p, identifier.amp_p, pol_p)
+
+    @classmethod
+    def fixed(cls, damping: FixedDamping, sample_rate_hz: float) -> DampingController:
+        return cls(damping.mode, sample_rate_hz, level=damping.level)
+
+    @classmethod
+    def closed_loop(cls, config: ControllerConfig, mode: str, criterion: str, identifier: str,
+                    sample_rate_hz: float, points: SwitchingPoints, linear_plant=None) -> DampingController:
+        idf = Identifier(identifier, sample_rate_hz, config.min_frequency_hz, config.max_frequency_hz,
+                         config.amplitude_window_s, config.amplitude_gate_m_s2)
+        pol_p, pol_s = policy.make(
+            mode, sample_rate_hz, points.points_hz, points.first, config.hysteresis, config.dwell_s,
+            config.amplitude_gate_m_s2, config.gate_hysteresis, config.smooth_width,
+            [(a, list(pts), first) for a, pts, first in points.schedule] or None,
+            wheel_transmissibility(linear_plant, n=policy.T_N) if linear_plant is not None else None)
+        return cls(mode, sample_rate_hz, criterion=criterion, identifier=idf, points=points, pol=(pol_p, pol_s))
+
+    # --- what a session logs of it ---------------------------------------------------------------
+    @property
+    def is_fixed(self) -> bool:
+        return self.identifier is None
+
+    @property
+    def criterion_in_force(self) -> str:
+        """The criterion the commands follow: band switching's; "none" for fixed, skyhook, groundhook."""
+        return self.criterion if self.mode in BAND_SWITCHING else "none"
+
+    @property
+    def switches(self) -> int:
+        return 0 if self.is_fixed else int(self.state[3][policy.S_SWITCHES])
+
+    def describe(self) -> str:
+        if self.is_fixed:
+            return f"{self.mode} (u = {self.level:g})"
+        if self.mode not in BAND_SWITCHING:
+            return f"{self.mode} (two-state, velocities from measured signals)"
+        return f"{self.mode}, {self.criterion} criterion, identifier {self.identifier.name}, {self.points.describe()}"
+
+    # --- the interface ---------------------------------------------------------------------------
+    def update(self, t: float, a_wheel: float, a_body: float, defl_susp: float) -> Decision:
+        if self.is_fixed:
+            return Decision(self.level, math.nan, math.nan, False)
+        return Decision(*step(self.state, self.params, t, a_wheel, a_body, defl_susp))
+
+    def fill(self, a_wheel: float) -> None:
+        """A sample the link lost (interpolated by the caller): the identifier steps, the policy does not."""
+        if not self.is_fixed:
+            fill(self.state, self.params, a_wheel)
+
+    def update_block(self, t: np.ndarray, a_wheel: np.ndarray, a_body: np.ndarray, defl_susp: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`update` over a block of samples at times t (offline): u, frequency, amplitude, valid."""
+        n = len(a_wheel)
+        if self.is_fixed:
+            return np.full(n, self.level), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.bool_)
+        u, f, a = np.empty(n), np.empty(n), np.empty(n)
+        v = np.empty(n, dtype=np.bool_)
+
+        def c(x):
+            return np.ascontiguousarray(x, dtype=np.float64)
+
+        step_block(self.state, self.params, c(t), c(a_wheel), c(a_body), c(defl_susp), u, f, a, v)
+        return u, f, a, v
+
+    def warm_up(self) -> None:
+        """Compile the kernels now, on copies of the state (not on a session's first sample)."""
+        if not self.is_fixed:
+            state = tuple(s.copy() for s in self.state)
+            step(state, self.params, 0.0, 0.0, 0.0, 0.0)
+            fill(state, self.params, 0.0)
