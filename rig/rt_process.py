@@ -1,15 +1,19 @@
-"""The real-time process: read -> identify -> decide -> write, on absolute deadlines.
+"""The real-time process: one tick per sample period, read -> update -> write, on absolute deadlines.
 
-One tick per sample period. Each tick reads what the board sent, runs the identifier and the policy
-on every new sample (the same numba kernels as lockstep), and writes the damper command and the
-vibrator set-point (from the same profile code as lockstep). Timing per stage, lateness and overruns
-are measured on every tick; a tick that ends after the next deadline is an overrun, and the missed
-ticks are skipped and counted, never caught up silently. Nothing here touches the disk, the viewer
-or the network beyond the devices: samples, estimates, commands and timing go to shared-memory rings.
+    read(time, period)    what the board sent since the last tick
+    update(time, period)  the damping controller on every new sample (the same kernel as lockstep),
+                          the limits, the devices' and the link's checks, how the session ends
+    write(time, period)   the damper command and the vibrator set-point (from the same profile
+                          code as lockstep), and the tick's rows for the rings
+
+Timing per stage, lateness and overruns are measured on every tick (`tick_clock`); nothing here
+touches the disk, the viewer or the network beyond the devices: samples, estimates, commands and
+timing go to shared-memory rings, read by the logger and the viewer.
 
 Lifecycle: armed (devices checked and tared, no command sent) -> running -> stopping (the input
-tapers to zero, then the damper goes to its safe level and the vibrator is disabled) -> closed;
-any fault goes to the safe state at once and ends the process with EXIT_FAULT.
+tapers to zero, then the damper goes to its safe level and the vibrator is disabled: `stop_sequence`)
+-> closed; any fault (`rt_safety.Fault`) goes to the safe state at once and ends the process with
+EXIT_FAULT.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import tomllib
 
 import numpy as np
 
+from controller.damping_controller import Decision
 from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
@@ -30,16 +35,15 @@ from daq.ring import RingProducer
 from hil.profiles import make_profile
 
 from . import rt_shared as rs
-from .clock import sleep_until
+from . import rt_status
 from .config import build_config
+from .rt_safety import SIGNAL_NAMES, DeviceChecks, Fault, Limits
+from .stop_sequence import StopSequence
 from .strategies import make_damping
-from .watchdog_clock import WatchdogClock
+from .tick_clock import TickClock
 
-SIGNAL_NAMES = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
-
-
-class Fault(Exception):
-    """A condition that ends the session in the safe state."""
+MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
+STATUS_EVERY = 100  # ticks between status publications
 
 
 class RingBlock:
@@ -63,13 +67,6 @@ class RingBlock:
             self.n = 0
 
 
-MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
-LINK_WINDOW_S = 0.5  # check_link's window: losses over it, the board's rate from one to the next
-WATCHDOG_MAX_STEP_S = 0.01  # the most a tick advances the watchdogs' clock: one CAN status period
-REST_S = 0.02  # after the taper the input is held at zero this long, so the file's last rows show the rig at rest
-LINK_PROMPT_FRAMES = 3  # a tick that read this few frames read them as they came: it times the board
-
-
 class RealTimeLoop:
     def __init__(self, config, endpoints: dict, status, events, stop_event):
         self.config = config
@@ -77,30 +74,42 @@ class RealTimeLoop:
         self.events = events
         self.stop_event = stop_event
         self.fs = config.session.sample_rate_hz
-        self.dt = 1.0 / self.fs
         self.backend = RigBackend(config.daq, endpoints.get("serial_path"), endpoints.get("can_port"))
         self.rings = {name: RingProducer(rs.RING_BLOCKS, rs.BLOCK_ROWS, len(cols)) for name, cols in rs.RINGS.items()}
         self.blocks = {name: RingBlock(r) for name, r in self.rings.items()}
         self.profile = make_profile(config.profile, self.fs, config.plant.vibrator)
         self.duration_s = config.session.duration_s or self.profile.duration_s
-        self.damping = make_damping(config, config.run.damping)
+        self.n_total = int(round(self.duration_s * self.fs))
+        self.controller = make_damping(config, config.run.damping)
+        self.codes = (CRITERIA.index(self.controller.criterion_in_force), MODES.index(self.controller.mode))
         self.tare = np.zeros(len(SIGNAL_NAMES))
-        self.t_start = 0.0
-        self.last_frame = 0.0
-        self.limit_state = [0.0] * len(config.run.limits)
-        self.last_warning = -math.inf
-        # every tick's latency and lateness (a session's worth: for the report and the benchmark)
-        capacity = int((self.duration_s + config.run.taper_s + 10.0) * self.fs)
-        self.latencies = np.full(capacity, np.nan)
-        self.lateness = np.full(capacity, np.nan)
-        self.n_lat = 0
-        self.report = {"overruns": 0, "skipped_ticks": 0, "ticks": 0, "samples": 0, "fault": None}
-        self.watchdog = WatchdogClock(WATCHDOG_MAX_STEP_S)
-        # check_link's window: (since, frames, frames missed, least-delay clock offset), and the
-        # least offset in the window so far
-        self.link_window: tuple[float, int, int, float] | None = None
-        self.link_least = math.inf
+        self.clock = TickClock(self.fs, config.run.max_consecutive_overruns)
+        self.safety = DeviceChecks(config, self.backend, self.fs)
+        self.limits = Limits(config.run.limits, 1.0 / self.fs, self.event)
+        self.ending = StopSequence(self.fs, config.run.taper_s, self.n_total)
+        self.record = rt_status.TickRecord(int((self.duration_s + config.run.taper_s + 10.0) * self.fs))
         self.parent = ParentWatch()  # the supervisor: if it goes, the session stops by itself
+        self.last_warning = -math.inf
+        self.fault: str | None = None
+        # what one tick hands to the next stage, and the sample stream's memory across ticks
+        self.block = None
+        self.decision = Decision(0.0, math.nan, math.nan, False)
+        self.action: str | None = None  # the strongest limit action of this tick's samples
+        self.samples = 0
+        self.board_t0: float | None = None  # the sample clock: the board's time of the session's first sample
+        self.last_seq: int | None = None  # the last frame the identifier saw, and its wheel acceleration
+        self.last_a_wheel = 0.0
+        self.stamps = {}  # this tick's stage times (monotonic s)
+
+    @property
+    def t_start(self) -> float:
+        return self.clock.t_start
+
+    @property
+    def report(self) -> dict:
+        c = self.clock
+        return {"overruns": c.overruns, "skipped_ticks": c.skipped, "ticks": c.ticks, "samples": self.samples,
+                "fault": self.fault}
 
     # --- small helpers ---------------------------------------------------------------------
     def event(self, level: str, message: str, t: float | None = None) -> None:
@@ -115,13 +124,9 @@ class RealTimeLoop:
         self.event("fault" if state == rs.FAULT else "info", f"state {rs.STATES[state]}: {why}")
 
     # --- arming ------------------------------------------------------------------------------
-    def warm_up(self) -> None:
-        """Compile the controller's kernels now (on copies of its state), not on the first tick."""
-        self.damping.warm_up()
-
     def arm(self) -> None:
         cfg = self.config.run
-        self.warm_up()
+        self.controller.warm_up()  # compiled now, not on the first tick
         self.backend.open()
         self.backend.start()
         self.set_state(rs.ARMED, "devices open, checking them at rest")
@@ -165,85 +170,10 @@ class RealTimeLoop:
             self.backend.read(0.0)
         return True
 
-    # --- safety -----------------------------------------------------------------------------
-    def check_devices(self, now: float) -> None:
-        """Once per tick. Silences are timed on the watchdog clock: a pause of the host is not a
-        device's silence (see rig/watchdog_clock.py)."""
-        can_cfg = self.config.daq.can
-        self.watchdog.tick(now)
-        silent = self.watchdog.age("sensor board", self.last_frame)
-        if silent > self.config.run.stale_data_s:
-            raise Fault(f"stale data: no sensor frame for {1000 * silent:.0f} ms")
-        for name, device in ((DAMPER_STATUS, "damper"), (VIB_STATUS, "vibrator")):
-            status = self.backend.can.status.get(name)
-            silent = self.watchdog.age(name, status.received_monotonic if status is not None else None)
-            if silent > max(can_cfg.status_timeout_s, 0.05):
-                raise Fault(f"CAN: no {device} status for {silent:.2f} s")
-        dstat = self.backend.can.status.get(DAMPER_STATUS)
-        if dstat is not None and dstat.values["faults"] & 0xFE:  # bit 0 is the timeout we may cause ourselves
-            raise Fault(f"damper ECU reports fault flags 0x{int(dstat.values['faults']):02x}")
-        vstat = self.backend.can.status.get(VIB_STATUS)
-        if vstat is not None and vstat.values["interlock"]:
-            raise Fault("vibrator interlock")
-
-    def check_link(self, now: float, n_new: int, received: float) -> None:
-        """Every LINK_WINDOW_S: the sensor link's losses, and the rate at which the board's sequence
-        advances. The rate is the drift of the board's count against the host clock, taken at the
-        frame of each window that arrived with the least delay: a backlog delivered in a burst (a
-        tty buffer drained late, a USB hiccup) moves the arrival times but not that lower envelope,
-        while a board clock off by 10 % moves it by 50 ms per window. A window without a prompt read
-        (a starved loop reading backlogs) says nothing of the board's rate."""
-        c = self.backend.board.decoder.counters
-        count = c.frames + c.frames_missed  # the board numbers every frame it sends
-        if 0 < n_new <= LINK_PROMPT_FRAMES:  # a read of a backlog says when we read, not when it came
-            self.link_least = min(self.link_least, received - count / self.fs)
-        if self.link_window is None:
-            self.link_window = (now, c.frames, c.frames_missed, math.nan)
-            return
-        since, frames0, missed0, least0 = self.link_window
-        window = now - since
-        if window < LINK_WINDOW_S:
-            return
-        least, self.link_least = self.link_least, math.inf
-        self.link_window = (now, c.frames, c.frames_missed, least)
-        got, missed = c.frames - frames0, c.frames_missed - missed0
-        sent = got + missed  # gaps are what never arrived whole
-        if sent and missed / sent > self.config.run.max_frame_loss:
-            raise Fault(f"sensor link: {100 * missed / sent:.1f} % of frames lost or corrupt over the last "
-                        f"{window:.1f} s (limit {100 * self.config.run.max_frame_loss:g} %)")
-        if math.isfinite(least) and math.isfinite(least0):
-            rate = self.fs * (1.0 - (least - least0) / window)
-            if abs(rate - self.fs) > 0.1 * self.fs:
-                raise Fault(f"wrong rate: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
-
-    def check_limits(self, values: np.ndarray, t: float) -> str | None:
-        """Persistence-filtered limit detectors; returns the strongest action due."""
-        action = None
-        for i, lim in enumerate(self.config.run.limits):
-            v = values[SIGNAL_NAMES.index(lim.signal)]
-            if v < lim.low or v > lim.high:
-                self.limit_state[i] += self.dt
-                if self.limit_state[i] >= lim.persistence_s:
-                    stronger = action is None or (lim.action == "hold" and action == "indicate")
-                    if lim.action == "tapered_stop" or stronger:
-                        action = lim.action
-                    if self.limit_state[i] - self.dt < lim.persistence_s:
-                        self.event("warning", f"limit: {lim.signal} = {v:.4g} outside [{lim.low:g}, {lim.high:g}] "
-                                   f"for {lim.persistence_s:g} s -> {lim.action}", t)
-            else:
-                self.limit_state[i] = 0.0
-        return action
-
     # --- the loop -----------------------------------------------------------------------------
     def run(self) -> int:
-        cfg = self.config.run
-        d = self.damping
-        mode_code, crit_code = MODES.index(d.mode), CRITERIA.index(d.criterion_in_force)
-        n_total = int(round(self.duration_s * self.fs))
-        taper_ticks = max(1, int(cfg.taper_s * self.fs))
         # the input goes on under the taper (a decaying oscillation, never a frozen offset)
-        setpoints = self.profile.generate(0, n_total + taper_ticks + 2)
-        last_index = n_total + taper_ticks + 1
+        self.setpoints = self.profile.generate(0, self.ending.last_index + 1)
         self.status[rs.S_DURATION] = self.duration_s
         self.status[rs.S_TAPER] = 1.0
         self.set_state(rs.RUNNING, f"{self.profile.config.kind} profile for {self.duration_s:g} s")
@@ -252,150 +182,120 @@ class RealTimeLoop:
         for _ in range(1000):
             if not len(self.backend.read(0.0).sequence):
                 break
-        self.t_start = time.monotonic()
+        self.clock.start()
         self.status[rs.S_T_START] = self.t_start
-        self.last_frame = self.t_start
-        u = 0.0
-        f = amp = math.nan
-        valid = False
-        k = 0               # tick index, also the profile's sample index
-        taper_from = None   # tick at which the taper started
-        rest_ticks = max(1, int(round(REST_S * self.fs)))
-        at_rest = 0         # ticks run with the input commanded to zero after the taper
-        hold = False
-        consecutive = 0
-        hold_index = 0
-        board_t0 = None  # the sample clock: the board's time of the session's first sample
-        last_seq, last_a_wheel = None, 0.0  # the last frame the identifier saw
-        while True:
-            deadline = self.t_start + k * self.dt
-            sleep_until(deadline)
-            woke = time.monotonic()
-            lateness = woke - deadline
-            # read
-            block = self.backend.read(0.0)
-            t_read = time.monotonic()
-            n_new = len(block.sequence)
-            if n_new:
-                self.last_frame = block.received_monotonic
-            # identify and decide on every new sample
-            t = woke - self.t_start
-            action = None
-            t_ident = 0.0
-            if n_new and board_t0 is None:
-                board_t0 = float(block.board_time_s[0])
-            for i in range(n_new):
-                values = block.values[i, :5] - self.tare
-                t_sample = float(block.board_time_s[i]) - board_t0
-                a0 = time.perf_counter()
-                seq = int(block.sequence[i])
-                gap = (seq - last_seq - 1) & 0xFFFFFFFF if last_seq is not None else 0
-                if 0 < gap <= MAX_GAP_FILL:
-                    # frames lost on the link: the identifier counts time in samples, so it gets
-                    # the missing ones interpolated (the file keeps only what was measured)
-                    for j in range(1, gap + 1):
-                        w = j / (gap + 1)
-                        d.fill((1.0 - w) * last_a_wheel + w * values[1])
-                last_seq, last_a_wheel = seq, values[1]
-                u, f, amp, valid = d.update(t_sample, values[1], values[0], values[2])
-                t_ident += time.perf_counter() - a0
-                act = self.check_limits(values, t)
-                action = act if act is not None else action
-                truth_i = min(k, last_index)
-                w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
-                self.blocks["signals"].add((t_sample, *values, setpoints.frequency_hz[truth_i],
-                                            w * setpoints.amplitude_m[truth_i], w * setpoints.setpoint_m[truth_i],
-                                            float(block.sequence[i])))
-                self.blocks["estimates"].add((t_sample, f, amp, float(valid)))
-            t_decide_end = time.monotonic()
-            # safety
-            self.check_devices(t_decide_end)
-            self.check_link(t_decide_end, n_new, block.received_monotonic)
-            if action == "tapered_stop" and taper_from is None:
-                taper_from = k
-                self.set_state(rs.STOPPING, "limit exceeded: tapered stop")
-            elif action == "hold" and not hold:
-                hold, hold_index = True, k
-                self.event("warning", "limit: holding the input where it is", t)
-            if self.stop_event.is_set() and taper_from is None:
-                taper_from = k
-                self.set_state(rs.STOPPING, "stop requested: tapered stop")
-            if k % 100 == 0 and taper_from is None and self.parent.gone():
-                taper_from = k
-                self.stop_event.set()  # the logger and the viewer see the session end too
-                self.set_state(rs.STOPPING, "the supervisor is gone: tapered stop")
-            if k >= n_total and taper_from is None:
-                taper_from = k
-                self.set_state(rs.STOPPING, "profile finished")
-            # write
-            index = hold_index if hold else min(k, last_index)
-            weight = 1.0 if taper_from is None else max(0.0, 1.0 - (k - taper_from) / taper_ticks)
-            self.status[rs.S_TAPER] = weight
-            self.backend.command(u, float(setpoints.setpoint_m[index]) * weight, True)
-            t_write = time.monotonic()
-            latency = t_write - block.received_monotonic if n_new else math.nan
-            self.blocks["control"].add((t, u, crit_code, mode_code))
-            # timing and overruns
-            next_deadline = self.t_start + (k + 1) * self.dt
-            overrun = t_write > next_deadline
-            self.blocks["timing"].add((t, latency, float(overrun), lateness, t_read - woke, t_ident,
-                                       t_decide_end - t_read - t_ident, t_write - t_decide_end))
-            self.report["ticks"] += 1
-            self.report["samples"] += n_new
-            if self.n_lat < len(self.lateness):
-                self.latencies[self.n_lat] = latency
-                self.lateness[self.n_lat] = lateness
-                self.n_lat += 1
-            if overrun:
-                consecutive += 1
-                self.report["overruns"] += 1
-                # skip the ticks already missed (explicit policy: never catch up silently)
-                skipped = int((time.monotonic() - self.t_start) / self.dt) - k
-                self.report["skipped_ticks"] += max(skipped, 0)
-                k += max(skipped, 0)
-                if consecutive > cfg.max_consecutive_overruns:
-                    raise Fault(f"{consecutive} consecutive overruns (limit {cfg.max_consecutive_overruns})")
-                if woke - self.last_warning > cfg.overrun_warning_interval_s:  # throttled for real
-                    self.last_warning = woke
-                    self.event("warning", f"overrun: tick took {1000 * (t_write - woke):.2f} ms; "
-                               f"{self.report['overruns']} so far", t)
-            else:
-                consecutive = 0
-            k += 1
-            if k % 100 == 0:
-                self.publish_status(block, f, amp, u, valid, consecutive, t)
-            # the last samples of the taper arrive a frame or two after their tick: run on at zero so
-            # they, and some at rest, are logged (ticks counted as run, an overrun's skip cannot cut it)
-            at_rest += weight == 0.0
-            if at_rest > rest_ticks:
-                break
+        self.safety.last_frame = self.t_start
+        while not self.ending.done:
+            woke, lateness = self.clock.wait()
+            time_s, period_s = woke - self.t_start, self.clock.period_s
+            self.stamps = {"woke": woke, "lateness": lateness}
+            self.read(time_s, period_s)
+            self.update(time_s, period_s)
+            self.write(time_s, period_s)
+            self.end_tick(time_s)
         self.backend.safe()
         for b in self.blocks.values():
             b.flush()
-        self.publish_status(block, f, amp, u, valid, consecutive, time.monotonic() - self.t_start)
+        self.publish_status(time.monotonic() - self.t_start)
         return rs.EXIT_OK
 
-    def publish_status(self, block, f, amp, u, valid, consecutive, t) -> None:
-        s = self.status
-        c = self.backend.board.decoder.counters
-        s[rs.S_SAMPLES] = self.report["samples"]
-        s[rs.S_OVERRUNS] = self.report["overruns"]
-        s[rs.S_SKIPPED] = self.report["skipped_ticks"]
-        s[rs.S_BAD_FRAMES] = c.bad_crc + c.bad_header
-        s[rs.S_FRAMES_MISSED] = c.frames_missed
-        s[rs.S_FREQUENCY] = f
-        s[rs.S_AMPLITUDE] = amp
-        s[rs.S_DAMPING] = u
-        s[rs.S_VALID] = float(valid)
-        n = self.n_lat
-        lo = max(0, n - 5000)  # the last five seconds
-        lat = self.latencies[lo:n]
-        lat = lat[np.isfinite(lat)]
-        s[rs.S_LATENCY_P99] = float(np.percentile(lat, 99)) if lat.size else math.nan
-        s[rs.S_LATENESS_P99] = float(np.percentile(self.lateness[lo:n], 99)) if n > lo else math.nan
-        s[rs.S_ELAPSED] = t
-        s[rs.S_TICKS] = self.report["ticks"]
-        s[rs.S_MAX_CONSECUTIVE] = max(s[rs.S_MAX_CONSECUTIVE], consecutive)
+    def read(self, time_s: float, period_s: float) -> None:
+        self.block = self.backend.read(0.0)
+        self.stamps["read"] = time.monotonic()
+        if len(self.block.sequence):
+            self.safety.last_frame = self.block.received_monotonic
+            if self.board_t0 is None:
+                self.board_t0 = float(self.block.board_time_s[0])
+
+    def update(self, time_s: float, period_s: float) -> None:
+        """The controller and the limits on every new sample, then the checks once per tick and
+        whatever makes the session end."""
+        block, k = self.block, self.clock.k
+        self.action = None
+        t_control = 0.0
+        for i in range(len(block.sequence)):
+            values = block.values[i, :5] - self.tare
+            a0 = time.perf_counter()
+            self.bridge_gap(int(block.sequence[i]), values[1])
+            self.decision = self.controller.update(float(block.board_time_s[i]) - self.board_t0, values[1],
+                                                   values[0], values[2])
+            t_control += time.perf_counter() - a0
+            act = self.limits.check(values, time_s)
+            self.action = act if act is not None else self.action
+            self.log_sample(i, values, k)
+        self.samples += len(block.sequence)
+        self.stamps["control_s"] = t_control
+        self.stamps["decided"] = now = time.monotonic()
+        self.safety.devices(now)
+        self.safety.link(now, len(block.sequence), block.received_monotonic)
+        self.decide_ending(k, time_s)
+
+    def bridge_gap(self, seq: int, a_wheel: float) -> None:
+        """Frames lost on the link: the identifier counts time in samples, so it gets the missing
+        ones interpolated (the file keeps only what was measured)."""
+        gap = (seq - self.last_seq - 1) & 0xFFFFFFFF if self.last_seq is not None else 0
+        if 0 < gap <= MAX_GAP_FILL:
+            for j in range(1, gap + 1):
+                w = j / (gap + 1)
+                self.controller.fill((1.0 - w) * self.last_a_wheel + w * a_wheel)
+        self.last_seq, self.last_a_wheel = seq, a_wheel
+
+    def log_sample(self, i: int, values: np.ndarray, k: int) -> None:
+        block, sp, d = self.block, self.setpoints, self.decision
+        t_sample = float(block.board_time_s[i]) - self.board_t0
+        truth_i = min(k, self.ending.last_index)
+        w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
+        self.blocks["signals"].add((t_sample, *values, sp.frequency_hz[truth_i], w * sp.amplitude_m[truth_i],
+                                    w * sp.setpoint_m[truth_i], float(block.sequence[i])))
+        self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid)))
+
+    def decide_ending(self, k: int, time_s: float) -> None:
+        if self.action == "tapered_stop" and self.ending.request_stop(k):
+            self.set_state(rs.STOPPING, "limit exceeded: tapered stop")
+        elif self.action == "hold" and self.ending.hold(k):
+            self.event("warning", "limit: holding the input where it is", time_s)
+        if self.stop_event.is_set() and self.ending.request_stop(k):
+            self.set_state(rs.STOPPING, "stop requested: tapered stop")
+        if k % 100 == 0 and not self.ending.stopping and self.parent.gone():
+            self.ending.request_stop(k)
+            self.stop_event.set()  # the logger and the viewer see the session end too
+            self.set_state(rs.STOPPING, "the supervisor is gone: tapered stop")
+        if k >= self.n_total and self.ending.request_stop(k):
+            self.set_state(rs.STOPPING, "profile finished")
+
+    def write(self, time_s: float, period_s: float) -> None:
+        k, u = self.clock.k, self.decision.u
+        weight = self.ending.weight(k)
+        self.status[rs.S_TAPER] = weight
+        self.backend.command(u, float(self.setpoints.setpoint_m[self.ending.setpoint_index(k)]) * weight, True)
+        self.stamps["written"] = time.monotonic()
+        self.blocks["control"].add((time_s, u, *self.codes))
+        self.ending.after_tick(weight)
+
+    def end_tick(self, time_s: float) -> None:
+        """The tick's timing row, its overrun accounting, and the status now and then."""
+        st, block = self.stamps, self.block
+        latency = st["written"] - block.received_monotonic if len(block.sequence) else math.nan
+        overrun = self.clock.end_tick(st["written"])
+        control_s = st["control_s"]
+        self.blocks["timing"].add((time_s, latency, float(overrun), st["lateness"], st["read"] - st["woke"],
+                                   control_s, st["decided"] - st["read"] - control_s, st["written"] - st["decided"]))
+        self.record.add(latency, st["lateness"])
+        if overrun:
+            if self.clock.too_many_overruns:
+                raise Fault(f"{self.clock.consecutive} consecutive overruns "
+                            f"(limit {self.config.run.max_consecutive_overruns})")
+            if st["woke"] - self.last_warning > self.config.run.overrun_warning_interval_s:  # throttled
+                self.last_warning = st["woke"]
+                self.event("warning", f"overrun: tick took {1000 * (st['written'] - st['woke']):.2f} ms; "
+                           f"{self.clock.overruns} so far", time_s)
+        if self.clock.ticks % STATUS_EVERY == 0:
+            self.publish_status(time_s)
+
+    def publish_status(self, elapsed_s: float) -> None:
+        rt_status.publish(self.status, clock=self.clock, samples=self.samples,
+                          counters=self.backend.board.decoder.counters, decision=self.decision,
+                          record=self.record, elapsed_s=elapsed_s)
 
     def close(self) -> None:
         for b in self.blocks.values():
@@ -434,7 +334,7 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
             except Exception:  # noqa: BLE001 - the devices' own watchdogs take over
                 pass
             loop.set_state(rs.FAULT, str(exc))
-            loop.report["fault"] = str(exc)
+            loop.fault = str(exc)
         else:
             events.put_nowait((0.0, "fault", "rt", str(exc)))
     except Exception as exc:  # noqa: BLE001 - any crash: safe state, reason recorded, non-zero exit
@@ -444,7 +344,7 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
             except Exception:  # noqa: BLE001
                 pass
             loop.set_state(rs.FAULT, f"{type(exc).__name__}: {exc}")
-            loop.report["fault"] = f"{type(exc).__name__}: {exc}"
+            loop.fault = f"{type(exc).__name__}: {exc}"
         else:
             events.put_nowait((0.0, "fault", "rt", f"{type(exc).__name__}: {exc}"))
             try:
@@ -456,9 +356,8 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
         report = dict(loop.report) if loop is not None else {"fault": "did not start"}
         if loop is not None:
             report["health"] = loop.backend.health() if loop.backend.is_open else {}
-            n = loop.n_lat
-            report["latency_s"] = loop.latencies[:n][np.isfinite(loop.latencies[:n])].tolist()
-            report["lateness_s"] = loop.lateness[:n].tolist()
+            report["latency_s"] = loop.record.latencies().tolist()
+            report["lateness_s"] = loop.record.lateness[:loop.record.n].tolist()
             loop.close()
         report["exit_code"] = code
         try:

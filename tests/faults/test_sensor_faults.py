@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from rig.rt_process import REST_S
+from rig.stop_sequence import REST_S
 
 from .harness import assert_contiguous, read_session, record, start_session
 
