@@ -227,18 +227,6 @@ def _error(command: str, message) -> None:
 
 # --- rig run -------------------------------------------------------------------------------------
 
-def _recording_line(path: Path, status: dict) -> str:
-    """A recording and how its optimisation at the end went."""
-    done = {r["file"]: r for r in status.get("recordings", [])}.get(path.name)
-    if done is None:
-        return str(path)
-    if done["error"] is not None:
-        return f"{path} (not optimised: {done['error']})"
-    chunks = (f"{done['chunks_before']:,} -> {done['chunks_after']:,} chunks, " if done["chunks_after"] is not None
-              else "")
-    return f"{path} (optimised: {chunks}{done['seconds']:.1f} s)"
-
-
 def cmd_run(args) -> int:
     from .supervisor import run_session
 
@@ -256,8 +244,9 @@ def cmd_run(args) -> int:
     c = status.get("counters", {})
     tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
-            *([("live dashboard", "\n".join(_recording_line(f, status) for f in
-                                             sorted(result.out_dir.glob("session*.rrd"))))]
+            *([("live dashboard", "\n".join(str(result.out_dir / r["file"]) + (f" ({r['description']})"
+                                                                                  if r["description"] else "")
+                                             for r in status.get("recordings", [])))]
               if args.viewer != "none" else []),
             ("samples", str(c.get("samples"))), ("overruns / skipped ticks", f"{c.get('overruns')} / "
                                                                             f"{c.get('skipped_ticks')}"),
@@ -267,6 +256,8 @@ def cmd_run(args) -> int:
         rows.append(("latency p99, frame to command", f"{1000 * tm['latency_p99_s']:.3f} ms"))
     if result.fault:
         rows.append(("fault", result.fault))
+    elif status.get("stopped_by"):
+        rows.append(("ended", f"stopped early on request ({status['stopped_by']}): a tapered stop"))
     for k, v in rows:
         table.add_row(k, v)
     console.print(table)
@@ -594,7 +585,7 @@ def cmd_replay(args) -> int:
     if optimized.error is not None:
         _error("replay", f"the recording is complete but was not optimised: {optimized.error}")
     else:
-        console.print(f"optimised {optimized.describe()}")
+        console.print(optimized.describe())
     return 0
 
 

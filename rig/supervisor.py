@@ -79,7 +79,9 @@ class Supervisor:
         self.viewer_ready = self.ctx.Event()
         self.emulator: EmulatorProcess | None = None
         self.web = None  # the web viewer of --viewer serve
-        self.recordings: list[Optimized] = []  # the .rrd files optimised at the end
+        self.stopped_by: str | None = None  # the signal that asked for the stop (Ctrl-C: SIGINT)
+        self.rrd_files: list[Path] = []  # the .rrd files this session's viewers wrote
+        self.recordings: list[Optimized] = []  # what became of them at the end
         self.roles: dict[str, mp.Process] = {}
         self.fault: str | None = None
         self.report: dict = {}
@@ -112,13 +114,24 @@ class Supervisor:
             "timing": {"latency_p99_s": num(s[rs.S_LATENCY_P99]), "lateness_p99_s": num(s[rs.S_LATENESS_P99]),
                        "elapsed_s": num(s[rs.S_ELAPSED]), "duration_s": num(s[rs.S_DURATION])},
             "session": str(self.session_path),
-            "recordings": [{"file": r.path.name, "seconds": r.seconds, "bytes_before": r.bytes_before,
-                            "bytes_after": r.bytes_after, "chunks_before": r.chunks_before,
-                            "chunks_after": r.chunks_after, "error": r.error} for r in self.recordings],
+            "stopped_by": self.stopped_by,
+            "recordings": self._recordings(),
             "updated": time.time(),
             **({"mock_hardware": self.emulator.final_counters}
                if self.emulator is not None and self.emulator.final_counters else {}),
         }
+
+    def _recordings(self) -> list[dict]:
+        """This session's .rrd files (not those an earlier session left in the directory) and, once
+        optimised, what became of them."""
+        done = {r.path: r for r in self.recordings}
+        out = []
+        for path in self.rrd_files:
+            r = done.get(path)
+            out.append({"file": path.name, "description": r.describe() if r else None,
+                        **({"optimized": r.optimized, "seconds": r.seconds, "chunks": r.chunks_after,
+                            "lower_bound": r.lower_bound, "error": r.error} if r else {})})
+        return out
 
     def write_status(self) -> None:
         try:
@@ -189,6 +202,8 @@ class Supervisor:
         if rrd and self.viewer_files:
             # a restarted viewer: its own file, the same recording id (Rerun opens them as one)
             rrd = str(self.out_dir / f"session.{self.viewer_files}.rrd")
+        if rrd:
+            self.rrd_files.append(Path(rrd))
         self.viewer_stop = self.ctx.Event()  # each viewer its own: a retired one stops, its successor runs
         if self.roles.get("viewer") is not None:
             self.viewer_ready = self.ctx.Event()  # the successor's own: the handover waits for it
@@ -200,8 +215,10 @@ class Supervisor:
                   (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else self.viewer_url))
         self.roles["viewer"].start()
 
-    def request_stop(self, *_):
+    def request_stop(self, signum=None, _frame=None):
         self.interrupted += 1
+        if self.stopped_by is None and signum is not None:
+            self.stopped_by = signal.Signals(signum).name
         self.stop_event.set()
 
     def watch(self, live: Live | None, view) -> None:
@@ -332,15 +349,18 @@ class Supervisor:
             self.emulator.stop()
         if self.web is not None:
             self.web.stop()
+        self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED
+        self.write_status()  # the session is over: what follows only tidies its files
         if optimize_recordings:
             self.optimize_recordings()
-        self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED
-        self.write_status()
+            self.write_status()
 
     def optimize_recordings(self) -> None:
         """Every role has stopped and the rig is at rest: compact the dashboard's .rrd files (about a
         second for a 10-minute session); a failure leaves a file as recorded and says so."""
-        for path in sorted(self.out_dir.glob("session*.rrd")):
+        for path in self.rrd_files:
+            if not path.exists():  # its viewer never got to open it
+                continue
             with self.console.status(f"optimising the dashboard recording {path.name}"):
                 result = optimize_rrd(path)
             self.recordings.append(result)

@@ -147,6 +147,7 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
         g = finished_session(proc, out, 60)
     sig, truth, events = g["signals"], g["truth"], g["events"]
     assert any("stop requested" in e for e in events)
+    assert json.loads((out / "status.json").read_text())["stopped_by"] == "SIGINT"
     n = len(sig["time"])
     assert 6000 < n < 12000  # stopped long before the 30 s
     # the input's amplitude decays over the taper (about 2 s), it is not cut

@@ -100,12 +100,13 @@ def test_recordings_are_optimised_at_the_end_of_a_session_and_after_replay(sessi
 
     status = json.loads((session / "status.json").read_text())
     (done,) = status["recordings"]
-    assert done["file"] == "session.rrd" and done["error"] is None and done["chunks_after"] > 0
+    assert done["file"] == "session.rrd" and done["error"] is None
     effective, bound = chunk_stats(session / "session.rrd")
     assert effective <= 4 * bound, (effective, bound)
+    assert (done["chunks"], done["lower_bound"]) == (effective, bound)
     rrd = tmp_path / "replay.rrd"
     assert main(["replay", str(session / "session.h5"), "--rrd", str(rrd)]) == 0
-    assert "optimised" in capsys.readouterr().out
+    assert "x the lower bound" in capsys.readouterr().out
     effective, bound = chunk_stats(rrd)
     assert effective <= 4 * bound, (effective, bound)
     assert not list(tmp_path.glob("*.optimizing")) and not list(session.glob("*.optimizing"))
@@ -135,6 +136,41 @@ def test_the_file_stream_gathers_live_batches_into_few_chunks_and_loses_nothing(
     assert len(got["/gain/defl_tyre"]) < 65 / 4  # rows logged one by one are gathered too
 
 
+def test_a_recording_written_batch_by_batch_is_optimised_and_an_interrupted_optimisation_leaves_no_trace(
+        tmp_path, monkeypatch):
+    import subprocess as sp
+
+    from viewer import rrd_file
+    from viewer.dashboard import DashboardLogger
+
+    path = tmp_path / "live.rrd"
+    dash = DashboardLogger("batch-by-batch", 0.5, rrd_path=str(path), file_batch_s=0.0)  # as a live viewer gets it
+    t = np.arange(30_000) / 1000
+    for i in range(0, len(t), 40):
+        dash.control(t[i:i + 40], np.sin(t[i:i + 40]))
+    dash.close()
+    original = path.read_bytes()
+    real_run = sp.run
+
+    def interrupted(cmd, **kw):
+        if "optimize" in cmd:
+            (tmp_path / "live.rrd.optimizing").write_bytes(b"half")
+            raise KeyboardInterrupt
+        return real_run(cmd, **kw)
+
+    monkeypatch.setattr(rrd_file.subprocess, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rrd_file.optimize_rrd(path)
+    assert path.read_bytes() == original and list(tmp_path.iterdir()) == [path]
+    monkeypatch.setattr(rrd_file.subprocess, "run", real_run)
+    result = rrd_file.optimize_rrd(path)
+    assert result.optimized and result.error is None
+    assert result.chunks_before > 4 * result.lower_bound >= result.chunks_after
+    assert list(tmp_path.iterdir()) == [path]
+    again = rrd_file.optimize_rrd(path)  # compact now: left as it is
+    assert not again.optimized and again.bytes_after == result.bytes_after
+
+
 def test_a_recording_the_optimiser_cannot_read_is_left_as_it_was(tmp_path):
     from viewer.rrd_file import optimize_rrd
 
@@ -144,3 +180,25 @@ def test_a_recording_the_optimiser_cannot_read_is_left_as_it_was(tmp_path):
     assert result.error is not None and "left as recorded" in result.describe()
     assert path.read_bytes() == b"not a recording" * 1000
     assert list(tmp_path.iterdir()) == [path]
+
+
+def test_recordings_an_earlier_session_left_in_the_directory_are_not_touched(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from .conftest import REPO
+
+    out = tmp_path / "s"
+    out.mkdir()
+    stale = out / "session.1.rrd"  # a restarted viewer's file of an earlier session here
+    stale.write_bytes(b"an earlier session's recording")
+    os.utime(stale, (1_000_000_000, 1_000_000_000))
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out), "--duration", "1"], cwd=REPO,
+                          capture_output=True, text=True, timeout=100)
+    assert proc.returncode == 0, proc.stderr
+    assert stale.read_bytes() == b"an earlier session's recording" and stale.stat().st_mtime == 1_000_000_000
+    status = json.loads((out / "status.json").read_text())
+    assert [r["file"] for r in status["recordings"]] == ["session.rrd"]
+    assert "session.1.rrd" not in proc.stdout

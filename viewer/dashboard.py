@@ -7,8 +7,9 @@ so both give the same entities and the same layout. Everything is sent in column
 A live viewer (gRPC) gets each batch as it comes. The .rrd file gets its own stream of the same
 recording, which gathers `FILE_BATCH_S` of sample time per entity into one chunk: `send_columns`
 bypasses the SDK's batcher, so batch by batch a 10-minute file held ~200,000 chunks, slow to open
-and to optimise. A viewer killed outright loses at most that span of its file; the session file has
-everything, and `rig replay` rebuilds the recording from it.
+and to optimise (36 s; gathered, ~4,000 chunks and about a second). A viewer killed outright loses
+at most that span of its file; the session file has everything, and `rig replay` rebuilds the
+recording from it.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ SIGNALS = ("a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")
 GAIN_BINS_HZ = np.geomspace(0.5, 20.0, 41)
 GAIN_OUTPUT = "defl_tyre"
 
-FILE_BATCH_S = 20.0  # sample time per chunk of the .rrd file
+FILE_BATCH_S = 2.0  # sample time per chunk of the .rrd file (what a viewer killed outright loses)
 FILE_CHUNK_ROWS = 1 << 17  # ...or this many rows (2 MiB of time and value), Rerun's own chunk target
 
 COLORS = {"estimate": (214, 39, 40), "truth": (90, 90, 90), "gate": (255, 127, 14), "damping": (31, 119, 180)}

@@ -1,9 +1,10 @@
 """Compacting a finished .rrd recording with the Rerun SDK's own `rerun rrd optimize`.
 
-The dashboard's file stream already writes large chunks (viewer.dashboard), so the optimiser has
-little left to merge and costs about a second for a 10-minute session. It writes a new file beside
-the recording and replaces it only when it succeeded: an interrupted or failed optimisation leaves
-the recording as it was.
+The dashboard's file stream already writes chunks of a few seconds (viewer.dashboard), so the
+optimiser has little left to merge and costs about a second for a 10-minute session; a recording
+already within COMPACT_ENOUGH of the SDK's lower bound (`rig replay`'s) is left as it is. The
+optimiser writes a new file beside the recording, which replaces it only when it succeeded: an
+interrupted or failed optimisation leaves the recording as it was.
 """
 
 from __future__ import annotations
@@ -17,56 +18,70 @@ from dataclasses import dataclass
 from pathlib import Path
 
 OPTIMIZE_TIMEOUT_S = 60.0
-# "merge/compaction finished. Chunk count 5 686 -> 26" (thousands grouped by a space of some kind)
-_CHUNK_COUNT = re.compile(r"Chunk count ([\d\s\u202f]+?) -> ([\d\s\u202f]+?)[ (]")
+COMPACT_ENOUGH = 2.0  # a recording within this factor of its lower bound of chunks is left as it is
 
 
 @dataclass(frozen=True)
 class Optimized:
+    """What became of a recording. Chunks are counted as `rerun rrd stats` counts them ("effective")
+    beside its lower bound for the same data."""
+
     path: Path
-    seconds: float
+    seconds: float  # the whole check and optimisation
     bytes_before: int
     bytes_after: int
-    chunks_before: int | None = None  # as the optimiser reports them (None if it did not say)
+    chunks_before: int | None = None
     chunks_after: int | None = None
+    lower_bound: int | None = None
+    optimized: bool = False  # False: already compact enough (or an error)
     error: str | None = None  # the recording is unchanged when this is set
 
     def describe(self) -> str:
         if self.error is not None:
             return f"{self.path.name}: left as recorded ({self.error})"
-        chunks = (f"{self.chunks_before:,} -> {self.chunks_after:,} chunks, " if self.chunks_before is not None
-                  and self.chunks_after is not None else "")
-        return (f"{self.path.name}: {chunks}{self.bytes_before / 2**20:.1f} -> {self.bytes_after / 2**20:.1f} MiB "
-                f"in {self.seconds:.1f} s")
-
-
-def _count(text: str) -> int:
-    return int(re.sub(r"\D", "", text))
+        done = "optimised" if self.optimized else "already compact"
+        chunks = (f"{self.chunks_after:,} chunks ({self.chunks_after / self.lower_bound:.1f} x the lower bound), "
+                  if self.chunks_after is not None and self.lower_bound else "")
+        return f"{self.path.name}: {done}, {chunks}{self.bytes_after / 2**20:.1f} MiB, {self.seconds:.1f} s"
 
 
 def optimize_rrd(path: str | Path, timeout_s: float = OPTIMIZE_TIMEOUT_S) -> Optimized:
-    """Compact `path` in place; never raises for a failed optimisation (the result says why)."""
+    """Compact `path` in place unless it is compact already; never raises for a failed optimisation
+    (the result says why), and leaves no partial file behind, interrupted or not."""
     path = Path(path)
+    t0 = time.monotonic()
     before = path.stat().st_size
+    try:
+        chunks, bound = chunk_stats(path, timeout_s)
+    except (OSError, ValueError, subprocess.SubprocessError) as exc:
+        return Optimized(path, time.monotonic() - t0, before, before, error=f"rrd stats failed: {_last_line(exc)}")
+    if chunks <= COMPACT_ENOUGH * bound:
+        return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound)
     tmp = path.with_name(path.name + ".optimizing")
     cmd = [sys.executable, "-m", "rerun_cli", "rrd", "optimize", str(path), "-o", str(tmp)]
-    t0 = time.monotonic()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
-                              env={**os.environ, "RUST_LOG": "info"})
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        if proc.returncode != 0 or not tmp.exists():
+            last = (proc.stderr.strip().splitlines() or ["no output"])[-1][-200:]
+            return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound,
+                             error=f"rrd optimize failed: {last}")
+        os.replace(tmp, path)
     except (OSError, subprocess.TimeoutExpired) as exc:
-        tmp.unlink(missing_ok=True)
         why = f"timed out after {timeout_s:g} s" if isinstance(exc, subprocess.TimeoutExpired) else str(exc)
-        return Optimized(path, time.monotonic() - t0, before, before, error=f"rrd optimize {why}")
-    seconds = time.monotonic() - t0
-    if proc.returncode != 0 or not tmp.exists():
+        return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound,
+                         error=f"rrd optimize {why}")
+    finally:  # Ctrl-C included
         tmp.unlink(missing_ok=True)
-        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        return Optimized(path, seconds, before, before, error=f"rrd optimize failed: {last[-200:]}")
-    os.replace(tmp, path)
-    match = _CHUNK_COUNT.search(proc.stderr)
-    counts = (_count(match.group(1)), _count(match.group(2))) if match else (None, None)
-    return Optimized(path, seconds, before, path.stat().st_size, *counts)
+    try:
+        after, bound_after = chunk_stats(path, timeout_s)
+    except (OSError, ValueError, subprocess.SubprocessError):
+        after, bound_after = None, None  # optimised, but the SDK's count was not had
+    return Optimized(path, time.monotonic() - t0, before, path.stat().st_size, chunks, after, bound_after, True)
+
+
+def _last_line(exc: Exception) -> str:
+    text = getattr(exc, "stderr", None) or str(exc)
+    return (text.strip().splitlines() or [type(exc).__name__])[-1][-200:]
 
 
 def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
@@ -79,6 +94,6 @@ def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
         m = re.search(label + r":\s*([\d\s\u202f]+?) chunks", out)
         if m is None:
             raise ValueError(f"rerun rrd stats did not report '{label}' for {path}")
-        return _count(m.group(1))
+        return int(re.sub(r"\D", "", m.group(1)))
 
     return number("effective"), number("theoretical lower bound")
