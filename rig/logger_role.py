@@ -8,6 +8,7 @@ import json
 import math
 import re
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,117 +21,172 @@ from daq.session import SessionWriter
 
 from . import rt_shared as rs
 from .lockstep import software_version
+from .rt_safety import SIGNAL_NAMES
 
 ORPHAN_TIMEOUT_S = 90.0  # the longest taper and then some
 FLUSH_INTERVAL_S = 0.5  # a crash of any role loses at most this much of the file (plus a loop)
 
 
-def main(out_path: str, config_toml: str, sample_rate_hz: float, backend: str, ring_names: dict,
-         truth_ring: str | None, truth_columns: tuple | None, status, events, done_event,
-         recording_id: str = "", ready_event=None, viewer_events=None) -> None:
-    consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
-    truth = RingConsumer(truth_ring) if truth_ring else None
-    truth_inputs: list[np.ndarray] = []
-    truth_states: list[np.ndarray] = []
-    rows_written = 0
-    lost_reported = 0
-    first_sequence = None  # truth rows before the session's first sample are not the session's
-    parent = ParentWatch()
-    orphaned_at = None  # the supervisor is gone: log until the real-time process has ended, then close
-    ended_at = 0.0
-    writer = SessionWriter(out_path, mode="realtime", backend=backend, sample_rate_hz=sample_rate_hz,
-                           config_toml=config_toml, software_version=software_version(),
-                           truth_states=TRUTH_STATES if truth else None, chunk_rows=4096,
-                           flush_interval_s=FLUSH_INTERVAL_S,
-                           extra_attrs={"recording_id": recording_id})
-    if viewer_events is not None:
-        viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading
-    if ready_event is not None:
-        ready_event.set()
-    try:
-        finishing = False
+@dataclass(frozen=True)
+class LoggerContext:
+    """Everything the logger role is given (picklable: it crosses to a spawned process)."""
+
+    out_path: str
+    config_toml: str
+    sample_rate_hz: float
+    backend: str
+    ring_names: dict  # ring name -> shared-memory name, one per rs.RINGS entry
+    status: object  # the shared status array
+    events: object  # the roles' events (queue), into /events
+    done_event: object  # set by the supervisor: drain what is left and close
+    recording_id: str = ""
+    truth_ring: str | None = None  # the emulator's plant states (mock hardware only)
+    truth_columns: tuple | None = None
+    ready_event: object = None
+    viewer_events: object = None  # the live dashboard's event log, fed from here
+
+
+def by_name(rows: np.ndarray, ring: str) -> dict[str, np.ndarray]:
+    """A ring's popped rows as named columns (rs.RINGS gives each ring's column names)."""
+    return {name: rows[:, i] for i, name in enumerate(rs.RINGS[ring])}
+
+
+class SessionLogger:
+    def __init__(self, ctx: LoggerContext):
+        self.ctx = ctx
+        self.consumers = {name: RingConsumer(ring) for name, ring in ctx.ring_names.items()}
+        self.truth = RingConsumer(ctx.truth_ring) if ctx.truth_ring else None
+        self.truth_inputs: list[np.ndarray] = []
+        self.truth_states: list[np.ndarray] = []
+        self.rows_written = 0
+        self.lost_reported = 0
+        self.first_sequence = None  # truth rows before the session's first sample are not the session's
+        self.parent = ParentWatch()
+        self.orphaned_at = None  # the supervisor is gone: log until the real-time process has ended, then close
+        self.ended_at = 0.0
+        self.writer = SessionWriter(ctx.out_path, mode="realtime", backend=ctx.backend,
+                                    sample_rate_hz=ctx.sample_rate_hz, config_toml=ctx.config_toml,
+                                    software_version=software_version(),
+                                    truth_states=TRUTH_STATES if self.truth else None, chunk_rows=4096,
+                                    flush_interval_s=FLUSH_INTERVAL_S, extra_attrs={"recording_id": ctx.recording_id})
+
+    def run(self) -> None:
         while True:
-            if done_event.is_set():
-                finishing = True  # one more pass drains what is left
-            if orphaned_at is None and parent.gone():
-                orphaned_at = time.monotonic()
-                writer.event(math.nan, "fault", "logger", "the supervisor is gone: logging until the session ends")
-            if orphaned_at is not None and not ended_at:
-                rt_ended = int(status[rs.S_STATE]) in (rs.CLOSED, rs.FAULT)
-                if rt_ended or time.monotonic() - orphaned_at > ORPHAN_TIMEOUT_S:
-                    ended_at = time.monotonic()
-            if ended_at and time.monotonic() - ended_at > 0.5:  # the real-time process's last blocks
-                finishing = True
-            for t, level, source, message in drain(events):
-                writer.event(float(t), level, source, message)
-                if viewer_events is not None:  # the live dashboard's event log
-                    try:
-                        viewer_events.put_nowait((t, level, source, message))
-                    except Exception:  # noqa: BLE001 - the viewer may lose events, the file may not
-                        pass
-            sig = consumers["signals"].pop_rows()
-            if sig.size:
-                cols = rs.SIGNAL_RING
-                writer.append("signals", **{name: sig[:, cols.index(name)] for name in
-                                            ("time", "a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input")})
-                rows_written += len(sig)
-                if first_sequence is None:
-                    first_sequence = sig[0, cols.index("sequence")]
-                if truth:
-                    truth_inputs.append(sig[:, [cols.index("truth_frequency_hz"), cols.index("truth_amplitude_m"),
-                                                cols.index("setpoint_m")]])
-            est = consumers["estimates"].pop_rows()
-            if est.size:
-                writer.append("estimates", time=est[:, 0], frequency_hz=est[:, 1], amplitude=est[:, 2],
-                              valid=est[:, 3] > 0.5)
-            ctl = consumers["control"].pop_rows()
-            if ctl.size:
-                writer.append("control", time=ctl[:, 0], damping=ctl[:, 1], criterion=ctl[:, 2].astype(np.uint8),
-                              mode=ctl[:, 3].astype(np.uint8))
-            tim = consumers["timing"].pop_rows()
-            if tim.size:
-                writer.append("timing", time=tim[:, 0], latency_s=tim[:, 1], overrun=tim[:, 2] > 0.5)
-            if truth:
-                seq_col = truth_columns.index("sequence")
-                for b in truth.pop():
-                    if first_sequence is not None:
-                        truth_states.append(b[b[:, seq_col] >= first_sequence])
-                # plant states and inputs are one row per sample each: write them in step
-                n_in = sum(len(x) for x in truth_inputs)
-                n_st = sum(len(x) for x in truth_states) if truth_states else 0
-                n = min(n_in, n_st)
-                if n:
-                    inputs = np.vstack(truth_inputs)
-                    states = np.vstack(truth_states)
-                    writer.append("truth", frequency_hz=inputs[:n, 0], amplitude_m=inputs[:n, 1],
-                                  setpoint_m=inputs[:n, 2],
-                                  **{c.name: states[:n, truth_columns.index(c.name)] for c in TRUTH_STATES})
-                    truth_inputs = [inputs[n:]]
-                    truth_states = [states[n:]]
-            lost = sum(c.lost for c in consumers.values())
-            if lost > lost_reported:
-                writer.event(math.nan, "warning", "logger", f"lost {lost - lost_reported} ring blocks (disk too slow)")
-                lost_reported = lost
-            status[rs.S_LOGGER_LOST] = lost
-            status[rs.S_LOGGER_ROWS] = rows_written
-            writer.flush_if_due()
+            finishing = self.ctx.done_event.is_set() or self.session_over()  # one more pass drains the rest
+            self.events()
+            self.groups()
+            if self.truth:
+                self.truth_rows()
+            self.counters()
+            self.writer.flush_if_due()
             if finishing:
                 break
             time.sleep(0.02)
+
+    def session_over(self) -> bool:
+        """Without a supervisor: over once the real-time process has ended (and its last blocks came)."""
+        status = self.ctx.status
+        if self.orphaned_at is None and self.parent.gone():
+            self.orphaned_at = time.monotonic()
+            self.writer.event(math.nan, "fault", "logger", "the supervisor is gone: logging until the session ends")
+        if self.orphaned_at is not None and not self.ended_at:
+            rt_ended = int(status[rs.S_STATE]) in (rs.CLOSED, rs.FAULT)
+            if rt_ended or time.monotonic() - self.orphaned_at > ORPHAN_TIMEOUT_S:
+                self.ended_at = time.monotonic()
+        return bool(self.ended_at) and time.monotonic() - self.ended_at > 0.5
+
+    def events(self) -> None:
+        viewer = self.ctx.viewer_events
+        for t, level, source, message in drain(self.ctx.events):
+            self.writer.event(float(t), level, source, message)
+            if viewer is not None:  # the live dashboard's event log
+                try:
+                    viewer.put_nowait((t, level, source, message))
+                except Exception:  # noqa: BLE001 - the viewer may lose events, the file may not
+                    pass
+
+    def groups(self) -> None:
+        w = self.writer
+        sig = self.consumers["signals"].pop_rows()
+        if sig.size:
+            c = by_name(sig, "signals")
+            w.append("signals", **{name: c[name] for name in ("time", *SIGNAL_NAMES)})
+            self.rows_written += len(sig)
+            if self.first_sequence is None:
+                self.first_sequence = c["sequence"][0]
+            if self.truth:
+                self.truth_inputs.append(np.column_stack([c["truth_frequency_hz"], c["truth_amplitude_m"],
+                                                          c["setpoint_m"]]))
+        est = self.consumers["estimates"].pop_rows()
+        if est.size:
+            c = by_name(est, "estimates")
+            w.append("estimates", time=c["time"], frequency_hz=c["frequency_hz"], amplitude=c["amplitude"],
+                     valid=c["valid"] > 0.5)
+        ctl = self.consumers["control"].pop_rows()
+        if ctl.size:
+            c = by_name(ctl, "control")
+            w.append("control", time=c["time"], damping=c["damping"], criterion=c["criterion"].astype(np.uint8),
+                     mode=c["mode"].astype(np.uint8))
+        tim = self.consumers["timing"].pop_rows()
+        if tim.size:
+            c = by_name(tim, "timing")
+            w.append("timing", time=c["time"], latency_s=c["latency_s"], overrun=c["overrun"] > 0.5)
+
+    def truth_rows(self) -> None:
+        """Plant states (from the emulator) and inputs (from the real-time process) are one row per
+        sample each: written in step, as far as both have come."""
+        columns = self.ctx.truth_columns
+        seq_col = columns.index("sequence")
+        for b in self.truth.pop():
+            if self.first_sequence is not None:
+                self.truth_states.append(b[b[:, seq_col] >= self.first_sequence])
+        n_in = sum(len(x) for x in self.truth_inputs)
+        n_st = sum(len(x) for x in self.truth_states)
+        n = min(n_in, n_st)
+        if n:
+            inputs = np.vstack(self.truth_inputs)
+            states = np.vstack(self.truth_states)
+            self.writer.append("truth", frequency_hz=inputs[:n, 0], amplitude_m=inputs[:n, 1], setpoint_m=inputs[:n, 2],
+                               **{c.name: states[:n, columns.index(c.name)] for c in TRUTH_STATES})
+            self.truth_inputs = [inputs[n:]]
+            self.truth_states = [states[n:]]
+
+    def counters(self) -> None:
+        lost = sum(c.lost for c in self.consumers.values())
+        if lost > self.lost_reported:
+            self.writer.event(math.nan, "warning", "logger", f"lost {lost - self.lost_reported} ring blocks "
+                              "(disk too slow)")
+            self.lost_reported = lost
+        self.ctx.status[rs.S_LOGGER_LOST] = lost
+        self.ctx.status[rs.S_LOGGER_ROWS] = self.rows_written
+
+    def close(self) -> None:
+        for c in self.consumers.values():
+            c.close()
+        if self.truth:
+            self.truth.close()
+        self.writer.close()
+
+
+def main(ctx: LoggerContext) -> None:
+    """Process entry (spawn)."""
+    logger = SessionLogger(ctx)
+    if ctx.viewer_events is not None:
+        ctx.viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading
+    if ctx.ready_event is not None:
+        ctx.ready_event.set()
+    try:
+        logger.run()
     except (OSError, RuntimeError) as exc:  # disk full, file too large, I/O error (h5py raises either)
-        status[rs.S_LOGGER_ERRNO] = write_errno(exc)  # the supervisor says it and stops the session
+        ctx.status[rs.S_LOGGER_ERRNO] = write_errno(exc)  # the supervisor says it and stops the session
         raise SystemExit(1) from None
     finally:
-        if orphaned_at is not None:
-            _status_after_orphaned(out_path, status)
-        for c in consumers.values():
-            c.close()
-        if truth:
-            truth.close()
+        if logger.orphaned_at is not None:
+            _status_after_orphaned(ctx.out_path, ctx.status)
         try:
-            writer.close()
+            logger.close()
         except Exception:
-            if not status[rs.S_LOGGER_ERRNO]:
+            if not ctx.status[rs.S_LOGGER_ERRNO]:
                 raise
             # after a failed write the file holds what its last flush wrote
 

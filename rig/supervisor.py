@@ -178,11 +178,12 @@ class Supervisor:
         rings = ready_parent.recv()
         if "error" in rings:
             raise RuntimeError(f"the real-time process could not start: {rings['error']}")
-        self.roles["logger"] = self.ctx.Process(
-            target=logger_role.main, name="rig-logger",
-            args=(str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
-                  rings, truth_ring, truth_columns, self.status, self.events, self.logger_done, self.recording_id,
-                  self.logger_ready, self.viewer_events if self.viewer_mode != "none" else None))
+        self.roles["logger"] = self.ctx.Process(target=logger_role.main, name="rig-logger", args=(
+            logger_role.LoggerContext(
+                str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
+                rings, self.status, self.events, self.logger_done, recording_id=self.recording_id,
+                truth_ring=truth_ring, truth_columns=truth_columns, ready_event=self.logger_ready,
+                viewer_events=self.viewer_events if self.viewer_mode != "none" else None),))
         self.rings = rings
         self.roles["logger"].start()
         self.start_viewer()
