@@ -20,7 +20,7 @@ import os
 import time
 import tty
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -385,6 +385,13 @@ class EmulatorProcess:
         self.final_counters: dict | None = None
 
     def inject(self, **faults) -> None:
+        """Set faults of the mock hardware (the fields of `Faults`); a name it does not know is an
+        error here, not a fault silently never injected."""
+        known = {f.name for f in fields(Faults)}
+        unknown = sorted(set(faults) - known)
+        if unknown:
+            raise ValueError(f"unknown fault {', '.join(map(repr, unknown))}; the emulator knows "
+                             f"{', '.join(sorted(known))}")
         self._control_parent.send(faults)
 
     def stop(self, timeout_s: float = 10.0) -> None:

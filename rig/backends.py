@@ -1,5 +1,8 @@
-"""Choosing the hardware by configuration: `session.backend = "rig" | "mock"` (a registry, no `if`
-chains in callers). The mock backend starts the emulator process and points the drivers at it."""
+"""Choosing the hardware by configuration: `session.backend = "rig" | "mock"`, one registry that the
+supervisor uses. A backend is the hardware side of a session: what must be started for the drivers
+to have something to open, and the endpoints they open (the real-time process opens them itself).
+The lab's rig needs nothing started (the drivers open the configured port and bus); the mock starts
+the emulator process and points the drivers at it."""
 
 from __future__ import annotations
 
@@ -9,27 +12,61 @@ from hil.emulator import EmulatorProcess
 from .config import Config
 
 
-class MockBackend(RigBackend):
-    """The same drivers against the emulator, which this backend starts and stops."""
+class RigHardware:
+    """The lab's devices: the configured serial port and CAN bus, nothing to start."""
+
+    emulator = None
 
     def __init__(self, config: Config):
-        self.emulator = EmulatorProcess(config.to_toml())
-        ep = self.emulator.endpoints
-        super().__init__(config.daq, serial_url=ep["serial_path"], can_port=ep["can_port"])
+        self.config = config
+
+    def start(self) -> dict:
+        return {}
+
+    def stop(self) -> None:
+        pass
+
+
+class MockHardware:
+    """The emulator process: the sensor board, the damper ECU and the vibrator controller on a
+    simulated plant, plus the plant's own states (the truth ring) for the session file."""
+
+    def __init__(self, config: Config):
+        self.config = config
+        self.emulator: EmulatorProcess | None = None
+
+    def start(self) -> dict:
+        self.emulator = EmulatorProcess(self.config.to_toml())
+        return self.emulator.endpoints
+
+    def stop(self) -> None:
+        if self.emulator is not None:
+            self.emulator.stop()
+
+
+BACKENDS = {"rig": RigHardware, "mock": MockHardware}
+
+
+def hardware_for(config: Config) -> RigHardware | MockHardware:
+    return BACKENDS[config.session.backend](config)
+
+
+class LocalBackend(RigBackend):
+    """Drivers and their hardware in one process (tools and tests): the hardware is started with the
+    drivers and stopped when they close."""
+
+    def __init__(self, config: Config):
+        self.hardware = hardware_for(config)
+        endpoints = self.hardware.start()
+        self.emulator = self.hardware.emulator
+        super().__init__(config.daq, endpoints.get("serial_path"), endpoints.get("can_port"))
 
     def _close(self) -> None:
         try:
             super()._close()
         finally:
-            self.emulator.stop()
-
-
-def _rig(config: Config) -> RigBackend:
-    return RigBackend(config.daq)
-
-
-BACKENDS = {"rig": _rig, "mock": MockBackend}
+            self.hardware.stop()
 
 
 def make_backend(config: Config) -> RigBackend:
-    return BACKENDS[config.session.backend](config)
+    return LocalBackend(config)

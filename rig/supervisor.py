@@ -33,6 +33,7 @@ from viewer.rrd_file import Optimized, optimize_rrd
 
 from . import logger_role, rt_process
 from . import rt_shared as rs
+from .backends import hardware_for
 from .config import Config
 
 HEARTBEAT_TIMEOUT_S = 2.0
@@ -77,6 +78,7 @@ class Supervisor:
         self.go = self.ctx.Event()  # the real-time process starts running once logger and viewer are up
         self.logger_ready = self.ctx.Event()
         self.viewer_ready = self.ctx.Event()
+        self.hardware = None  # the backend's hardware side (rig.backends)
         self.emulator: EmulatorProcess | None = None
         self.web = None  # the web viewer of --viewer serve
         self.stopped_by: str | None = None  # the signal that asked for the stop (Ctrl-C: SIGINT)
@@ -149,14 +151,13 @@ class Supervisor:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.status[rs.S_STATE] = rs.CONFIGURED
         self.write_status()
-        endpoints: dict = {}
-        truth_ring, truth_columns = None, None
-        if self.config.session.backend == "mock":
-            self.emulator = EmulatorProcess(self.config.to_toml())
-            endpoints = self.emulator.endpoints
-            for warning in endpoints.get("warnings", []):
-                self.event("warning", f"emulator: {warning}")
-            truth_ring, truth_columns = endpoints["truth_ring"], tuple(endpoints["truth_columns"])
+        self.hardware = hardware_for(self.config)
+        endpoints = self.hardware.start()
+        self.emulator = self.hardware.emulator  # mock hardware only (its faults, pid and counters)
+        for warning in endpoints.get("warnings", []):
+            self.event("warning", f"emulator: {warning}")
+        truth_ring = endpoints.get("truth_ring")
+        truth_columns = tuple(endpoints["truth_columns"]) if truth_ring else None
         if self.viewer_mode == "serve":
             from viewer.web_viewer import start_web_viewer
 
@@ -210,10 +211,10 @@ class Supervisor:
             self.viewer_ready = self.ctx.Event()  # the successor's own: the handover waits for it
         self.viewer_started_at = time.monotonic()
         self.roles["viewer"] = self.ctx.Process(
-            target=ring_consumer.main, name="rig-viewer",
-            args=(self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
-                  self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
-                  (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else self.viewer_url))
+            target=ring_consumer.main, name="rig-viewer", args=(ring_consumer.ViewerContext(
+                self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
+                self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
+                (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else self.viewer_url),))
         self.roles["viewer"].start()
 
     def request_stop(self, signum=None, _frame=None):
@@ -346,8 +347,8 @@ class Supervisor:
                 if proc.is_alive():
                     proc.kill()
                     proc.join(5)
-        if self.emulator is not None:
-            self.emulator.stop()
+        if self.hardware is not None:
+            self.hardware.stop()
         if self.web is not None:
             self.web.stop()
         self.status[rs.S_STATE] = rs.FAULT if self.fault else rs.CLOSED

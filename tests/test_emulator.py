@@ -74,6 +74,13 @@ def test_damper_command_comes_back_in_the_status_and_silence_gives_the_safe_leve
     assert status["level_actual"] == pytest.approx(0.5, abs=0.01)  # the configured safe level
 
 
+def test_a_misspelt_fault_is_an_error_not_a_fault_never_injected(rig):
+    emu, board, can = rig
+    with pytest.raises(ValueError, match="unknown fault 'can_silence'.*can_silent"):
+        emu.inject(can_silence=True)
+    emu.inject(can_silent=False)  # a known one still goes
+
+
 def test_vibrator_follows_and_ramps_down_on_interlock(rig):
     emu, board, can = rig
     run_for(board, can, 0.5, vibrator=0.01)

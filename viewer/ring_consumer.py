@@ -5,6 +5,7 @@ ring blocks (counted), never time in the real-time process."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from daq.parent import ParentWatch
 from daq.queues import drain
@@ -14,20 +15,37 @@ BATCH_PERIOD_S = 0.04  # 25 batches a second
 BLOCK_ROWS = 100  # rows per ring block, for the count of blocks consumed
 
 
-def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_path: str | None = None,
-         recording_id: str | None = None, amplitude_gate: float = 0.0, ready_event=None, events=None,
-         cpu_slots: tuple[int, int] | None = None, grpc_url: str | None = None) -> None:
-    """`slot` receives the blocks consumed; `cpu_slots` (cpu, wall) the CPU seconds this role used
-    since its set-up and the wall seconds over which it did (the viewer's cost, for the benchmark)."""
+@dataclass(frozen=True)
+class ViewerContext:
+    """Everything the viewer role is given (picklable: it crosses to a spawned process)."""
+
+    ring_names: dict  # ring name -> shared-memory name
+    columns: dict  # ring name -> its column names
+    status: object  # the shared status array
+    blocks_slot: int  # the status slot that receives the ring blocks consumed
+    stop_event: object
+    rrd_path: str | None = None  # None: consume and count only (no Rerun)
+    recording_id: str | None = None
+    amplitude_gate: float = 0.0
+    ready_event: object = None
+    events: object = None  # the session's events, for the dashboard's log
+    cpu_slots: tuple[int, int] | None = None  # (cpu, wall): the role's CPU seconds and the wall seconds they were over
+    grpc_url: str | None = None  # a live viewer's proxy as well
+
+
+def main(ctx: ViewerContext) -> None:
+    """Process entry (spawn)."""
+    ring_names, columns, status, stop_event, events = (ctx.ring_names, ctx.columns, ctx.status, ctx.stop_event,
+                                                       ctx.events)
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
     parent = ParentWatch()  # the live view ends with its supervisor; the session file is the logger's
     dash = None
-    if rrd_path is not None:
+    if ctx.rrd_path is not None:
         from .dashboard import DashboardLogger
 
-        dash = DashboardLogger(recording_id, amplitude_gate, rrd_path=rrd_path, grpc_url=grpc_url)
-    if ready_event is not None:
-        ready_event.set()  # set up (rerun imported, sink open): the session may start
+        dash = DashboardLogger(ctx.recording_id, ctx.amplitude_gate, rrd_path=ctx.rrd_path, grpc_url=ctx.grpc_url)
+    if ctx.ready_event is not None:
+        ctx.ready_event.set()  # set up (rerun imported, sink open): the session may start
     blocks = 0
     last_gain = 0.0
     last_t = 0.0
@@ -44,10 +62,10 @@ def main(ring_names: dict, columns: dict, status, slot: int, stop_event, rrd_pat
                 if now - last_gain > 1.0:  # the live gain curve, once a second
                     dash.publish_gain(last_t)
                     last_gain = now
-            status[slot] = blocks
-            if cpu_slots is not None:
-                status[cpu_slots[0]] = time.process_time() - cpu0
-                status[cpu_slots[1]] = time.monotonic() - wall0
+            status[ctx.blocks_slot] = blocks
+            if ctx.cpu_slots is not None:
+                status[ctx.cpu_slots[0]] = time.process_time() - cpu0
+                status[ctx.cpu_slots[1]] = time.monotonic() - wall0
             time.sleep(max(0.0, BATCH_PERIOD_S - (time.monotonic() - t0)))
         if dash is not None:  # what is left when the session ends
             last_t = _log(dash, {name: c.pop_rows() for name, c in consumers.items()}, columns) or last_t
