@@ -49,8 +49,9 @@ class RigBackend(Device):
         self.can.poll()
         return block
 
-    def command(self, damping: float, displacement_m: float, enable: bool) -> None:
-        self.can.send_damper(damping, DAMPER_MODE_COMMANDED)
+    def command(self, damping: float, displacement_m: float, enable: bool, frame_seq: int = 0) -> None:
+        """`frame_seq`: the sequence of the sensor frame the damping was computed from."""
+        self.can.send_damper(damping, DAMPER_MODE_COMMANDED, frame_seq)
         self.can.send_vibrator(displacement_m, enable)
 
     def safe(self) -> None:

@@ -187,7 +187,11 @@ class CanDevices(Device):
         if cfg.interface == "socketcand":
             if self.port == 0:
                 raise DeviceError("CAN socketcand port is 0 but no emulator gave its port: set daq.can.port")
-            return {"interface": "socketcand", "channel": cfg.channel, "host": cfg.host, "port": self.port}
+            # tcp_tune: TCP_NODELAY (and quick ACKs). Without it Nagle's algorithm held each tick's
+            # second frame until the first was acknowledged: 5 ms median from frame to command at
+            # the mock ECU against 0.4 ms read to sent inside the loop
+            return {"interface": "socketcand", "channel": cfg.channel, "host": cfg.host, "port": self.port,
+                    "tcp_tune": True}
         return {"interface": cfg.interface, "channel": cfg.channel, "bitrate": cfg.bitrate}
 
     def _open(self) -> None:
@@ -220,8 +224,9 @@ class CanDevices(Device):
         self.bus.send(can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False))
         self.sent += 1
 
-    def send_damper(self, level: float, mode: int) -> None:
-        self._send(DAMPER_CMD, {"level": min(max(level, 0.0), 1.0), "mode": mode})
+    def send_damper(self, level: float, mode: int, frame_seq: int = 0) -> None:
+        """`frame_seq`: the sensor frame the level was computed from (its sequence; the low 16 bits go)."""
+        self._send(DAMPER_CMD, {"level": min(max(level, 0.0), 1.0), "mode": mode, "frame_seq": frame_seq & 0xFFFF})
 
     def send_vibrator(self, displacement_m: float, enable: bool) -> None:
         self._send(VIB_SETPOINT, {"displacement": displacement_m, "enable": int(enable)})

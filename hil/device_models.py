@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from daq.can_protocol import (
     DAMPER_CMD,
     DAMPER_FAULT_TIMEOUT,
+    DAMPER_MODE_COMMANDED,
     DAMPER_MODE_OFF,
     DAMPER_MODE_SAFE,
     DAMPER_STATUS,
@@ -42,16 +43,19 @@ class DamperEcu:
         self.checker = MessageChecker(self.codec)
         self.level = self.safe_level
 
-    def on_frame(self, can_id: int, data: bytes, now_s: float) -> None:
+    def on_frame(self, can_id: int, data: bytes, now_s: float) -> int | None:
+        """A frame off the bus; returns the frame_seq of a valid command to a level (not of one to
+        the safe state or off, which no sensor frame produced)."""
         if can_id != self.codec.frame_id(DAMPER_CMD):
-            return
+            return None
         result = self.checker.check(can_id, data)
         if result is None:
-            return
+            return None
         _, values = result
         self.mode = int(values["mode"])
         self.level = float(values["level"])
         self.last_command_s = now_s
+        return int(values["frame_seq"]) if self.mode == DAMPER_MODE_COMMANDED else None
 
     def timed_out(self, now_s: float) -> bool:
         return now_s - self.last_command_s > self.timeout_s

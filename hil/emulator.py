@@ -42,6 +42,7 @@ from daq.serial_frames import (
 )
 
 from . import plant_kernel as pk
+from .device_latency import DeviceLatency
 from .device_models import DamperEcu, VibratorController
 from .plant import Plant
 from .plant_config import PlantConfig
@@ -131,7 +132,8 @@ class Emulator:
                          "late_wakeups": 0, "samples_caught_up": 0, "longest_stall_ms": 0.0}
         self.out = np.empty((1, pk.N_OUT))
         self.running = True
-        self.delayed: deque[tuple[float, bytes]] = deque()
+        self.delayed: deque[tuple[float, bytes, int]] = deque()  # (due, frame, sequence)
+        self.latency = DeviceLatency(self.dt)  # frame written -> its command received
         self.hold_until = 0.0
         self.pty_pending = bytearray()
         self.truth = RingProducer(64, TRUTH_BLOCK_ROWS, len(TRUTH_COLUMNS))
@@ -177,13 +179,15 @@ class Emulator:
                 result = 2
             self._write(encode_frame(0, 0, [command, result, 0, 0, 0, 0], frame_type=TYPE_ACK))
 
-    def _write(self, frame: bytes) -> bool:
+    def _write(self, frame: bytes, sequence: int | None = None) -> bool:
         """Queue a frame for the pty and write what it takes; a frame is never cut by the emulator
         itself. When the reader falls behind by more than PTY_BACKLOG, whole frames are dropped
         (like a UART overrun, but countable) and show up as sequence gaps."""
         accepted = len(self.pty_pending) <= PTY_BACKLOG
         if accepted:
             self.pty_pending += frame
+            if sequence is not None:  # a sample frame (not an acknowledgement)
+                self.latency.frame_written(sequence, time.monotonic())
         else:
             self.counters["pty_full"] += 1
         if self.pty_pending:
@@ -216,9 +220,7 @@ class Emulator:
     def step_sample(self, now_s: float) -> None:
         if self.faults.hold_s > 0:
             self.hold_until, self.faults.hold_s = now_s + self.faults.hold_s, 0.0
-        for can_id, data in self.server.poll():
-            self.damper.on_frame(can_id, data, now_s)
-            self.vibrator.on_frame(can_id, data, now_s)
+        self._bus(now_s)
         u = self.damper.applied_level(now_s)
         r = self.vibrator.setpoint(now_s, self.dt)
         row = self.plant.step(np.array([r]), np.array([u]), self.out)[0]
@@ -235,7 +237,8 @@ class Emulator:
             for _ in range(frames_due):
                 self._send_sample(row, now_s)
         while self.delayed and self.delayed[0][0] <= now_s:
-            if self._write(self.delayed.popleft()[1]):
+            _, frame, sequence = self.delayed.popleft()
+            if self._write(frame, sequence):
                 self.counters["frames_sent"] += 1
         every = max(1, int(round(self.cfg.status_period_s * self.fs)))
         if self.sample % every == 0:
@@ -245,6 +248,16 @@ class Emulator:
             self.server.send(self.codec.frame_id(VIB_STATUS),
                              self.vibrator.status_frame(now_s, float(state[pk.S_X_VIB])))
 
+    def _bus(self, now_s: float) -> None:
+        """Every CAN frame that has arrived, to the ECUs; commands stamped as received."""
+        frames = self.server.poll()
+        received = time.monotonic()
+        for can_id, data in frames:
+            frame_seq = self.damper.on_frame(can_id, data, now_s)
+            if frame_seq is not None:
+                self.latency.command_received(frame_seq, received)
+            self.vibrator.on_frame(can_id, data, now_s)
+
     def _send_sample(self, row: np.ndarray, now_s: float) -> None:
         """One frame of the board: the sensors now, numbered, with the faults injected on the way."""
         values = np.zeros(6)
@@ -253,7 +266,8 @@ class Emulator:
         if any(noise):
             values += self.rng.normal(0.0, 1.0, 6) * np.asarray(noise)
         values += np.asarray(self.faults.offset)
-        frame = encode_frame(self.sequence, int(round(self.sample * self.dt * 1e6)),
+        sequence = self.sequence
+        frame = encode_frame(sequence, int(round(self.sample * self.dt * 1e6)),
                              self.scaling.to_counts(values[None, :])[0])
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF  # a dropped frame leaves a sequence gap
         if self.faults.drop_fraction and self.rng.random() < self.faults.drop_fraction:
@@ -267,8 +281,8 @@ class Emulator:
             if self.faults.bit_error_rate:
                 frame = self._flip_bits(frame, self.faults.bit_error_rate)
             if self.faults.delay_s > 0 or self.delayed or now_s < self.hold_until:
-                self.delayed.append((max(now_s + self.faults.delay_s, self.hold_until), frame))
-            elif self._write(frame):
+                self.delayed.append((max(now_s + self.faults.delay_s, self.hold_until), frame, sequence))
+            elif self._write(frame, sequence):
                 self.counters["frames_sent"] += 1
 
     def _flip_bits(self, frame: bytes, ber: float) -> bytes:
@@ -286,6 +300,7 @@ class Emulator:
         """`orphan_grace_s`: how long the hardware lives on once the supervisor is gone (killed
         outright), so the real-time process can still taper and command the safe states."""
         start = time.monotonic()
+        self.counters["started_monotonic"] = start
         k = 0
         parent = ParentWatch()
         end_at = math.inf
@@ -298,7 +313,9 @@ class Emulator:
             deadline = start + (k + 1) * self.dt
             now = time.monotonic()
             if deadline > now:
-                time.sleep(deadline - now)
+                while (left := deadline - time.monotonic()) > 0:  # the bus is served while waiting
+                    if self.server.wait(left):
+                        self._bus(k * self.dt)
             else:
                 self.counters["late_wakeups"] += 1
             # the longest time between two wake-ups: the mock hardware was not there (CAN status and
@@ -348,7 +365,7 @@ def _main(config_toml: str, ready, control) -> None:
         emu.run(orphan_grace_s=float(data.get("run", {}).get("taper_s", 2.0)) + 10.0)
     finally:
         try:
-            ready.send({"counters": emu.counters})
+            ready.send({"counters": {**emu.counters, "device_latency": emu.latency.summary()}})
         except (BrokenPipeError, OSError):
             pass
         emu.close()

@@ -9,6 +9,7 @@ never waits, so the emulator's timing is not at the mercy of its clients.
 
 from __future__ import annotations
 
+import select
 import socket
 import time
 from dataclasses import dataclass, field
@@ -92,6 +93,13 @@ class SocketcandServer:
         finally:
             if client in self.clients:
                 self.clients.remove(client)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a client sent something (or one connects), at most timeout_s: the ECUs
+        receive as a CAN controller does, when the frame comes, not at their next step."""
+        socks = [self.listener] + [c.sock for c in self.clients]
+        readable, _, _ = select.select(socks, [], [], max(timeout_s, 0.0))
+        return bool(readable)
 
     def poll(self) -> list[tuple[int, bytes]]:
         """Accept, read and answer; returns the frames clients sent (id, data) since the last poll."""

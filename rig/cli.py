@@ -228,6 +228,8 @@ def _error(command: str, message) -> None:
 # --- rig run -------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
+    import numpy as np
+
     from .supervisor import run_session
 
     overrides = list(args.overrides)
@@ -242,7 +244,6 @@ def cmd_run(args) -> int:
     status = result.status
     table = Table(title=f"real-time session: {result.state}", show_header=False)
     c = status.get("counters", {})
-    tm = status.get("timing", {})
     rows = [("session directory", str(result.out_dir)), ("session file", str(result.session_path)),
             *([("live dashboard", "\n".join(str(result.out_dir / r["file"]) + (f" ({r['description']})"
                                                                                   if r["description"] else "")
@@ -252,8 +253,14 @@ def cmd_run(args) -> int:
                                                                             f"{c.get('skipped_ticks')}"),
             ("bad frames / frames missed", f"{c.get('bad_frames')} / {c.get('frames_missed')}"),
             ("lost ring blocks (logger)", str(c.get("lost_ring_blocks")))]
-    if tm.get("latency_p99_s") is not None:
-        rows.append(("latency p99, frame to command", f"{1000 * tm['latency_p99_s']:.3f} ms"))
+    loop_latency = np.asarray(result.report.get("latency_s", []))
+    if loop_latency.size:
+        rows.append(("latency p99 in the loop (frame read -> command sent)",
+                     f"{1000 * np.percentile(loop_latency, 99):.3f} ms"))
+    device = status.get("mock_hardware", {}).get("device_latency")
+    if device and device.get("commands"):
+        rows.append(("latency p99 at the devices (frame written -> command received)",
+                     f"{device['p99_ms']:.3f} ms ({device['over_two_periods']} frames waited over 2 periods)"))
     if result.fault:
         rows.append(("fault", result.fault))
     elif status.get("stopped_by"):

@@ -267,7 +267,9 @@ class RealTimeLoop:
         k, u = self.clock.k, self.decision.u
         weight = self.ending.weight(k)
         self.status[rs.S_TAPER] = weight
-        self.backend.command(u, float(self.setpoints.setpoint_m[self.ending.setpoint_index(k)]) * weight, True)
+        # the command names the frame it was computed from: the mock ECU times frame -> command with it
+        self.backend.command(u, float(self.setpoints.setpoint_m[self.ending.setpoint_index(k)]) * weight, True,
+                             self.last_seq or 0)
         self.stamps["written"] = time.monotonic()
         self.blocks["control"].add((time_s, u, *self.codes))
         self.ending.after_tick(weight)

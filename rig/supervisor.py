@@ -113,7 +113,9 @@ class Supervisor:
                          "viewer_cpu_s": float(s[rs.S_VIEWER_CPU]), "viewer_wall_s": float(s[rs.S_VIEWER_WALL])},
             "estimates": {"frequency_hz": num(s[rs.S_FREQUENCY]), "amplitude": num(s[rs.S_AMPLITUDE]),
                           "valid": bool(s[rs.S_VALID]), "damping": num(s[rs.S_DAMPING])},
-            "timing": {"latency_p99_s": num(s[rs.S_LATENCY_P99]), "lateness_p99_s": num(s[rs.S_LATENESS_P99]),
+            # the live figures are over the last five seconds (the final table's over the whole session)
+            "timing": {"loop_latency_p99_last_5s_s": num(s[rs.S_LATENCY_P99]),
+                       "lateness_p99_last_5s_s": num(s[rs.S_LATENESS_P99]),
                        "elapsed_s": num(s[rs.S_ELAPSED]), "duration_s": num(s[rs.S_DURATION])},
             "session": str(self.session_path),
             "stopped_by": self.stopped_by,

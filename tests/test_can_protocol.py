@@ -26,7 +26,7 @@ def test_crc8_check_value():
 
 
 @pytest.mark.parametrize(("name", "values"), [
-    (DAMPER_CMD, {"level": 0.731, "mode": 1}),
+    (DAMPER_CMD, {"level": 0.731, "mode": 1, "frame_seq": 54321}),
     (DAMPER_STATUS, {"level_actual": 0.25, "valve_current": 1.2, "faults": 5, "mode_actual": 0}),
     (VIB_SETPOINT, {"displacement": -0.012345, "enable": 1}),
     (VIB_STATUS, {"displacement_actual": 0.0499, "interlock": 1, "enabled": 0, "faults": 2}),
@@ -45,7 +45,7 @@ def test_round_trip_with_counter_and_crc(name, values):
 
 def test_out_of_range_value_is_refused_at_encode():
     with pytest.raises(cantools.database.EncodeError):
-        CODEC.encode(DAMPER_CMD, {"level": 1.5, "mode": 1}, 0)
+        CODEC.encode(DAMPER_CMD, {"level": 1.5, "mode": 1, "frame_seq": 0}, 0)
 
 
 def test_lost_frames_show_as_counter_jumps():

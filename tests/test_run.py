@@ -78,6 +78,10 @@ def test_a_session_of_the_default_sweep(tmp_path):
     status = json.loads((out / "status.json").read_text())
     assert status["state"] == "closed"
     assert status["counters"]["frames_missed"] == 0 and status["counters"]["bad_frames"] == 0
+    # latency as the devices see it spans the loop's own (frame read -> command sent) and more: the
+    # frame's time on the link and in the host's buffer, CAN delivery. Less would be a clock bug
+    device = status["mock_hardware"]["device_latency"]
+    assert device["commands"] > 0.9 * status["counters"]["samples"]
     assert "overruns" in status["counters"] and "overruns" in stdout
     with h5py.File(out / "session.h5", "r") as f:  # opens normally
         assert f.attrs["mode"] == "realtime" and f.attrs["backend"] == "mock"
@@ -90,6 +94,9 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert n == pytest.approx(22_000, abs=100)  # 20 s plus the 2 s taper at 1 kHz
     np.testing.assert_allclose(np.diff(sig["time"]), 1e-3, atol=1e-6)  # the sample clock, no gaps
     assert any("state running" in e for e in events) and any("state closed" in e for e in events)
+    with h5py.File(out / "session.h5", "r") as f:
+        loop_latency = f["timing/latency_s"][()]
+    assert device["p50_ms"] / 1e3 >= np.nanmedian(loop_latency)
     # estimates track the truth once settled, as well as the same identifier does offline: on a sweep
     # a period estimate is late (the mean of the last period, held to the next crossing, out of a
     # low-pass channel), so it is compared with the truth that much earlier, the lag measured offline

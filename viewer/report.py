@@ -35,7 +35,7 @@ def session_metrics(sig: dict, truth: dict | None, control: dict | None, timing:
         m["overruns"] = int(np.count_nonzero(timing["overrun"]))
         lat = timing["latency_s"][np.isfinite(timing["latency_s"])]
         if lat.size:
-            m["latency_p99_s"] = float(np.percentile(lat, 99))
+            m["loop_latency_p99_s"] = float(np.percentile(lat, 99))  # frame read -> command sent, whole session
     return m
 
 
