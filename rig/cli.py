@@ -43,10 +43,8 @@ def _stepped_sine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--measure", type=float, default=2.0, metavar="S", help="measuring time per step (s)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rig", description="Rig data acquisition and HIL service.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
+def _add_session_commands(sub) -> None:
+    """Sessions: real time and lockstep."""
     p = sub.add_parser("run", help="a real-time session (mock hardware by default)")
     _common(p)
     p.add_argument("--profile", help="profile name in configs/profiles/ or a .toml file")
@@ -72,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.h5", help="session file to write")
     p.set_defaults(func=cmd_sim)
 
+
+def _add_analysis_commands(sub) -> None:
+    """The linear analysis, gains, identification, calibration and studies."""
     p = sub.add_parser("invariants", help="invariant points and switching table of the linearised plant")
     _common(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -107,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of each polyharmonic and road run (s)")
     p.set_defaults(func=cmd_study)
 
+
+def _add_robustness_command(sub) -> None:
+    """The closed-loop matrix."""
     p = sub.add_parser("robustness", help="the closed-loop matrix: step pairs x amplitudes x plant spread")
     _common(p)
     p.add_argument("--criterion", action="append", choices=("safety", "comfort", "travel"),
@@ -129,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="robustness", metavar="DIR", help="CSV and heat maps go here")
     p.set_defaults(func=cmd_robustness)
 
+
+def _add_file_commands(sub) -> None:
+    """What is done with session files afterwards."""
     p = sub.add_parser("replay", help="a session as a Rerun recording with the dashboard blueprint")
     _common(p)
     p.add_argument("session", metavar="SESSION.h5")
@@ -147,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.h5", help="default: SESSION.recovered.h5 beside it")
     p.set_defaults(func=cmd_recover)
 
+
+def _add_tool_commands(sub) -> None:
+    """Benchmarks, soak and fuzz."""
     p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
@@ -174,6 +184,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="the run's seed: a finding is reproducible by it")
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the counts and findings as JSON")
     p.set_defaults(func=cmd_fuzz)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rig", description="Rig data acquisition and HIL service.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_session_commands(sub)
+    _add_analysis_commands(sub)
+    _add_robustness_command(sub)
+    _add_file_commands(sub)
+    _add_tool_commands(sub)
     return parser
 
 
@@ -505,10 +525,9 @@ def cmd_study(args) -> int:
     return 0
 
 
-def cmd_robustness(args) -> int:
-    import dataclasses
-
-    from hil.sensors import SensorConfig
+def _robustness_spec(args, config):
+    """The matrix the options ask for, checked."""
+    from controller.identifier import ESTIMATORS
 
     from . import robustness as rb
 
@@ -520,34 +539,26 @@ def cmd_robustness(args) -> int:
         raise UsageError(f"--frequencies: a pair needs at least 2 frequencies, got {args.frequencies}")
     if args.jobs < 0:
         raise UsageError(f"--jobs must be >= 0 (0: every CPU), got {args.jobs}")
-    config = load_config(args.config, args.overrides)
-    if args.ideal_sensors:
-        config = dataclasses.replace(config, sensors=SensorConfig())
     variants = (rb.PlantVariant(),)
     if args.spread:
         variants += (rb.PlantVariant(friction=0.0), rb.PlantVariant(friction=2.0),
                      rb.PlantVariant(sprung_mass=0.85, unsprung_mass=0.85),
                      rb.PlantVariant(sprung_mass=1.15, unsprung_mass=1.15))
     identifier = args.identifier or config.controller.identifier
-    from controller.identifier import ESTIMATORS
     if identifier not in ESTIMATORS:
         raise UsageError(f"--identifier must be one of {', '.join(sorted(ESTIMATORS))}, got {identifier!r}")
-    spec = rb.MatrixSpec(criteria=tuple(args.criterion or ("safety", "comfort")),
+    return rb.MatrixSpec(criteria=tuple(args.criterion or ("safety", "comfort")),
                          amplitudes_m=tuple(a / 1000.0 for a in args.amplitudes), n_frequencies=args.frequencies,
                          seed=args.seed, identifier=identifier, variants=variants, settle_s=args.settle,
                          measure_s=args.measure, calibrate=args.calibrate)
-    with _progress_bar() as bar:
-        task = bar.add_task("robustness matrix", total=1)
-        freqs, results = rb.run_matrix(config, spec, args.jobs or None,
-                                       lambda done, total: bar.update(task, completed=done, total=total))
-    out = Path(args.out)
-    rb.write_csv(out / "robustness.csv", results)
-    drawn = [c for c in spec.criteria if any(r.case.criterion == c for r in results)]
-    for criterion in drawn:
-        rb.plot_heatmap(out / f"heatmap-{criterion}.png", results, criterion)
-    failed = [r for r in results if not r.passed]
-    table = Table(title=f"robustness, {identifier}, {'calibrated' if args.calibrate else 'configured'} points, "
-                        f"seed {args.seed}: frequencies "
+
+
+def _robustness_table(args, config, spec, freqs, results) -> Table:
+    """The worst 25 cases."""
+    from . import robustness as rb
+
+    table = Table(title=f"robustness, {spec.identifier}, {'calibrated' if args.calibrate else 'configured'} "
+                        f"points, seed {args.seed}: frequencies "
                         + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
     for col in ("criterion", "step", "mm", "plant", "right", "switches", "median err", "settle (periods)",
                 "gain ratio", "ok"):
@@ -558,7 +569,12 @@ def cmd_robustness(args) -> int:
                       f"{100 * r.right_fraction:.1f} %", str(r.switches), f"{100 * r.median_error:.2f} %",
                       f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)", f"{r.gain_ratio:.3f}",
                       "yes" if r.passed else "[red]no[/red]")
-    console.print(table)
+    return table
+
+
+def _robustness_summary(args, spec, results) -> None:
+    from . import robustness as rb
+
     for criterion in spec.criteria:
         rs = [r for r in results if r.case.criterion == criterion]
         if not rs:
@@ -571,12 +587,36 @@ def cmd_robustness(args) -> int:
                           f"{100 * min(r.right_fraction for r in rs):.1f} %, "
                           f"most switches {max(r.switches for r in rs)}, worst gain ratio "
                           f"{max(r.gain_ratio for r in rs):.3f}")
+
+
+def cmd_robustness(args) -> int:
+    import dataclasses
+
+    from hil.sensors import SensorConfig
+
+    from . import robustness as rb
+
+    config = load_config(args.config, args.overrides)
+    if args.ideal_sensors:
+        config = dataclasses.replace(config, sensors=SensorConfig())
+    spec = _robustness_spec(args, config)
+    with _progress_bar() as bar:
+        task = bar.add_task("robustness matrix", total=1)
+        freqs, results = rb.run_matrix(config, spec, args.jobs or None,
+                                       lambda done, total: bar.update(task, completed=done, total=total))
+    out = Path(args.out)
+    rb.write_csv(out / "robustness.csv", results)
+    drawn = [c for c in spec.criteria if any(r.case.criterion == c for r in results)]
+    for criterion in drawn:
+        rb.plot_heatmap(out / f"heatmap-{criterion}.png", results, criterion)
+    console.print(_robustness_table(args, config, spec, freqs, results))
+    _robustness_summary(args, spec, results)
     console.print(f"wrote {out}/robustness.csv" + "".join(f", heatmap-{c}.png" for c in drawn)
                   + (" (the 25 worst cases above)" if len(results) > 25 else ""))
     if not results:
         _error("robustness", "no case to run: no pair crosses a switching point")
         return 1
-    return 1 if failed else 0
+    return 1 if any(not r.passed for r in results) else 0
 
 
 def cmd_replay(args) -> int:

@@ -77,6 +77,48 @@ class SimSummary:
     switches: int  # band switches of the policy (closed loops)
 
 
+class SessionTally:
+    """What a lockstep session's summary counts, block by block: the plant's RMS and peaks, samples
+    with the tyre off the ground, on a bump stop, stuck by friction, and set-points beyond the
+    vibrator's stroke or speed."""
+
+    def __init__(self, config: Config):
+        self.stats = RunningStats(SUMMARY_COLUMNS)
+        self.fs = config.session.sample_rate_hz
+        self.vibrator = config.plant.vibrator
+        self.gaps = (config.plant.bump_stops.compression_gap_m, config.plant.bump_stops.rebound_gap_m)
+        self.lifted = self.bumped = self.stuck = self.beyond = 0
+        self.command_sum = 0.0
+        self.previous_setpoint = 0.0
+
+    def add(self, cols: dict[str, np.ndarray], setpoint_m: np.ndarray, command: np.ndarray) -> None:
+        self.stats.add(cols)
+        self.command_sum += float(command.sum())
+        gap_c, gap_r = self.gaps
+        self.lifted += int(np.count_nonzero(cols["tyre_force_n"] <= 0.0))
+        self.bumped += int(np.count_nonzero((cols["defl_susp"] > gap_c) | (cols["defl_susp"] < -gap_r)))
+        self.stuck += int(np.count_nonzero(cols["stuck"]))
+        speed = np.abs(np.diff(setpoint_m, prepend=self.previous_setpoint)) * self.fs
+        too_far = np.abs(setpoint_m) > self.vibrator.stroke_m
+        self.beyond += int(np.count_nonzero(too_far | (speed > self.vibrator.velocity_limit_m_s)))
+        if len(setpoint_m):
+            self.previous_setpoint = float(setpoint_m[-1])
+
+    def summary(self, path: Path, n_total: int, switches: int) -> SimSummary:
+        stats = self.stats
+
+        def share(count):
+            return count / n_total if n_total else 0.0
+
+        return SimSummary(
+            path=path, duration_s=n_total / self.fs, samples=n_total,
+            rms={name: stats.rms(name) for name in SIGNAL_COLUMNS},
+            peak={name: stats.peak[name] for name in SIGNAL_COLUMNS} if n_total else {},
+            dynamic_tyre_load_rms_n=stats.std("tyre_force_n"), lift_off_fraction=share(self.lifted),
+            bump_stop_fraction=share(self.bumped), stuck_fraction=share(self.stuck),
+            setpoint_beyond_vibrator=self.beyond, mean_command=share(self.command_sum), switches=switches)
+
+
 def run_lockstep(config: Config, out_path: str | Path, damping: DampingController,
                  progress: Callable[[int, int], None] | None = None) -> SimSummary:
     """Run the configured profile through the plant and the damping controller; write the session.
@@ -90,15 +132,8 @@ def run_lockstep(config: Config, out_path: str | Path, damping: DampingControlle
     profile = make_profile(config.profile, fs, config.plant.vibrator)
     duration_s = config.session.duration_s or profile.duration_s
     n_total = int(round(duration_s * fs))
-    stats = RunningStats(SUMMARY_COLUMNS)
-    lifted = bumped = stuck = beyond = 0
-    vib = config.plant.vibrator
-    previous_setpoint = 0.0
-    gap_c = config.plant.bump_stops.compression_gap_m
-    gap_r = config.plant.bump_stops.rebound_gap_m
-    mode_code = MODES.index(damping.mode)
-    criterion_code = CRITERIA.index(damping.criterion_in_force)
-    at_max = 0.0
+    tally = SessionTally(config)
+    codes = {"criterion": CRITERIA.index(damping.criterion_in_force), "mode": MODES.index(damping.mode)}
     out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
     measured = np.empty((BLOCK_SAMPLES, N_SENSORS))
     sensors = SensorChain(config.sensors)
@@ -111,51 +146,28 @@ def run_lockstep(config: Config, out_path: str | Path, damping: DampingControlle
             n = min(BLOCK_SAMPLES, n_total - start)
             block = profile.generate(start, n)
             t = (start + np.arange(n)) / fs
-            rows = out[:n]
-            meas = measured[:n]
+            rows, meas = out[:n], measured[:n]
             command, freq, amp, valid = loop.run(plant, block.setpoint_m, start / fs, rows, sensors, meas)
             # (a fixed command runs no identifier: its estimates are NaN and invalid, as in real time)
             writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
-            at_max += float(command.sum())
             cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
-            # /signals as the sensors read them (as in a real-time session); the plant's own
-            # states under /truth
+            # /signals as the sensors read them (as in a real-time session); the plant's own states under /truth
             writer.append("signals", time=t, **{name: meas[:, i].copy() for i, name in enumerate(SIGNAL_COLUMNS)})
             writer.append("truth", frequency_hz=block.frequency_hz, amplitude_m=block.amplitude_m,
                           setpoint_m=block.setpoint_m, **{c.name: cols[c.name] for c in TRUTH_STATES})
             writer.append("control", time=t, damping=command,
-                          criterion=np.full(n, criterion_code, np.uint8), mode=np.full(n, mode_code, np.uint8))
-            stats.add(cols)
-            lifted += int(np.count_nonzero(cols["tyre_force_n"] <= 0.0))
-            bumped += int(np.count_nonzero((cols["defl_susp"] > gap_c) | (cols["defl_susp"] < -gap_r)))
-            stuck += int(np.count_nonzero(cols["stuck"]))
-            speed = np.abs(np.diff(block.setpoint_m, prepend=previous_setpoint)) * fs
-            too_far = np.abs(block.setpoint_m) > vib.stroke_m
-            beyond += int(np.count_nonzero(too_far | (speed > vib.velocity_limit_m_s)))
-            previous_setpoint = float(block.setpoint_m[-1]) if n else previous_setpoint
+                          **{name: np.full(n, code, np.uint8) for name, code in codes.items()})
+            tally.add(cols, block.setpoint_m, command)
             if progress is not None:
                 progress(start + n, n_total)
         if not np.all(np.isfinite(plant.state)):
             writer.event(n_total / fs, "fault", "plant", "the plant state is not finite: the integration "
                          "diverged (try more plant.substeps)")
             raise FloatingPointError("plant integration diverged; the session file keeps what came before")
-        if beyond:
-            writer.event(n_total / fs, "warning", "profile", f"{beyond} samples asked more stroke or speed "
+        if tally.beyond:
+            writer.event(n_total / fs, "warning", "profile", f"{tally.beyond} samples asked more stroke or speed "
                          "than the vibrator has; it followed within its limits")
         writer.event(n_total / fs, "info", "lockstep", f"session finished: {n_total} samples")
-    return SimSummary(
-        path=Path(out_path),
-        duration_s=n_total / fs,
-        samples=n_total,
-        rms={name: stats.rms(name) for name in SIGNAL_COLUMNS},
-        peak={name: stats.peak[name] for name in SIGNAL_COLUMNS} if n_total else {},
-        dynamic_tyre_load_rms_n=stats.std("tyre_force_n"),
-        lift_off_fraction=lifted / n_total if n_total else 0.0,
-        bump_stop_fraction=bumped / n_total if n_total else 0.0,
-        stuck_fraction=stuck / n_total if n_total else 0.0,
-        setpoint_beyond_vibrator=beyond,
-        mean_command=at_max / n_total if n_total else 0.0,
-        switches=damping.switches,
-    )
+    return tally.summary(Path(out_path), n_total, damping.switches)
 
 
