@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install -e '.[dev]'
+	$(BIN)/rig compile
 	touch $(STAMP)
 
 # Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py);

@@ -156,7 +156,11 @@ def _add_file_commands(sub) -> None:
 
 
 def _add_tool_commands(sub) -> None:
-    """Benchmarks, soak and fuzz."""
+    """Benchmarks, soak, fuzz and the kernels' compilation."""
+    p = sub.add_parser("compile", help="compile and cache the numba kernels now (make setup runs it)")
+    _common(p)
+    p.set_defaults(func=cmd_compile)
+
     p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
@@ -617,6 +621,16 @@ def cmd_robustness(args) -> int:
         _error("robustness", "no case to run: no pair crosses a switching point")
         return 1
     return 1 if any(not r.passed for r in results) else 0
+
+
+def cmd_compile(args) -> int:
+    from .warm_up import compile_kernels
+
+    config = load_config(args.config, args.overrides)
+    with err_console.status("compiling") as status:
+        seconds = compile_kernels(config, lambda what: status.update(f"compiling {what} (numba, once)"))
+    console.print(f"kernels compiled and cached in {seconds:.0f} s")
+    return 0
 
 
 def cmd_replay(args) -> int:

@@ -399,7 +399,9 @@ def run_session(config: Config, out_dir: Path, console: Console | None = None, v
     signal.signal(signal.SIGTERM, sup.request_stop)
     try:
         try:
-            sup.start()
+            # a first run compiles numba's kernels in every role (make setup caches most of them)
+            with sup.console.status("starting the roles: opening the devices, compiling kernels on first use"):
+                sup.start()
         except BaseException as exc:  # noqa: BLE001 - nothing may be left running
             sup.fault = str(exc) or type(exc).__name__
             for proc in sup.roles.values():

@@ -54,6 +54,23 @@ def test_missing_config_file_exits_non_zero(tmp_path):
     assert "file not found" in proc.stderr
 
 
+@pytest.mark.timeout(300)
+def test_compile_leaves_numba_caches_for_every_cached_kernel(tmp_path):
+    # make setup runs it: the first session then starts without compiling the plant, the sensor
+    # chain, the filter bank and the estimators. Into an empty cache directory here, so the test
+    # sees what this command cached, not what earlier tests did
+    import os
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "compile"], capture_output=True, text=True, cwd=REPO,
+                          timeout=280, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "kernels compiled and cached" in proc.stdout
+    cached = {p.name.split(".")[0] for p in (tmp_path / "cache").rglob("*.nbi")}
+    assert {"plant_kernel", "sensors", "band_energy", "zero_crossing", "sogi_fll", "notch", "sine_fit",
+            "fft_peak", "policy"} <= cached, cached
+
+
 # every benchmark once, two 8 s sessions among them: 80 s on a 2 GHz 2-core VM with numba's cache warm, and
 # past the suite's 120 s with it cold (a clean clone compiles every kernel variant first)
 @pytest.mark.timeout(400)

@@ -1,0 +1,39 @@
+"""`rig compile`: compile numba's kernels now and keep what it caches, so that the first session
+does not spend its start compiling (about 25 s on a 2-core machine). `make setup` runs it.
+
+It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
+(plant, sensor chain, filter bank, estimators, policy) and the mock hardware's plant. Kernels that
+call into other modules are not cached by design (numba would not notice those modules change):
+they compile again in each process, in about two seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+from controller.identifier import ESTIMATORS
+
+from .config import Config
+from .lockstep import run_lockstep
+from .strategies import make_damping
+
+STRATEGIES = ("min", "adaptive", "smooth", "skyhook", "groundhook")
+
+
+def compile_kernels(config: Config, progress=None) -> float:
+    """Seconds it took; `progress(message)` is told what is compiling."""
+    t0 = time.perf_counter()
+    short = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=0.2))
+    with tempfile.TemporaryDirectory(prefix="rig-compile-") as tmp:
+        for identifier in ESTIMATORS:
+            if progress is not None:
+                progress(f"the closed loop with the {identifier} identifier")
+            run_lockstep(short, Path(tmp) / f"{identifier}.h5", make_damping(short, "adaptive", identifier=identifier))
+        for strategy in STRATEGIES:
+            if progress is not None:
+                progress(f"the {strategy} strategy")
+            run_lockstep(short, Path(tmp) / f"{strategy}.h5", make_damping(short, strategy))
+    return time.perf_counter() - t0
