@@ -18,7 +18,7 @@ from rig.config import load_config
 from rig.supervisor import Supervisor
 
 from .conftest import CONFIGS, REPO
-from .faults.harness import alive, wait_for
+from .faults.harness import alive, status_of, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -143,12 +143,11 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
     out = tmp_path / "s"
     proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0")
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if (out / "status.json").exists() and json.loads((out / "status.json").read_text())["state"] == "running":
-                break
-            time.sleep(0.1)
-        time.sleep(5.0)
+        def elapsed():  # the session's own time, from its status (none before it runs)
+            status = status_of(out) or {}
+            return status.get("timing", {}).get("elapsed_s") or 0.0 if status.get("state") == "running" else 0.0
+
+        wait_for(lambda: elapsed() >= 5.0, 90, "the session never ran 5 s")
         proc.send_signal(signal.SIGINT)
     finally:
         g = finished_session(proc, out, 60)

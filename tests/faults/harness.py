@@ -104,6 +104,14 @@ class Session:
     def injected_session_time(self) -> float:
         return self.injected_at - float(self.sup.status[rs.S_T_START])
 
+    def run_for(self, seconds: float) -> None:
+        """Wait until the session has run `seconds` more of its own samples (not of wall time: on a
+        loaded machine the session may lag the clock), so an injection meets a session in full swing."""
+        status, fs = self.sup.status, self.sup.config.session.sample_rate_hz
+        target = float(status[rs.S_SAMPLES]) + seconds * fs
+        wait_for(lambda: float(status[rs.S_SAMPLES]) >= target, 30.0 + 3.0 * seconds,
+                 f"the session did not run {seconds:g} s of samples")
+
     def inject(self, action) -> None:
         self.injected_at = time.monotonic()
         action(self.sup)

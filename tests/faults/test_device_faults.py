@@ -16,7 +16,7 @@ pytestmark = pytest.mark.timeout(120)
 
 def test_a_silent_can_bus(tmp_path):
     s = start_session(tmp_path, duration_s=20.0)
-    time.sleep(1.5)
+    s.run_for(1.5)
     s.inject(lambda sup: sup.emulator.inject(can_silent=True))
     s.watch(before_finish=lambda sup: sup.emulator.inject(can_silent=False))  # then look at the devices
     assert s.sup.fault is not None and "CAN: no" in s.sup.fault
@@ -36,7 +36,7 @@ def test_a_silent_can_bus(tmp_path):
 ])
 def test_a_device_reporting_a_fault(tmp_path, case, inject, expect):
     s = start_session(tmp_path, duration_s=20.0)
-    time.sleep(1.5)
+    s.run_for(1.5)
     s.inject(lambda sup: sup.emulator.inject(**inject))
     s.watch()
     assert s.sup.fault is not None and expect in s.sup.fault
@@ -56,7 +56,7 @@ def test_a_pause_of_the_host_is_not_a_device_silence(tmp_path):
     # devices stop together, the loop resumes first and the devices 5 ms after it. What the loop
     # slept through is not the devices' silence (rig/watchdog_clock.py)
     s = start_session(tmp_path, duration_s=6.0)
-    time.sleep(1.0)
+    s.run_for(1.0)
     pids = s.sup.status_dict()["pid"]
 
     def pause_the_host(sup):

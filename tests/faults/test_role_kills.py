@@ -42,7 +42,7 @@ def kept(f, killed_at_s: float) -> str:
 
 def test_sigkill_of_the_realtime_process(tmp_path):
     s = start_session(tmp_path, duration_s=20.0)
-    time.sleep(2.0)
+    s.run_for(2.0)
     s.inject(kill("rt"))
     s.watch()
     assert s.sup.fault is not None and "died (signal 9)" in s.sup.fault
@@ -61,7 +61,7 @@ def test_sigkill_of_the_realtime_process(tmp_path):
 
 def test_sigkill_of_the_logger(tmp_path):
     s = start_session(tmp_path, "run.taper_s=0.5", duration_s=20.0)
-    time.sleep(2.0)
+    s.run_for(2.0)
     s.inject(kill("logger"))
     s.watch()
     assert s.sup.fault is not None and "logger died" in s.sup.fault
@@ -80,7 +80,7 @@ def test_sigkill_of_the_logger(tmp_path):
 
 def test_sigkill_of_the_viewer_restarts_it_and_the_session_goes_on(tmp_path):
     s = start_session(tmp_path, duration_s=8.0, viewer="rrd")
-    time.sleep(2.0)
+    s.run_for(2.0)
     s.inject(kill("viewer"))
     s.watch()
     assert s.sup.fault is None and s.sup.viewer_restarts == 1
@@ -112,7 +112,7 @@ def test_a_viewer_past_its_memory_cap_is_replaced_without_losing_the_live_view(t
 
 def test_sigkill_of_the_emulator(tmp_path):
     s = start_session(tmp_path, duration_s=20.0, watch_bus=False)
-    time.sleep(2.0)
+    s.run_for(2.0)
     s.inject(kill("emulator"))
     s.watch()
     assert s.sup.fault is not None

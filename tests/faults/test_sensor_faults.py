@@ -19,7 +19,7 @@ pytestmark = pytest.mark.timeout(120)
 def faulted(tmp_path, case, inject, expect, after_s=2.0, **kwargs):
     """Inject into a running session; it must stop on a fault saying `expect`, in the safe state."""
     s = start_session(tmp_path, duration_s=20.0, **kwargs)
-    time.sleep(after_s)
+    s.run_for(after_s)
     s.inject(lambda sup: sup.emulator.inject(**inject))
     s.watch()
     assert s.sup.fault is not None and expect in s.sup.fault, s.sup.fault
@@ -107,7 +107,7 @@ def test_hiccups_delivered_in_bursts_are_not_a_wrong_rate(tmp_path):
     # limit, so the session rides them out; counting arrivals per window would read a board
     # running 30 % slow and then fast wherever a hold straddles two windows
     s = start_session(tmp_path, duration_s=7.0)
-    time.sleep(2.0)
+    s.run_for(2.0)
 
     def hiccups(sup):
         for _ in range(6):
