@@ -153,18 +153,26 @@ def summary_rows(results: dict) -> list[dict]:
         "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],
         (1e6 / ident["sample_rate_hz"]) / worst["us_per_sample"], "<= 2 us per sample", worst["us_per_sample"] <= 2.0)
     rt = b["realtime"]
-    row("real-time loop", "lateness p99 (ms)", 1e3 * rt["lateness_s"]["p99"], "bare clock_nanosleep loop",
-        1e3 * rt["bare_lateness_s"]["p99"], 1.0 / rt["lateness_ratio_p99"], "<= 1.5 x the bare loop",
-        rt["lateness_ratio_p99"] <= 1.5, ratio_text=f"{rt['lateness_ratio_p99']:.2f} x the bare loop")
-    wv = rt.get("without_viewer", {})
-    row("real-time loop", "latency p99, frame to CAN command (ms)", 1e3 * rt["latency_s"]["p99"],
-        "the same session without the viewer", 1e3 * wv.get("latency_p99_s", float("nan")),
-        None, "<= 1 ms", rt["latency_s"]["p99"] <= 1e-3,
-        ratio_text=f"{rt.get('viewer_latency_ratio_p99', float('nan')):.2f} x without the viewer")
-    row("real-time loop", "overruns (% of ticks)", 100 * rt["overrun_rate"], "the same session without the viewer",
-        100 * wv.get("overrun_rate", float("nan")), None, "<= 0.5 %", rt["overrun_rate"] <= 0.005)
-    row("viewer role", "CPU (% of a core)", 100 * rt["viewer_cpu_share"], None, None, None, "<= 15 % of a core",
-        rt["viewer_cpu_share"] <= 0.15)
+    chosen = rt["variants"][rt["chosen"]]
+    other = rt["variants"][rt["chosen"].replace(rt["pacing"], "timer" if rt["pacing"] == "frames" else "frames")]
+    reps = f"median of {rt['repetitions']} interleaved"
+    row("real-time loop", f"latency p99 at the devices, frame written -> command received (ms), {rt['chosen']}, {reps}",
+        chosen["device_latency_p99_ms"], f"the other pacing ({'timer' if rt['pacing'] == 'frames' else 'frames'})",
+        other["device_latency_p99_ms"], other["device_latency_p99_ms"] / chosen["device_latency_p99_ms"], "<= 1 ms",
+        chosen["device_latency_p99_ms"] <= 1.0 and not chosen["faults"])
+    row("real-time loop", "latency p99 in the loop, frame read -> command sent (ms)",
+        1e3 * chosen["loop_latency_p99_s"], None, None, None, "-", None)
+    for name, v in rt["variants"].items():
+        ratio = v["overrun_rate"] / v["bare_overrun_rate"] if v["bare_overrun_rate"] > 0 else float("inf")
+        bare = v["bare_overrun_rate"]
+        met = v["overrun_rate"] <= 1.5 * bare if bare > 0 else v["overrun_rate"] == 0
+        row("real-time loop", f"overruns (% of scheduled ticks), {name}", 100 * v["overrun_rate"],
+            "a bare loop beside it (same priority, same roles)", 100 * v["bare_overrun_rate"], None,
+            "<= 1.5 x the bare loop", met, ratio_text=f"{ratio:.2f} x the bare loop")
+    row("real-time loop", "tick CPU time p99 (us)", 1e6 * chosen["tick_cpu_p99_s"], None, None, None, "<= 150 us",
+        chosen["tick_cpu_p99_s"] <= 150e-6)
+    row("viewer role", "CPU (% of a core)", 100 * chosen["viewer_cpu_share"], None, None, None, "<= 15 % of a core",
+        chosen["viewer_cpu_share"] <= 0.15)
     d = b["daq"]
     lg = d["logger"]
     row("logger, 16 ch x 10 kHz SWMR", "CPU s per s of data", lg["whole_chunks"]["cpu_s_per_s_of_data"],
@@ -248,23 +256,16 @@ def markdown(results: dict, command: str) -> str:
 
 
 def _rt_table(r: dict) -> Table:
-    t = Table(title=f"real-time session, mock hardware, {r['sample_rate_hz']:g} Hz, {r['seconds']:g} s, "
-                    "logger and viewer running")
-    for c in ("measure", "p50", "p99", "p99.9", "target"):
-        t.add_column(c, justify="left" if c == "measure" else "right")
-    ms = 1000.0
-    lat, late, bare = r["latency_s"], r["lateness_s"], r["bare_lateness_s"]
-    t.add_row("latency, frame arrival to CAN command (ms)", *(f"{ms * lat[q]:.3f}" for q in ("p50", "p99", "p99.9")),
-              "p99 <= 1 ms")
-    t.add_row("loop lateness (ms)", *(f"{ms * late[q]:.3f}" for q in ("p50", "p99", "p99.9")),
-              f"p99 <= 1.5 x bare ({r['lateness_ratio_p99']:.2f} x)")
-    t.add_row("bare clock_nanosleep loop lateness (ms)", *(f"{ms * bare[q]:.3f}" for q in ("p50", "p99", "p99.9")), "")
-    t.add_row("overruns", f"{100 * r['overrun_rate']:.2f} %", f"{r['skipped_ticks']} ticks skipped", "",
-              "<= 0.5 %")
-    t.add_row("viewer role CPU (Rerun .rrd sink, 25 batches/s)", f"{100 * r['viewer_cpu_share']:.1f} %", "", "",
-              "<= 15 % of a core")
-    if r["fault"]:
-        t.add_row("session fault", r["fault"], "", "", "")
+    t = Table(title=f"real-time sessions, mock hardware, {r['sample_rate_hz']:g} Hz, {r['seconds']:g} s each, "
+                    f"{r['repetitions']} interleaved repetitions (medians), a bare loop beside each")
+    for c in ("pacing, viewer", "devices p50 / p99 (ms)", "loop p99 (ms)", "tick CPU p99 (us)", "overruns",
+              "bare loop overruns", "viewer CPU", "faults"):
+        t.add_column(c, justify="left" if c == "pacing, viewer" else "right")
+    for name, v in r["variants"].items():
+        t.add_row(name, f"{v['device_latency_p50_ms']:.3f} / {v['device_latency_p99_ms']:.3f}",
+                  f"{1e3 * v['loop_latency_p99_s']:.3f}", f"{1e6 * v['tick_cpu_p99_s']:.0f}",
+                  f"{100 * v['overrun_rate']:.2f} %", f"{100 * v['bare_overrun_rate']:.2f} %",
+                  f"{100 * v['viewer_cpu_share']:.1f} %" if "none" not in name else "-", str(len(v["faults"])))
     return t
 
 

@@ -128,6 +128,18 @@ class SerialBoard(Device):
     def stop(self) -> None:
         self.send_command(CMD_STOP)
 
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block until bytes have arrived (or timeout_s has passed); True if they have."""
+        import serial
+
+        try:
+            fileno = self.port.fileno()
+        except (AttributeError, OSError, serial.SerialException):
+            time.sleep(min(timeout_s, 0.0005))  # no descriptor (loop://): a short poll
+            return self.port.in_waiting > 0
+        ready, _, _ = select.select([fileno], [], [], max(timeout_s, 0.0))
+        return bool(ready)
+
     def read(self, timeout_s: float = 0.0) -> SampleBlock:
         """Whatever has arrived (waiting up to timeout_s for the first byte), decoded and scaled."""
         import serial

@@ -79,6 +79,9 @@ class RunConfig:
     # no sensor frame for this long is a fault (mock hardware on a loaded 2-core VM stalls up to ~50 ms)
     stale_data_s: float = field(default=0.2, metadata={"unit": "s", "gt": 0.0})
     max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
+    # what starts a tick: "timer", absolute deadlines every sample period; "frames", a frame's
+    # arrival (the board is the clock), with the deadline one period on as the guard
+    pacing: Literal["timer", "frames"] = "frames"
     # the sensor link over each half second: more lost or corrupt frames than this fraction is a
     # fault, and a board whose count advances more than 10 % off the session's rate is a fault
     max_frame_loss: float = field(default=0.1, metadata={"ge": 0.0, "le": 1.0})

@@ -83,7 +83,7 @@ class RealTimeLoop:
         self.controller = make_damping(config, config.run.damping)
         self.codes = (CRITERIA.index(self.controller.criterion_in_force), MODES.index(self.controller.mode))
         self.tare = np.zeros(len(SIGNAL_NAMES))
-        self.clock = TickClock(self.fs, config.run.max_consecutive_overruns)
+        self.clock = TickClock(self.fs, config.run.max_consecutive_overruns, config.run.pacing)
         self.safety = DeviceChecks(config, self.backend, self.fs)
         self.limits = Limits(config.run.limits, 1.0 / self.fs, self.event)
         self.ending = StopSequence(self.fs, config.run.taper_s, self.n_total)
@@ -182,13 +182,18 @@ class RealTimeLoop:
         for _ in range(1000):
             if not len(self.backend.read(0.0).sequence):
                 break
-        self.clock.start()
+        by_frames = self.config.run.pacing == "frames"
+        if by_frames and self.backend.board.wait_readable(0.1):  # the grid laid on the frames' arrivals
+            self.clock.start(first_frame_at=time.monotonic())
+        else:
+            self.clock.start()
         self.status[rs.S_T_START] = self.t_start
         self.safety.last_frame = self.t_start
+        wait_readable = self.backend.board.wait_readable if by_frames else None
         while not self.ending.done:
-            woke, lateness = self.clock.wait()
+            woke, lateness = self.clock.wait(wait_readable)
             time_s, period_s = woke - self.t_start, self.clock.period_s
-            self.stamps = {"woke": woke, "lateness": lateness}
+            self.stamps = {"woke": woke, "lateness": lateness, "cpu": time.thread_time()}
             self.read(time_s, period_s)
             self.update(time_s, period_s)
             self.write(time_s, period_s)
@@ -271,6 +276,7 @@ class RealTimeLoop:
         self.backend.command(u, float(self.setpoints.setpoint_m[self.ending.setpoint_index(k)]) * weight, True,
                              self.last_seq or 0)
         self.stamps["written"] = time.monotonic()
+        self.stamps["cpu"] = time.thread_time() - self.stamps["cpu"]
         self.blocks["control"].add((time_s, u, *self.codes))
         self.ending.after_tick(weight)
 
@@ -282,7 +288,7 @@ class RealTimeLoop:
         control_s = st["control_s"]
         self.blocks["timing"].add((time_s, latency, float(overrun), st["lateness"], st["read"] - st["woke"],
                                    control_s, st["decided"] - st["read"] - control_s, st["written"] - st["decided"]))
-        self.record.add(latency, st["lateness"])
+        self.record.add(latency, st["lateness"], st["cpu"])
         if overrun:
             if self.clock.too_many_overruns:
                 raise Fault(f"{self.clock.consecutive} consecutive overruns "
@@ -360,6 +366,7 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
             report["health"] = loop.backend.health() if loop.backend.is_open else {}
             report["latency_s"] = loop.record.latencies().tolist()
             report["lateness_s"] = loop.record.lateness[:loop.record.n].tolist()
+            report["tick_cpu_s"] = loop.record.cpu[:loop.record.n].tolist()
             loop.close()
         report["exit_code"] = code
         try:

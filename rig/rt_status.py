@@ -19,12 +19,14 @@ class TickRecord:
     def __init__(self, capacity: int):
         self.latency = np.full(capacity, np.nan)
         self.lateness = np.full(capacity, np.nan)
+        self.cpu = np.full(capacity, np.nan)  # the tick's CPU time (this thread's), woke -> command sent
         self.n = 0
 
-    def add(self, latency: float, lateness: float) -> None:
+    def add(self, latency: float, lateness: float, cpu_s: float) -> None:
         if self.n < len(self.lateness):
             self.latency[self.n] = latency
             self.lateness[self.n] = lateness
+            self.cpu[self.n] = cpu_s
             self.n += 1
 
     def latencies(self) -> np.ndarray:

@@ -113,7 +113,11 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert daq["ring"]["ring"]["lost"] == 0 and daq["ring"]["ring"]["messages"] > 0
     assert all(r["frames_per_s"] > 0 for r in daq["reader"])
     rt = by_name["realtime"]
-    assert rt["without_viewer"]["latency_p99_s"] > 0
+    for name, runs in rt["runs"].items():
+        for r in runs:  # what the devices see spans the loop's own latency: less would be a clock bug
+            assert r["fault"] is None, (name, r["fault"])
+            assert r["device_latency_ms"]["p50_ms"] / 1e3 >= r["loop_latency_s"][50], name
+            assert 0 < r["tick_cpu_s"][50] <= r["tick_cpu_s"][99]
     rec = by_name["recording"]
     for x in (rec["ours"], rec["baseline"]):  # the SDK's own figures of both files, before and after optimising
         assert x["optimize_error"] is None and x["lower_bound"] > 0 and x["chunks_optimized"] <= x["chunks"]
