@@ -85,9 +85,9 @@ def _session_with_bare_loop(cfg, out_dir: Path, viewer: str) -> dict:
     period = 1.0 / cfg.session.sample_rate_hz
     return {
         "pacing": cfg.run.pacing, "viewer": viewer, "fault": result.fault,
-        "loop_latency_s": {q: _pct(np.asarray(report.get("latency_s", [])), q) for q in (50, 99, 99.9)},
+        "loop_latency_s": {f"p{q:g}": _pct(np.asarray(report.get("latency_s", [])), q) for q in (50, 99, 99.9)},
         "device_latency_ms": device,
-        "tick_cpu_s": {q: _pct(np.asarray(report.get("tick_cpu_s", [])), q) for q in (50, 99)},
+        "tick_cpu_s": {f"p{q:g}": _pct(np.asarray(report.get("tick_cpu_s", [])), q) for q in (50, 99)},
         "overrun_rate": report.get("overruns", 0) / max(ticks + skipped, 1),  # over every scheduled tick
         "skipped_ticks": skipped, "ticks": ticks,
         "bare_overrun_rate": float(np.mean(bare_late > period)) if len(bare_late) else float("nan"),
@@ -108,8 +108,8 @@ def _combine(runs: list[dict]) -> dict:
         "device_latency_p99_ms": med(lambda r: r["device_latency_ms"].get("p99_ms", float("nan"))),
         "device_latency_p99_ms_worst": max(r["device_latency_ms"].get("p99_ms", float("nan")) for r in runs),
         "device_latency_p50_ms": med(lambda r: r["device_latency_ms"].get("p50_ms", float("nan"))),
-        "loop_latency_p99_s": med(lambda r: r["loop_latency_s"][99]),
-        "tick_cpu_p99_s": med(lambda r: r["tick_cpu_s"][99]),
+        "loop_latency_p99_s": med(lambda r: r["loop_latency_s"]["p99"]),
+        "tick_cpu_p99_s": med(lambda r: r["tick_cpu_s"]["p99"]),
         "overrun_rate": med(lambda r: r["overrun_rate"]),
         "bare_overrun_rate": med(lambda r: r["bare_overrun_rate"]),
         "viewer_cpu_share": med(lambda r: r["viewer_cpu_share"] or 0.0),

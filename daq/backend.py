@@ -51,8 +51,7 @@ class RigBackend(Device):
 
     def command(self, damping: float, displacement_m: float, enable: bool, frame_seq: int = 0) -> None:
         """`frame_seq`: the sequence of the sensor frame the damping was computed from."""
-        self.can.send_damper(damping, DAMPER_MODE_COMMANDED, frame_seq)
-        self.can.send_vibrator(displacement_m, enable)
+        self.can.send_commands(damping, DAMPER_MODE_COMMANDED, frame_seq, displacement_m, enable)
 
     def safe(self) -> None:
         """Damper to its safe level and the vibrator disabled (it ramps down by itself)."""

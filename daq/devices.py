@@ -12,6 +12,7 @@ DeviceError that says which and why.
 
 from __future__ import annotations
 
+import os
 import select
 import time
 from dataclasses import asdict, dataclass
@@ -128,6 +129,19 @@ class SerialBoard(Device):
     def stop(self) -> None:
         self.send_command(CMD_STOP)
 
+    def _read_ready(self, fileno: int) -> bytes:
+        """What a descriptor select() called readable holds: one os.read (pyserial's read loops over
+        select and read again, a third of a tick's CPU here). Readable but empty is a port gone."""
+        try:
+            data = os.read(fileno, 1 << 16)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            raise DeviceError(f"the sensor board at {self.url} went away: {exc}") from None
+        if not data:
+            raise DeviceError(f"the sensor board at {self.url} went away (readable, but no data)")
+        return data
+
     def wait_readable(self, timeout_s: float) -> bool:
         """Block until bytes have arrived (or timeout_s has passed); True if they have."""
         import serial
@@ -153,7 +167,7 @@ class SerialBoard(Device):
             if fileno is not None:
                 ready, _, _ = select.select([fileno], [], [], timeout_s)
                 if ready:
-                    data = self.port.read(1 << 16)
+                    data = self._read_ready(fileno)
             else:
                 data = self.port.read(1 << 16)
                 if not data and timeout_s > 0:
@@ -176,6 +190,14 @@ class SerialBoard(Device):
 class DeviceStatus:
     values: dict
     received_monotonic: float
+
+
+def _damper_values(level: float, mode: int, frame_seq: int) -> dict:
+    return {"level": min(max(level, 0.0), 1.0), "mode": mode, "frame_seq": frame_seq & 0xFFFF}
+
+
+def _vibrator_values(displacement_m: float, enable: bool) -> dict:
+    return {"displacement": displacement_m, "enable": int(enable)}
 
 
 class CanDevices(Device):
@@ -228,20 +250,43 @@ class CanDevices(Device):
             finally:
                 self.bus = None
 
-    def _send(self, name: str, values: dict) -> None:
+    def _message(self, name: str, values: dict):
         import can
 
         data = self.codec.encode(name, values, self.counters[name])
         self.counters[name] = (self.counters[name] + 1) & 0x0F
-        self.bus.send(can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False))
+        return can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False)
+
+    def _send(self, name: str, values: dict) -> None:
+        self.bus.send(self._message(name, values))
         self.sent += 1
+
+    def send_together(self, messages: list) -> None:
+        """Frames of one tick. On socketcand (TCP) they go in one write: a loopback sendall costs
+        tens of microseconds of the tick's CPU each, the largest part of it (rig bench). python-can
+        has no batch send; its socketcand bus's _tcp_send takes any protocol text (python-can < 5,
+        pinned), and a bus without it gets the frames one by one."""
+        tcp_send = getattr(self.bus, "_tcp_send", None)
+        if tcp_send is not None:
+            from can.interfaces.socketcand.socketcand import convert_can_message_to_ascii_message
+
+            tcp_send("".join(convert_can_message_to_ascii_message(m) for m in messages))
+        else:
+            for m in messages:
+                self.bus.send(m)
+        self.sent += len(messages)
+
+    def send_commands(self, level: float, mode: int, frame_seq: int, displacement_m: float, enable: bool) -> None:
+        """The damper command and the vibrator set-point of one tick, sent together."""
+        self.send_together([self._message(DAMPER_CMD, _damper_values(level, mode, frame_seq)),
+                            self._message(VIB_SETPOINT, _vibrator_values(displacement_m, enable))])
 
     def send_damper(self, level: float, mode: int, frame_seq: int = 0) -> None:
         """`frame_seq`: the sensor frame the level was computed from (its sequence; the low 16 bits go)."""
-        self._send(DAMPER_CMD, {"level": min(max(level, 0.0), 1.0), "mode": mode, "frame_seq": frame_seq & 0xFFFF})
+        self._send(DAMPER_CMD, _damper_values(level, mode, frame_seq))
 
     def send_vibrator(self, displacement_m: float, enable: bool) -> None:
-        self._send(VIB_SETPOINT, {"displacement": displacement_m, "enable": int(enable)})
+        self._send(VIB_SETPOINT, _vibrator_values(displacement_m, enable))
 
     def poll(self, timeout_s: float = 0.0) -> int:
         """Take every frame that has arrived; returns how many were valid."""

@@ -74,3 +74,57 @@ def test_any_single_bit_error_is_caught(byte, bit):
     checker = MessageChecker(CODEC)
     assert checker.check(CODEC.frame_id(VIB_SETPOINT), bytes(data)) is None
     assert checker.counters.bad_crc == 1
+
+
+@pytest.mark.parametrize("interface", ["virtual", "socketcand"])
+def test_a_ticks_commands_reach_the_devices_whole_on_any_interface(interface):
+    # one write on socketcand (python-can's bus has no batch send: its _tcp_send), one frame at a
+    # time elsewhere; either way both commands arrive, decodable, in order, counters running
+    import can
+
+    from daq.config import CanConfig
+    from daq.devices import CanDevices
+    from hil.socketcand_server import SocketcandServer
+
+    server = SocketcandServer() if interface == "socketcand" else None
+    listener = can.Bus(interface="virtual", channel="tick-test") if interface == "virtual" else None
+    devices = CanDevices(CanConfig(interface=interface, channel="tick-test" if interface == "virtual" else "can0",
+                                   port=server.port if server else 0))
+    try:
+        if server is not None:
+            import threading
+            import time
+
+            stop = threading.Event()
+            got: list[tuple[int, bytes]] = []
+
+            def serve():
+                while not stop.is_set():
+                    got.extend(server.poll())
+                    time.sleep(0.001)
+
+            thread = threading.Thread(target=serve, daemon=True)
+            thread.start()
+        devices.open()
+        for k in range(3):
+            devices.send_commands(0.25 * k, 1, 1000 + k, 0.001 * k, True)
+        if server is not None:
+            deadline = time.monotonic() + 5
+            while len(got) < 6 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            stop.set()
+            thread.join(2)
+            frames = got
+        else:
+            frames = [(m.arbitration_id, bytes(m.data)) for m in iter(lambda: listener.recv(0.5), None)]
+        checker = MessageChecker(CODEC)
+        decoded = [checker.check(fid, data) for fid, data in frames]
+        assert [name for name, _ in decoded] == [DAMPER_CMD, VIB_SETPOINT] * 3
+        assert [v["frame_seq"] for name, v in decoded if name == DAMPER_CMD] == [1000, 1001, 1002]
+        assert checker.counters.counter_jumps == 0 and devices.sent == 6
+    finally:
+        devices.close()
+        if server is not None:
+            server.close()
+        if listener is not None:
+            listener.shutdown()

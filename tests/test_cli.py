@@ -116,8 +116,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     for name, runs in rt["runs"].items():
         for r in runs:  # what the devices see spans the loop's own latency: less would be a clock bug
             assert r["fault"] is None, (name, r["fault"])
-            assert r["device_latency_ms"]["p50_ms"] / 1e3 >= r["loop_latency_s"][50], name
-            assert 0 < r["tick_cpu_s"][50] <= r["tick_cpu_s"][99]
+            assert r["device_latency_ms"]["p50_ms"] / 1e3 >= r["loop_latency_s"]["p50"], name
+            assert 0 < r["tick_cpu_s"]["p50"] <= r["tick_cpu_s"]["p99"]
     rec = by_name["recording"]
     for x in (rec["ours"], rec["baseline"]):  # the SDK's own figures of both files, before and after optimising
         assert x["optimize_error"] is None and x["lower_bound"] > 0 and x["chunks_optimized"] <= x["chunks"]
