@@ -13,6 +13,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,9 +59,8 @@ def optimize_rrd(path: str | Path, timeout_s: float = OPTIMIZE_TIMEOUT_S) -> Opt
     if chunks <= COMPACT_ENOUGH * bound:
         return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound)
     tmp = path.with_name(path.name + ".optimizing")
-    cmd = [sys.executable, "-m", "rerun_cli", "rrd", "optimize", str(path), "-o", str(tmp)]
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        proc = _rerun_cli(["rrd", "optimize", str(path), "-o", str(tmp)], timeout_s, check=False)
         if proc.returncode != 0 or not tmp.exists():
             last = (proc.stderr.strip().splitlines() or ["no output"])[-1][-200:]
             return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound,
@@ -87,8 +87,7 @@ def _last_line(exc: Exception) -> str:
 def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
     """(effective chunks, theoretical lower bound) of a recording, as the SDK's own `rerun rrd stats`
     judges them (its bound: 2 MiB chunks)."""
-    out = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "stats", str(path)], capture_output=True,
-                         text=True, timeout=timeout_s, check=True).stdout
+    out = _rerun_cli(["rrd", "stats", str(path)], timeout_s, check=True).stdout
 
     def number(label: str) -> int:
         m = re.search(label + r":\s*([\d\s\u202f]+?) chunks", out)
@@ -97,3 +96,13 @@ def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
         return int(re.sub(r"\D", "", m.group(1)))
 
     return number("effective"), number("theoretical lower bound")
+
+
+def _rerun_cli(args: list[str], timeout_s: float, check: bool) -> subprocess.CompletedProcess:
+    """The SDK's CLI, with analytics off and a home of its own: even so it writes an analytics
+    configuration under $HOME, and a session writes nothing outside its directory."""
+    with tempfile.TemporaryDirectory(prefix="rig-rerun-cli-") as home:
+        env = {**os.environ, "RERUN_ANALYTICS": "0", "HOME": home, "XDG_CONFIG_HOME": home, "XDG_DATA_HOME": home,
+               "XDG_CACHE_HOME": home}
+        return subprocess.run([sys.executable, "-m", "rerun_cli", *args], capture_output=True, text=True,
+                              timeout=timeout_s, check=check, env=env)
