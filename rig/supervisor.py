@@ -201,6 +201,13 @@ class Supervisor:
         self.go.set()
         self.write_status()
 
+    def _next_rrd_file(self) -> str:
+        """The next viewer's file, session.N.rrd: never one an earlier session left in the directory."""
+        self.viewer_files += 1
+        while (self.out_dir / f"session.{self.viewer_files}.rrd").exists():
+            self.viewer_files += 1
+        return f"session.{self.viewer_files}.rrd"
+
     def start_viewer(self) -> None:
         rrd = str(self.out_dir / "session.rrd") if self.viewer_mode in ("rrd", "serve", "connect") else None
         if rrd and self.viewer_files:
@@ -250,8 +257,8 @@ class Supervisor:
             viewer = self.roles["viewer"]
             if not viewer.is_alive() and not self.viewer_stop.is_set() and self.viewer_restarts < 3:
                 self.viewer_restarts += 1  # a viewer may fail; the session goes on and it comes back
-                self.viewer_files += 1
-                self.event("warning", f"the viewer died (exit {viewer.exitcode}); restarting it")
+                name = self._next_rrd_file()
+                self.event("warning", f"the viewer died (exit {viewer.exitcode}); restarting it into {name}")
                 self.start_viewer()
             self._check_viewer_memory()
             if self.emulator is not None and not self.emulator.process.is_alive() and self.fault is None:
@@ -300,9 +307,9 @@ class Supervisor:
         if rss_mib <= cap:
             return
         old_stop = self.viewer_stop
-        self.viewer_files += 1
+        name = self._next_rrd_file()
         self.event("info", f"the viewer uses {rss_mib:.0f} MiB (run.viewer_memory_cap_mib = {cap:g}): "
-                           f"continuing in session.{self.viewer_files}.rrd with a fresh one")
+                           f"continuing in {name} with a fresh one")
         self.start_viewer()
         self.handover = (viewer, old_stop)
 

@@ -202,3 +202,45 @@ def test_recordings_an_earlier_session_left_in_the_directory_are_not_touched(tmp
     status = json.loads((out / "status.json").read_text())
     assert [r["file"] for r in status["recordings"]] == ["session.rrd"]
     assert "session.1.rrd" not in proc.stdout
+
+
+def test_a_recording_its_viewer_never_closed_is_still_optimised(tmp_path):
+    # a viewer killed outright leaves its file without the chunk index (rrd stats cannot count it);
+    # the optimiser reads the stream regardless
+    import subprocess
+    import sys
+
+    from viewer.rrd_file import chunk_stats, optimize_rrd
+
+    from .conftest import REPO
+
+    path = tmp_path / "killed.rrd"
+    script = f"""
+import os, time, numpy as np
+from viewer.dashboard import DashboardLogger
+dash = DashboardLogger("killed", 0.5, rrd_path={str(path)!r}, file_batch_s=0.0)
+t = np.arange(20_000) / 1000
+for i in range(0, len(t), 40):
+    dash.control(t[i:i + 40], np.sin(t[i:i + 40]))
+dash.outputs[0].rec.flush()
+os._exit(0)  # as kill -9: no close, no index
+"""
+    proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    with pytest.raises(Exception):  # noqa: B017 - what rrd stats says of a file without its index
+        chunk_stats(path)
+    result = optimize_rrd(path)
+    assert result.optimized and result.error is None, result
+    assert result.chunks_after <= 4 * result.lower_bound
+    t, v = scalars(entities(path)["/control/damping"])
+    assert len(t) > 0.9 * 20_000  # what reached the file is kept
+
+
+def test_a_restarted_viewer_never_writes_over_an_earlier_sessions_file(tmp_path, mock_config):
+    from rig.supervisor import Supervisor
+
+    (tmp_path / "session.1.rrd").write_bytes(b"an earlier session's")
+    (tmp_path / "session.2.rrd").write_bytes(b"an earlier session's")
+    sup = Supervisor(mock_config, tmp_path)
+    assert sup._next_rrd_file() == "session.3.rrd"
+    assert sup._next_rrd_file() == "session.4.rrd"

@@ -54,9 +54,10 @@ def optimize_rrd(path: str | Path, timeout_s: float = OPTIMIZE_TIMEOUT_S) -> Opt
     before = path.stat().st_size
     try:
         chunks, bound = chunk_stats(path, timeout_s)
-    except (OSError, ValueError, subprocess.SubprocessError) as exc:
-        return Optimized(path, time.monotonic() - t0, before, before, error=f"rrd stats failed: {_last_line(exc)}")
-    if chunks <= COMPACT_ENOUGH * bound:
+    except (OSError, ValueError, subprocess.SubprocessError):
+        # no chunk index: a viewer killed before it closed its file; the optimiser still reads it
+        chunks, bound = None, None
+    if chunks is not None and chunks <= COMPACT_ENOUGH * bound:
         return Optimized(path, time.monotonic() - t0, before, before, chunks, chunks, bound)
     tmp = path.with_name(path.name + ".optimizing")
     try:
