@@ -7,9 +7,9 @@ Paced by frames (`run.pacing = "frames"`, the default) a tick starts when a fram
 board is the clock. With the timer a frame waited in the host's buffer for up to a whole period
 before a tick read it (the board's clock and the loop's beat against each other). The tick grid is
 then laid half a period before the frames' arrivals (`start(first_frame_at)`), so a frame is due
-mid-period; the tick's index follows the host clock as with the timer (the set-point's time is the
-same), a tick waits for its frame at most to its next deadline (the guard: a silent board still gets
-its ticks, and its silence is timed), and it overran when it ended after the next frame was due.
+mid-period; a tick waits for its frame at most to its next deadline (the guard: a silent board still
+gets its ticks, and its silence is timed), and it overran when it ended after the next frame was
+due. The index advances a tick at a time as with the timer (the set-point's time is the same).
 """
 
 from __future__ import annotations
@@ -56,12 +56,8 @@ class TickClock:
         if left > 0:
             wait_readable(left)
         woke = time.monotonic()
-        # behind only once the next frame is due as well (a stall of the loop or the board); a tick
-        # its guard woke is this tick, late
-        behind = int((woke - self.t_start - self.overrun_after_s) / self.period_s) - self.k
-        if behind > 0:
-            self.skipped += behind
-            self.k += behind
+        # a loop that woke late (starved, or the host paused) runs this tick late, and end_tick
+        # counts the overrun and skips what it missed, as with the timer
         return woke, max(0.0, woke - self.deadline())
 
     def end_tick(self, ended: float) -> bool:
