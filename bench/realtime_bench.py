@@ -88,7 +88,7 @@ def _session_with_bare_loop(cfg, out_dir: Path, viewer: str) -> dict:
         "loop_latency_s": {f"p{q:g}": _pct(np.asarray(report.get("latency_s", [])), q) for q in (50, 99, 99.9)},
         "device_latency_ms": device,
         "tick_cpu_s": {f"p{q:g}": _pct(np.asarray(report.get("tick_cpu_s", [])), q) for q in (50, 99)},
-        "overrun_rate": report.get("overruns", 0) / max(ticks + skipped, 1),  # over every scheduled tick
+        "overrun_rate": report.get("overrun_rate", float("nan")),  # the loop's own: over every scheduled tick
         "skipped_ticks": skipped, "ticks": ticks,
         "bare_overrun_rate": float(np.mean(bare_late > period)) if len(bare_late) else float("nan"),
         "bare_lateness_p99_s": _pct(bare_late, 99),

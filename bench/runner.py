@@ -163,8 +163,8 @@ def summary_rows(results: dict) -> list[dict]:
     row("real-time loop", "latency p99 in the loop, frame read -> command sent (ms)",
         1e3 * chosen["loop_latency_p99_s"], None, None, None, "-", None)
     for name, v in rt["variants"].items():
-        ratio = v["overrun_rate"] / v["bare_overrun_rate"] if v["bare_overrun_rate"] > 0 else float("inf")
         bare = v["bare_overrun_rate"]
+        ratio = v["overrun_rate"] / bare if bare > 0 else float("inf")
         met = v["overrun_rate"] <= 1.5 * bare if bare > 0 else v["overrun_rate"] == 0
         row("real-time loop", f"overruns (% of scheduled ticks), {name}", 100 * v["overrun_rate"],
             "a bare loop beside it (same priority, same roles)", 100 * v["bare_overrun_rate"], None,

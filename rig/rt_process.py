@@ -108,8 +108,8 @@ class RealTimeLoop:
     @property
     def report(self) -> dict:
         c = self.clock
-        return {"overruns": c.overruns, "skipped_ticks": c.skipped, "ticks": c.ticks, "samples": self.samples,
-                "fault": self.fault}
+        return {"overruns": c.overruns, "skipped_ticks": c.skipped, "ticks": c.ticks,
+                "overrun_rate": c.overrun_rate, "samples": self.samples, "fault": self.fault}
 
     # --- small helpers ---------------------------------------------------------------------
     def event(self, level: str, message: str, t: float | None = None) -> None:

@@ -80,11 +80,6 @@ def optimize_rrd(path: str | Path, timeout_s: float = OPTIMIZE_TIMEOUT_S) -> Opt
     return Optimized(path, time.monotonic() - t0, before, path.stat().st_size, chunks, after, bound_after, True)
 
 
-def _last_line(exc: Exception) -> str:
-    text = getattr(exc, "stderr", None) or str(exc)
-    return (text.strip().splitlines() or [type(exc).__name__])[-1][-200:]
-
-
 def chunk_stats(path: str | Path, timeout_s: float = 60.0) -> tuple[int, int]:
     """(effective chunks, theoretical lower bound) of a recording, as the SDK's own `rerun rrd stats`
     judges them (its bound: 2 MiB chunks)."""
