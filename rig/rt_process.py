@@ -44,6 +44,9 @@ from .tick_clock import TickClock
 
 MAX_GAP_FILL = 50  # samples; a longer silence is stale data or a link fault, not something to bridge
 STATUS_EVERY = 100  # ticks between status publications
+# and at least this often: a starved loop that runs few ticks still answers the supervisor's
+# heartbeat, which is for a loop that stopped (a slow one is the overrun fault's)
+STATUS_INTERVAL_S = 0.1
 
 
 class RingBlock:
@@ -90,6 +93,7 @@ class RealTimeLoop:
         self.record = rt_status.TickRecord(int((self.duration_s + config.run.taper_s + 10.0) * self.fs))
         self.parent = ParentWatch()  # the supervisor: if it goes, the session stops by itself
         self.last_warning = -math.inf
+        self.published_at = 0.0  # session time of the last status publication
         self.fault: str | None = None
         # what one tick hands to the next stage, and the sample stream's memory across ticks
         self.block = None
@@ -297,10 +301,11 @@ class RealTimeLoop:
                 self.last_warning = st["woke"]
                 self.event("warning", f"overrun: tick took {1000 * (st['written'] - st['woke']):.2f} ms; "
                            f"{self.clock.overruns} so far", time_s)
-        if self.clock.ticks % STATUS_EVERY == 0:
+        if self.clock.ticks % STATUS_EVERY == 0 or time_s - self.published_at > STATUS_INTERVAL_S:
             self.publish_status(time_s)
 
     def publish_status(self, elapsed_s: float) -> None:
+        self.published_at = elapsed_s
         rt_status.publish(self.status, clock=self.clock, samples=self.samples,
                           counters=self.backend.board.decoder.counters, decision=self.decision,
                           record=self.record, elapsed_s=elapsed_s)

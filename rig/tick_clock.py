@@ -9,7 +9,11 @@ before a tick read it (the board's clock and the loop's beat against each other)
 then laid half a period before the frames' arrivals (`start(first_frame_at)`), so a frame is due
 mid-period; a tick waits for its frame at most to its next deadline (the guard: a silent board still
 gets its ticks, and its silence is timed), and it overran when it ended after the next frame was
-due. The index advances a tick at a time as with the timer (the set-point's time is the same).
+due. The index advances a tick at a time as with the timer (the set-point's time is the same), and
+a tick never starts before its grid point: frames that come in a burst (a board catching up after a
+pause, a backlog after an overrun) are read together by the ticks due, not one tick each ahead of the
+clock. The grid is the host's: a board whose clock drifts from it by d moves its frames through the
+period at d (50 ppm: half a period in 10 s), and they then wait for the ticks as with the timer.
 """
 
 from __future__ import annotations
@@ -52,6 +56,11 @@ class TickClock:
             sleep_until(deadline)
             woke = time.monotonic()
             return woke, woke - deadline
+        deadline = self.deadline()
+        if time.monotonic() < deadline:
+            # never ahead of the grid: frames a paused board sends in a burst would otherwise run a
+            # tick each, and the set-point's time (the tick index) would run ahead of real time
+            sleep_until(deadline)
         left = self.deadline(self.k + 1) - time.monotonic()
         if left > 0:
             wait_readable(left)

@@ -1,0 +1,190 @@
+"""The real-time loop's clock on a simulated time line (no sleeping, no wall-clock asserts): frames
+that arrive on time, late, in bursts after a pause, or not at all; ticks that take their CPU time or
+much longer. Whatever arrives, a tick never starts before its place on the grid (the tick index is
+the set-point's time), every scheduled tick is run or counted as skipped, and an overrun is a tick
+that ended after the next frame was due."""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rig import tick_clock
+from rig.tick_clock import TickClock
+
+pytestmark = pytest.mark.timeout(120)
+
+FS = 1000.0
+PERIOD = 1.0 / FS
+
+
+class FakeTime:
+    """time.monotonic and sleep_until on a time line the test moves."""
+
+    def __init__(self, t0: float = 100.0):
+        self.now = t0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep_until(self, deadline: float) -> None:
+        self.now = max(self.now, deadline)
+
+
+class Board:
+    """Frames at given arrival times; `wait_readable` as the serial port's (True once bytes wait)."""
+
+    def __init__(self, clock: FakeTime, arrivals: list[float]):
+        self.clock, self.arrivals, self.next = clock, arrivals, 0
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        if self.next < len(self.arrivals) and self.arrivals[self.next] <= self.clock.now:
+            return True
+        wake = self.clock.now + timeout_s
+        if self.next < len(self.arrivals) and self.arrivals[self.next] <= wake:
+            self.clock.now = self.arrivals[self.next]
+            return True
+        self.clock.now = wake
+        return False
+
+    def read_all(self) -> int:
+        n = 0
+        while self.next < len(self.arrivals) and self.arrivals[self.next] <= self.clock.now:
+            self.next += 1
+            n += 1
+        return n
+
+
+@contextmanager
+def simulated_time():
+    ft = FakeTime()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tick_clock, "time", ft)
+        mp.setattr(tick_clock, "sleep_until", ft.sleep_until)
+        yield ft
+
+
+@pytest.fixture
+def fake_time():
+    with simulated_time() as ft:
+        yield ft
+
+
+def arrivals(t0: float, n: int, jitter: list[float], pauses: dict[int, float], catch_up: float) -> list[float]:
+    """Frame i is due at t0 + i periods (plus jitter). A pause before frame i holds it and every
+    later frame back, and the board then sends what it held `catch_up` times faster than its rate
+    (the mock board catches up on what it owes; a real one's buffer drains at the link's rate)."""
+    out, release, behind = [], -math.inf, False
+    for i in range(n):
+        due = t0 + i * PERIOD + jitter[i % len(jitter)]
+        if i in pauses:  # the board stops before frame i and resumes `pauses[i]` later
+            release, behind = due + pauses[i], True
+        arrival = due
+        if behind:
+            arrival = max(due, release, out[-1] + PERIOD / catch_up)
+            behind = arrival > due
+        out.append(arrival)
+    return out
+
+
+def run_ticks(ft: FakeTime, clock: TickClock, board: Board, n_ticks: int, tick_s, stall: dict[int, float]):
+    """The loop's shape (rig.rt_process.RealTimeLoop.run) on the fake time line: wait, read, work,
+    end the tick. Returns each tick's (woke, k, overran)."""
+    rows = []
+    for j in range(n_ticks):
+        woke, lateness = clock.wait(board.wait_readable)
+        assert lateness >= 0.0
+        k = clock.k
+        board.read_all()
+        ft.now += tick_s + stall.get(j, 0.0)
+        rows.append((woke, k, clock.end_tick(ft.now)))
+    return rows
+
+
+@settings(max_examples=60, deadline=None)
+@given(jitter=st.lists(st.floats(-0.3e-3, 0.3e-3), min_size=1, max_size=20),
+       pauses=st.dictionaries(st.integers(5, 400), st.floats(2e-3, 0.2), max_size=4),
+       stalls=st.dictionaries(st.integers(0, 300), st.floats(0.0, 0.05), max_size=4),
+       tick_s=st.floats(50e-6, 400e-6), catch_up=st.floats(1.5, 50.0))
+def test_a_tick_never_runs_ahead_of_its_grid_and_every_scheduled_tick_is_accounted(
+        jitter, pauses, stalls, tick_s, catch_up):
+    with simulated_time() as fake_time:
+        check_grid(fake_time, jitter, pauses, stalls, tick_s, catch_up)
+
+
+def check_grid(fake_time, jitter, pauses, stalls, tick_s, catch_up):
+    t_first = fake_time.now + 0.01
+    board = Board(fake_time, arrivals(t_first, 2000, jitter, pauses, catch_up))
+    clock = TickClock(FS, max_consecutive_overruns=10**9, pacing="frames")
+    assert board.wait_readable(1.0)
+    clock.start(first_frame_at=fake_time.now)
+    rows = run_ticks(fake_time, clock, board, 300, tick_s, stalls)
+    for woke, k, _ in rows:
+        # the set-point's time is real time: tick k starts at or after t_start + k periods
+        assert woke >= clock.deadline(k) - 1e-12, (woke, k)
+    ks = [k for _, k, _ in rows]
+    assert all(b > a for a, b in zip(ks[:-1], ks[1:], strict=True))  # one tick at a time, never back
+    assert clock.scheduled == clock.k  # run or skipped: every tick on the grid is one of them
+    assert clock.ticks == len(rows)
+    # the loop is behind the clock by less than the tick it is in
+    assert clock.deadline(clock.k) >= fake_time.now - PERIOD - 1e-12
+
+
+@pytest.mark.parametrize("catch_up", [2.0, 10.0, 1000.0])
+@pytest.mark.parametrize("pause_s", [0.05, 0.15, 0.4])
+def test_a_paused_host_skips_the_ticks_it_slept_through_and_the_burst_after_does_not_run_ahead(
+        fake_time, pause_s, catch_up):
+    t_first = fake_time.now + 0.01
+    # loop and board stop together after frame 200: the board's frames from then on are late
+    board = Board(fake_time, arrivals(t_first, 3000, [0.0], {200: pause_s}, catch_up))
+    clock = TickClock(FS, max_consecutive_overruns=10**9, pacing="frames")
+    assert board.wait_readable(1.0)
+    clock.start(first_frame_at=fake_time.now)
+    run_ticks(fake_time, clock, board, 200, 100e-6, {})
+    assert clock.overruns == 0 and clock.skipped == 0
+    fake_time.now += pause_s  # the loop's pause
+    run_ticks(fake_time, clock, board, 300, 100e-6, {})
+    # every tick the loop slept through is skipped, to within the one it was in
+    assert abs(clock.skipped - pause_s * FS) <= 1.0
+    assert clock.deadline(clock.k) <= fake_time.now + PERIOD
+
+
+def test_frames_on_time_never_overrun_and_come_mid_period(fake_time):
+    t_first = fake_time.now + 0.01
+    board = Board(fake_time, arrivals(t_first, 1000, [0.0, 0.2e-3, -0.2e-3], {}, 1.0))
+    clock = TickClock(FS, max_consecutive_overruns=5, pacing="frames")
+    assert board.wait_readable(1.0)
+    clock.start(first_frame_at=fake_time.now)
+    rows = run_ticks(fake_time, clock, board, 800, 300e-6, {})
+    assert not any(o for _, _, o in rows)
+    # woken by the frame, half a period after the tick's grid point (no waiting a period for it)
+    lateness = [woke - clock.deadline(k) for woke, k, _ in rows]
+    assert max(lateness) <= 0.5 * PERIOD + 0.2e-3 + 1e-9
+
+
+def test_a_silent_board_still_gets_one_tick_a_period(fake_time):
+    clock = TickClock(FS, max_consecutive_overruns=5, pacing="frames")
+    board = Board(fake_time, [])
+    clock.start(first_frame_at=fake_time.now)
+    rows = run_ticks(fake_time, clock, board, 100, 50e-6, {})
+    assert not any(o for _, _, o in rows)
+    assert clock.k == 100 and clock.skipped == 0
+
+
+def test_consecutive_overruns_trip_past_the_limit(fake_time):
+    clock = TickClock(FS, max_consecutive_overruns=5, pacing="timer")
+    clock.start()
+    tripped_at = None
+    for j in range(20):
+        clock.wait()
+        fake_time.now += 3 * PERIOD  # every tick takes three periods
+        clock.end_tick(fake_time.now)
+        if clock.too_many_overruns:
+            tripped_at = j
+            break
+    assert tripped_at == 5  # the sixth overrun in a row
+    assert clock.skipped >= 2 * 5
