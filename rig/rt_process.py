@@ -101,18 +101,16 @@ class RealTimeLoop:
         self.action: str | None = None  # the strongest limit action of this tick's samples
         self.samples = 0
         self.board_t0: float | None = None  # the sample clock: the board's time of the session's first sample
+        self.t_start = 0.0  # the session's time origin (monotonic), set when the clock starts
+        self.by_frames = False  # paced by the board's frames (run.pacing)
         self.last_seq: int | None = None  # the last frame the identifier saw, and its wheel acceleration
         self.last_a_wheel = 0.0
         self.stamps = {}  # this tick's stage times (monotonic s)
 
     @property
-    def t_start(self) -> float:
-        return self.clock.t_start
-
-    @property
     def report(self) -> dict:
         c = self.clock
-        return {"overruns": c.overruns, "skipped_ticks": c.skipped, "ticks": c.ticks,
+        return {"overruns": c.overruns, "skipped_ticks": c.skipped, "repeated_ticks": c.repeated, "ticks": c.ticks,
                 "overrun_rate": c.overrun_rate, "samples": self.samples, "fault": self.fault}
 
     # --- small helpers ---------------------------------------------------------------------
@@ -186,11 +184,13 @@ class RealTimeLoop:
         for _ in range(1000):
             if not len(self.backend.read(0.0).sequence):
                 break
-        by_frames = self.config.run.pacing == "frames"
+        self.by_frames = by_frames = self.config.run.pacing == "frames"
         if by_frames and self.backend.board.wait_readable(0.1):  # the grid laid on the frames' arrivals
             self.clock.start(first_frame_at=time.monotonic())
         else:
             self.clock.start()
+        # the session's time origin; the clock's grid may move from it to follow the board's frames
+        self.t_start = self.clock.t_start
         self.status[rs.S_T_START] = self.t_start
         self.safety.last_frame = self.t_start
         wait_readable = self.backend.board.wait_readable if by_frames else None
@@ -215,6 +215,8 @@ class RealTimeLoop:
             self.safety.last_frame = self.block.received_monotonic
             if self.board_t0 is None:
                 self.board_t0 = float(self.block.board_time_s[0])
+            if self.by_frames:
+                self.clock.frame_read(float(self.block.board_time_s[-1]) - self.board_t0)
 
     def update(self, time_s: float, period_s: float) -> None:
         """The controller and the limits on every new sample, then the checks once per tick and

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
+from typing import NamedTuple
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rig import tick_clock
-from rig.tick_clock import TickClock
+from rig.tick_clock import MAX_TAKE_BACK, TickClock
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -91,17 +92,31 @@ def arrivals(t0: float, n: int, jitter: list[float], pauses: dict[int, float], c
     return out
 
 
+class Tick(NamedTuple):
+    woke: float
+    grid_point: float  # of the tick as it woke
+    k: int  # the set-point's sample
+    newest: int  # the newest frame read so far (the board's sample)
+    overran: bool
+    waited: float  # how long the oldest frame it read had waited in the buffer (nan: none read)
+
+
 def run_ticks(ft: FakeTime, clock: TickClock, board: Board, n_ticks: int, tick_s, stall: dict[int, float]):
     """The loop's shape (rig.rt_process.RealTimeLoop.run) on the fake time line: wait, read, work,
-    end the tick. Returns each tick's (woke, k, overran)."""
+    end the tick."""
     rows = []
     for j in range(n_ticks):
         woke, lateness = clock.wait(board.wait_readable)
         assert lateness >= 0.0
+        grid_point = clock.deadline()
+        first = board.arrivals[board.next] if board.next < len(board.arrivals) else math.nan
+        waited = math.nan
+        if board.read_all():  # the rt loop's read: the newest frame's board time (frame i at i periods)
+            waited = woke - first
+            clock.frame_read((board.next - 1) * PERIOD)
         k = clock.k
-        board.read_all()
         ft.now += tick_s + stall.get(j, 0.0)
-        rows.append((woke, k, clock.end_tick(ft.now)))
+        rows.append(Tick(woke, grid_point, k, board.next - 1, clock.end_tick(ft.now), waited))
     return rows
 
 
@@ -123,15 +138,13 @@ def check_grid(fake_time, jitter, pauses, stalls, tick_s, catch_up):
     assert board.wait_readable(1.0)
     clock.start(first_frame_at=fake_time.now)
     rows = run_ticks(fake_time, clock, board, 300, tick_s, stalls)
-    for woke, k, _ in rows:
-        # the set-point's time is real time: tick k starts at or after t_start + k periods
-        assert woke >= clock.deadline(k) - 1e-12, (woke, k)
-    ks = [k for _, k, _ in rows]
-    assert all(b > a for a, b in zip(ks[:-1], ks[1:], strict=True))  # one tick at a time, never back
-    assert clock.scheduled == clock.k  # run or skipped: every tick on the grid is one of them
+    for r in rows:
+        # a tick never starts more than half a period early (a burst does not run the loop ahead)
+        assert r.woke >= r.grid_point - 0.5 * PERIOD - 1e-12, r
+    assert clock.scheduled == clock.k  # run, skipped or taken back: every tick on the grid is one of them
     assert clock.ticks == len(rows)
-    # the loop is behind the clock by less than the tick it is in
-    assert clock.deadline(clock.k) >= fake_time.now - PERIOD - 1e-12
+    # the loop is behind the clock by less than the tick it is in, and ahead by at most the next
+    assert fake_time.now - PERIOD - 1e-12 <= clock.deadline(clock.k) <= fake_time.now + 1.5 * PERIOD
 
 
 @pytest.mark.parametrize("catch_up", [2.0, 10.0, 1000.0])
@@ -147,10 +160,13 @@ def test_a_paused_host_skips_the_ticks_it_slept_through_and_the_burst_after_does
     run_ticks(fake_time, clock, board, 200, 100e-6, {})
     assert clock.overruns == 0 and clock.skipped == 0
     fake_time.now += pause_s  # the loop's pause
-    run_ticks(fake_time, clock, board, 300, 100e-6, {})
-    # every tick the loop slept through is skipped, to within the one it was in
-    assert abs(clock.skipped - pause_s * FS) <= 1.0
-    assert clock.deadline(clock.k) <= fake_time.now + PERIOD
+    rows = run_ticks(fake_time, clock, board, 300, 100e-6, {})
+    # every tick the loop slept through is skipped but two (the one it runs late on waking, and the
+    # last, whose frame has come), less the ticks run on the guard while the board's frames were
+    # late that their frames took back
+    assert pause_s * FS - 2 - 1 - MAX_TAKE_BACK <= clock.skipped - clock.repeated <= pause_s * FS - 1
+    assert not rows[-1].overran
+    assert clock.deadline(clock.k) <= fake_time.now + 1.5 * PERIOD  # the burst did not run it ahead
 
 
 def test_frames_on_time_never_overrun_and_come_mid_period(fake_time):
@@ -160,10 +176,36 @@ def test_frames_on_time_never_overrun_and_come_mid_period(fake_time):
     assert board.wait_readable(1.0)
     clock.start(first_frame_at=fake_time.now)
     rows = run_ticks(fake_time, clock, board, 800, 300e-6, {})
-    assert not any(o for _, _, o in rows)
-    # woken by the frame, half a period after the tick's grid point (no waiting a period for it)
-    lateness = [woke - clock.deadline(k) for woke, k, _ in rows]
-    assert max(lateness) <= 0.5 * PERIOD + 0.2e-3 + 1e-9
+    assert not any(r.overran for r in rows)
+    # woken by the frame: it never waits in the buffer for a tick
+    assert max(r.waited for r in rows) <= 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(phase=st.floats(0.0, 1.0), drift_ppm=st.floats(-2000.0, 2000.0), late_at=st.integers(20, 300),
+       late_by=st.floats(0.0, 3.0))
+def test_the_grid_follows_the_frames_whatever_the_first_phase_drift_or_a_late_frame(phase, drift_ppm, late_at,
+                                                                                   late_by):
+    """The first wake may be on an acknowledgement (any phase), the board's clock may drift from the
+    host's, and one frame may come periods late: after a settling the frames never wait for a tick."""
+    with simulated_time() as ft:
+        board_period = PERIOD * (1.0 + 1e-6 * drift_ppm)
+        t_first = ft.now + 0.01 + phase * PERIOD
+        arrive = [t_first + i * board_period for i in range(4000)]
+        arrive[late_at] += late_by * PERIOD  # held back; the frames after it come on time
+        arrive = [max(a, arrive[late_at]) if i > late_at else a for i, a in enumerate(arrive)]
+        board = Board(ft, arrive)
+        clock = TickClock(FS, max_consecutive_overruns=5, pacing="frames")
+        ft.now = t_first - phase * PERIOD  # an acknowledgement came then: the grid starts out of phase
+        clock.start(first_frame_at=ft.now)
+        rows = run_ticks(ft, clock, board, 1500, 200e-6, {})
+        settled = [r for r in rows[60:late_at] + rows[late_at + 100:] if math.isfinite(r.waited)]
+        assert settled and max(r.waited for r in settled) <= 1e-9, max(r.waited for r in settled)
+        assert not any(r.overran for r in rows[late_at + 100:])
+        # and no tick was lost or gained for it: the set-point's sample keeps to the board's
+        with_frames = [r for r in rows if math.isfinite(r.waited)]
+        offsets = {r.k - r.newest for r in with_frames[60:late_at] + with_frames[late_at + 100:]}
+        assert len(offsets) == 1, offsets
 
 
 def test_a_silent_board_still_gets_one_tick_a_period(fake_time):
@@ -171,7 +213,7 @@ def test_a_silent_board_still_gets_one_tick_a_period(fake_time):
     board = Board(fake_time, [])
     clock.start(first_frame_at=fake_time.now)
     rows = run_ticks(fake_time, clock, board, 100, 50e-6, {})
-    assert not any(o for _, _, o in rows)
+    assert not any(r.overran for r in rows)
     assert clock.k == 100 and clock.skipped == 0
 
 

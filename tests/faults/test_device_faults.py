@@ -73,8 +73,9 @@ def test_a_pause_of_the_host_is_not_a_device_silence(tmp_path):
     s.watch()
     assert s.sup.fault is None, s.sup.fault
     # the loop did stop, and skips every tick it slept through (150 a pause at 1 kHz, less the one
-    # it was in); the frames the devices then send in a burst do not run it ahead of the clock
-    assert s.sup.status_dict()["counters"]["skipped_ticks"] >= 3 * 148
+    # it runs late on waking and the one whose frame has come); the frames the devices then send in
+    # a burst do not run it ahead of the clock
+    assert s.sup.status_dict()["counters"]["skipped_ticks"] >= 3 * 147
     f = read_session(s.sup.session_path)
     assert_contiguous(f.signals["time"])  # and the devices caught up: every sample is in the file
     record("host paused 3 x 150 ms (loop and devices)", kept=f"{len(f.signals['time'])} rows (all)",
