@@ -15,12 +15,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/rig compile
 	touch $(STAMP)
 
-# Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py);
-# installed when this is a Debian machine and we may (root), otherwise those tests are skipped
-tools:
-	@command -v h5dump >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
-	  && apt-get update -qq && apt-get install -y -qq hdf5-tools; } \
-	  || echo "note: h5dump not installed (apt-get install hdf5-tools): the HDF5-tool tests will be skipped"
+# Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py),
+# and the compilers the benchmarks' compiled peer builds with (numbalsoda: the bench extra); installed when this
+# is a Debian machine and we may (root), otherwise those tests are skipped
+tools: setup
+	@command -v h5dump >/dev/null && command -v gfortran >/dev/null && command -v cmake >/dev/null \
+	  || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	  && apt-get update -qq && apt-get install -y -qq hdf5-tools gfortran cmake; } \
+	  || echo "note: h5dump/gfortran/cmake not installed (apt-get install hdf5-tools gfortran cmake): some tests are skipped"
+	@$(BIN)/python -c "import numbalsoda" 2>/dev/null || { command -v gfortran >/dev/null \
+	  && $(BIN)/pip install -q -e '.[dev,bench]'; } \
+	  || echo "note: numbalsoda not installed: the compiled-peer benchmark and its tests are skipped"
 
 demo: setup
 	$(BIN)/rig run --out demo
@@ -29,7 +34,7 @@ test: setup tools
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
-bench: setup
+bench: setup tools
 	$(BIN)/rig bench --json bench/results.json --markdown docs/benchmarks.md
 
 lint: setup

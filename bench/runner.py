@@ -29,7 +29,7 @@ def machine() -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
     packages = {}
-    for name in ("numpy", "scipy", "numba", "h5py", "python-can", "rerun-sdk"):
+    for name in ("numpy", "scipy", "numba", "numbalsoda", "h5py", "python-can", "rerun-sdk"):
         try:
             packages[name] = version(name)
         except PackageNotFoundError:
@@ -39,30 +39,44 @@ def machine() -> dict:
 
 
 def _plant_table(result: dict) -> Table:
-    table = Table(title="plant alone in lockstep, fs = 1 kHz (errors: RMS vs reference / RMS of reference)")
-    for col in ("implementation", "x real time", "err a_body", "err defl_susp", "err defl_tyre"):
+    table = Table(title="plant alone in lockstep, fs = 1 kHz (errors: RMS vs reference / RMS of reference; "
+                        "x real time: median \\[min, max] of the repetitions)")
+    for col in ("implementation", "x real time", "runs", "err a_body", "err defl_susp", "err defl_tyre"):
         table.add_column(col, justify="right" if col != "implementation" else "left")
     for r in result["rows"]:
         e = r["error"]
-        table.add_row(r["name"], f"{r['realtime_factor']:.1f}", f"{e['a_body']:.2e}",
-                      f"{e['defl_susp']:.2e}", f"{e['defl_tyre']:.2e}")
+        spread = (f" [{r['realtime_factor_min']:.0f}, {r['realtime_factor_max']:.0f}]"
+                  if "realtime_factor_min" in r else "")
+        table.add_row(r["name"], f"{r['realtime_factor']:.1f}{spread}", str(r.get("repeats", 1)),
+                      f"{e['a_body']:.2e}", f"{e['defl_susp']:.2e}", f"{e['defl_tyre']:.2e}")
     return table
+
+
+def _plant_verdict(plant: dict) -> str:
+    default = next(r for r in plant["rows"] if r["kind"] == "kernel" and r["substeps"] == plant["default_substeps"])
+    t = plant["targets"]
+    if plant["peer"] is None:
+        return (f"default kernel: {default['realtime_factor']:.0f} x real time; no compiled peer: "
+                f"{plant['peer_missing']}, so the >= {t['speedup_vs_peer_min']:g} x target is not judged")
+    met = (default["realtime_factor"] >= t["realtime_factor_min"]
+           and plant["speedup_vs_peer"] >= t["speedup_vs_peer_min"] and plant["peer_equally_accurate"])
+    return (f"default kernel ({plant['default_substeps']} substep): {default['realtime_factor']:.0f} x real time, "
+            f"{plant['speedup_vs_peer']:.1f} x {plant['peer']} at equal accuracy (worst pair "
+            f"{plant['speedup_vs_peer_min']:.1f} x)"
+            f"{'' if plant['peer_equally_accurate'] else ' (the peer was never as accurate)'}"
+            f", {plant['speedup_vs_baseline']:.0f} x {plant['baseline_compared']}; "
+            f"{'meets' if met else 'MISSES'} the targets (>= {t['realtime_factor_min']:g} x real time, "
+            f">= {t['speedup_vs_peer_min']:g} x the compiled peer)")
 
 
 def run_all(config, quick: bool, console) -> dict:
     started = time.perf_counter()
     results = {"machine": machine(), "quick": quick, "benchmarks": []}
-    console.print("plant lockstep vs solve_ivp ...")
+    console.print("plant lockstep vs a compiled LSODA and solve_ivp ...")
     plant = plant_lockstep.run(config, quick=quick)
     results["benchmarks"].append(plant)
     console.print(_plant_table(plant))
-    default = next(r for r in plant["rows"] if r["kind"] == "kernel" and r["substeps"] == plant["default_substeps"])
-    verdict = "meets" if (default["realtime_factor"] >= plant["targets"]["realtime_factor_min"]
-                          and plant["speedup_vs_baseline"] >= plant["targets"]["speedup_min"]) else "MISSES"
-    console.print(f"default kernel ({plant['default_substeps']} substep): {default['realtime_factor']:.0f} x real "
-                  f"time, {plant['speedup_vs_baseline']:.0f} x faster than {plant['baseline_compared']}"
-                  f"{'' if plant['baseline_equally_accurate'] else ' (no baseline was as accurate)'}; "
-                  f"{verdict} the targets (>= 2000 x real time, >= 50 x solve_ivp)")
+    console.print(_plant_verdict(plant))
     console.print("identifiers ...")
     ident = identifiers.run(config, quick=quick)
     results["benchmarks"].append(ident)
@@ -114,10 +128,18 @@ def summary_rows(results: dict) -> list[dict]:
 
     p = b["plant_lockstep"]
     default = next(r for r in p["rows"] if r["kind"] == "kernel" and r["substeps"] == p["default_substeps"])
+    if p["peer"] is not None:
+        peer = next(r for r in p["rows"] if r["name"] == p["peer"])
+        row("plant alone, lockstep", "x real time (median of the repetitions), at equal accuracy",
+            default["realtime_factor"], peer["name"], peer["realtime_factor"], p["speedup_vs_peer"],
+            ">= 2000 x real time, >= 10 x the compiled peer",
+            default["realtime_factor"] >= 2000 and p["speedup_vs_peer"] >= 10 and p["peer_equally_accurate"])
+    else:
+        row("plant alone, lockstep", "x real time", default["realtime_factor"], p["peer_missing"], None, None,
+            ">= 2000 x real time, >= 10 x the compiled peer", None)
     base = next(r for r in p["rows"] if r["name"] == p["baseline_compared"])
-    row("plant alone, lockstep", "x real time", default["realtime_factor"], base["name"], base["realtime_factor"],
-        p["speedup_vs_baseline"], ">= 2000 x real time, >= 50 x the baseline",
-        default["realtime_factor"] >= 2000 and p["speedup_vs_baseline"] >= 50)
+    row("plant alone, lockstep", "x real time vs an interpreted right-hand side", default["realtime_factor"],
+        base["name"], base["realtime_factor"], p["speedup_vs_baseline"], "-", None)
     c = b["closed_loop"]
     row("closed loop, lockstep", "x real time, the whole sweep", c["ours"]["realtime_factor"], None, None, None,
         ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)

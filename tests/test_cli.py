@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from bench import plant_lsoda
 from rig.cli import main
 
 from .conftest import REPO
@@ -85,11 +86,18 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
-    assert kinds == {"kernel", "baseline"}
+    assert kinds == ({"kernel", "peer", "baseline"} if plant_lsoda.available() else {"kernel", "baseline"})
     for row in plant["rows"]:
-        assert row["realtime_factor"] > 0 and set(row["error"]) == {"a_body", "defl_susp", "defl_tyre"}
+        assert set(row["error"]) == {"a_body", "defl_susp", "defl_tyre"}
         # every implementation integrates the same model: all agree with the reference
         assert max(row["error"].values()) < 0.01
+    if plant["peer"] is not None:  # compared at equal accuracy: the peer's tolerance is the loosest as accurate
+        default = next(r for r in plant["rows"] if r["kind"] == "kernel" and r["substeps"] == plant["default_substeps"])
+        peer = next(r for r in plant["rows"] if r["kind"] == "peer")
+        looser = [t for t in peer["tolerance_sweep"] if t["rtol"] > peer["rtol"]]
+        assert max(peer["error"].values()) <= max(default["error"].values())
+        assert all(max(t["error"].values()) > max(default["error"].values()) for t in looser)
+        assert peer["repeats"] == default["repeats"] >= 3  # timed interleaved, as often
     ident = by_name["identifiers"]
     assert {r["identifier"] for r in ident["rows"]} == {"zero_crossing", "sogi_fll", "notch", "sine_fit", "fft"}
     for r in ident["rows"]:
