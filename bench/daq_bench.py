@@ -5,8 +5,8 @@
   (SerialBoard on a pseudo-terminal, select + large reads) needs at 1 and 20 kHz.
 - Logger: 16 channels x 10 kHz into an SWMR file with whole-chunk appends and a flush per second,
   against appending row blocks as they come (resize per 10-sample block): CPU share and rows kept.
-- Ring: one-way latency of a 16-float block between two processes, shared-memory ring (busy-polling
-  consumer) against multiprocessing.Queue.
+- Ring: the shared-memory ring against a queue, a pipe and a locked shared array, used as the loop
+  and the logger use it (bench/ring_bench.py).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ import numpy as np
 
 from daq.config import SerialConfig
 from daq.devices import SerialBoard
-from daq.ring import RingConsumer, RingProducer
 from daq.serial_frames import FRAME_SIZE, FrameDecoder, encode_frames
+
+from . import ring_bench
 
 
 def _frames(n: int) -> bytes:
@@ -158,68 +159,6 @@ def logger(quick: bool) -> dict:
             "cpu_ratio": base["cpu_s_per_s_of_data"] / ours["cpu_s_per_s_of_data"]}
 
 
-def _ring_consumer(name: str, n: int, out, ready) -> None:
-    cons = RingConsumer(name)
-    ready.set()
-    lat = []
-    while len(lat) + cons.lost < n:
-        for b in cons.pop():
-            lat.append(time.perf_counter_ns() - int(b[0, 0]))
-    out.put((lat, cons.lost))
-    cons.close()
-
-
-def _queue_consumer(q, n: int, out, ready) -> None:
-    ready.set()
-    lat = []
-    for _ in range(n):
-        b = q.get()
-        lat.append(time.perf_counter_ns() - int(b[0, 0]))
-    out.put((lat, 0))
-
-
-def ring_latency(quick: bool) -> dict:
-    n = 1000 if quick else 5000
-    ctx = mp.get_context("spawn")
-    results = {}
-    for kind in ("ring", "queue"):
-        out = ctx.Queue()
-        ready = ctx.Event()
-        block = np.zeros((1, 16))
-        if kind == "ring":
-            prod = RingProducer(256, 1, 16)
-            proc = ctx.Process(target=_ring_consumer, args=(prod.name, n, out, ready))
-        else:
-            q = ctx.Queue()
-            proc = ctx.Process(target=_queue_consumer, args=(q, n, out, ready))
-        proc.start()
-        try:
-            ready.wait(30)
-            time.sleep(0.2)
-            start = time.monotonic()
-            for k in range(n):
-                deadline = start + (k + 1) * 0.001  # 1 kHz, like the RT loop
-                while time.monotonic() < deadline:
-                    pass
-                block[0, 0] = time.perf_counter_ns()
-                if kind == "ring":
-                    prod.push(block)
-                else:
-                    q.put(block)
-            lat, lost = out.get(timeout=60)
-        finally:
-            proc.join(10)
-            if proc.is_alive():
-                proc.kill()
-            if kind == "ring":
-                prod.close()
-        us = np.asarray(lat) / 1000.0
-        results[kind] = {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
-                         "max_us": float(us.max()), "lost": lost, "messages": n}
-    results["p99_ratio"] = results["queue"]["p99_us"] / results["ring"]["p99_us"]
-    return results
-
-
 def run(config, quick: bool = False) -> dict:
     seconds = 1.5 if quick else 4.0
     return {
@@ -227,6 +166,6 @@ def run(config, quick: bool = False) -> dict:
         "decode": decode_throughput(quick),
         "reader": [reader_cpu(1000.0, seconds), reader_cpu(20000.0, seconds)],
         "logger": logger(quick),
-        "ring": ring_latency(quick),
+        "ring": ring_bench.run(quick),
         "targets": {"logger_cpu_share_max": 0.10, "logger_loss": 0},
     }

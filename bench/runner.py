@@ -95,6 +95,7 @@ def run_all(config, quick: bool, console) -> dict:
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
     console.print(_daq_table(daq))
+    console.print(_ring_table(daq["ring"]))
     console.print("the dashboard's recording of a long session ...")
     rec = recording_bench.run(quick=quick)
     results["benchmarks"].append(rec)
@@ -201,8 +202,10 @@ def summary_rows(results: dict) -> list[dict]:
         "per-block appends", lg["per_block_appends"]["cpu_s_per_s_of_data"], lg["cpu_ratio"], "<= 5 % of a core",
         lg["whole_chunks"]["cpu_s_per_s_of_data"] <= 0.05)
     rg = d["ring"]
-    row("ring between processes", "latency p99 (us)", rg["ring"]["p99_us"], "multiprocessing.Queue",
-        rg["queue"]["p99_us"], rg["p99_ratio"], "better than the queue", rg["p99_ratio"] > 1)
+    best = rg["best_baseline"]
+    row("ring between processes", "push p99 (us) of a 1 kHz producer paced like the loop, median of runs",
+        rg["paced"]["ring"]["push_p99_us"], best, rg["paced"][best]["push_p99_us"], rg["push_p99_ratio"],
+        ">= 5 x the best baseline", rg["push_p99_ratio"] >= rg["targets"]["push_p99_ratio_min"])
     dec = d["decode"]
     row("frame decoding", "frames per s", dec["frames_per_s_large_reads"], "frame by frame",
         dec["frames_per_s_frame_by_frame"], dec["ratio"], ">= 20 kHz of frames", dec["frames_per_s_large_reads"] >= 2e4)
@@ -308,9 +311,27 @@ def _daq_table(r: dict) -> Table:
               f"{base['cpu_s_per_s_of_data']:.3f} ({base['rows_kept']}/{base['rows_sent']} rows)",
               f"{lg['cpu_ratio']:.0f} x")
     rg = r["ring"]
-    t.add_row("ring vs multiprocessing.Queue, 16 floats at 1 kHz: latency p50 / p99 (us)",
-              f"{rg['ring']['p50_us']:.0f} / {rg['ring']['p99_us']:.0f}",
-              f"{rg['queue']['p50_us']:.0f} / {rg['queue']['p99_us']:.0f}", f"{rg['p99_ratio']:.1f} x (p99)")
+    t.add_row(f"ring vs {rg['best_baseline']} (the best of queue, pipe, shm+lock), 16 floats at 1 kHz paced, "
+              "logger-like consumer: push p50 / p99 (us)",
+              f"{rg['paced']['ring']['push_p50_us']:.1f} / {rg['paced']['ring']['push_p99_us']:.1f}",
+              f"{rg['paced'][rg['best_baseline']]['push_p50_us']:.1f} / "
+              f"{rg['paced'][rg['best_baseline']]['push_p99_us']:.1f}", f"{rg['push_p99_ratio']:.1f} x (p99)")
+    return t
+
+
+def _ring_table(rg: dict) -> Table:
+    stall_s = rg["consumer_stall"]["stall_s"]
+    t = Table(title=f"ring between processes: a 1 kHz producer paced like the loop, a consumer polling every "
+                    f"{1000 * rg['consumer_poll_s']:g} ms like the logger; median of {rg['repetitions']} "
+                    f"interleaved runs of {rg['messages']} blocks; then the consumer stalls {stall_s:g} s")
+    for c in ("transport", "push p50 / p99 / max (us)", "producer CPU per push (us)", "delivery p50 / p99 (ms)",
+              "lost", "consumer stalls: push max (us), lost"):
+        t.add_column(c, justify="left" if c == "transport" else "right")
+    for kind, v in rg["paced"].items():
+        st = rg["consumer_stall"][kind]
+        t.add_row(kind, f"{v['push_p50_us']:.1f} / {v['push_p99_us']:.1f} / {v['push_max_us']:.0f}",
+                  f"{v['producer_cpu_us_per_push']:.1f}", f"{v['delivery_p50_ms']:.1f} / {v['delivery_p99_ms']:.1f}",
+                  f"{v['lost']:.0f}", f"{st['push_max_us']:.0f}, {st['lost']}")
     return t
 
 

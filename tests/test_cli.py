@@ -118,7 +118,14 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert loop["speedup"] == pytest.approx(same["realtime_factor"] / loop["baseline"]["realtime_factor"])
     daq = by_name["daq"]
     assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
-    assert daq["ring"]["ring"]["lost"] == 0 and daq["ring"]["ring"]["messages"] > 0
+    rg = daq["ring"]
+    assert set(rg["paced"]) == {"ring", "queue", "pipe", "shm+lock"}
+    for kind, v in rg["paced"].items():  # paced, every transport delivers every block to the polling consumer
+        assert v["lost"] == 0 and v["delivered"] == v["messages"] > 0, kind
+        assert v["push_p50_us"] <= v["push_p99_us"] <= v["push_max_us"], kind
+    # a consumer stalled past what a pipe holds: the pipe's non-blocking producer drops, the queue never does
+    assert rg["consumer_stall"]["pipe"]["dropped_by_producer"] > 0
+    assert rg["consumer_stall"]["queue"]["lost"] == 0
     assert all(r["frames_per_s"] > 0 for r in daq["reader"])
     rt = by_name["realtime"]
     for name, runs in rt["runs"].items():
