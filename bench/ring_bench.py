@@ -179,20 +179,10 @@ def _one(kind: str, n: int, stall: bool) -> dict:
     proc = ctx.Process(target=_consume, args=(kind, prod.handle, n, n // 3 if stall else None, out, ready),
                        daemon=True)
     proc.start()
-    push_ns = np.zeros(n, dtype=np.int64)
     try:
         if not ready.wait(60):
             raise RuntimeError(f"the {kind} consumer did not start")
-        block = np.zeros((1, COLS))
-        cpu0 = time.process_time()
-        start = time.monotonic() + 0.05
-        for k in range(n):
-            sleep_until(start + k / RATE_HZ)
-            block[0, 0], block[0, 1] = k, time.perf_counter_ns()
-            t0 = time.perf_counter_ns()
-            prod.push(block)
-            push_ns[k] = time.perf_counter_ns() - t0
-        cpu_s = time.process_time() - cpu0
+        push_ns, cpu_s = _paced_pushes(prod.push, n)
         latencies, seen = out.get(timeout=60 + STALL_S)
     finally:
         proc.join(10)
@@ -209,9 +199,9 @@ def _one(kind: str, n: int, stall: bool) -> dict:
             "messages": n}
 
 
-def _floor(n: int) -> dict:
-    """The producer's loop with no transport: pacing, stamping and timing alone (the harness's part
-    of every row)."""
+def _paced_pushes(push, n: int) -> tuple[np.ndarray, float]:
+    """n blocks at RATE_HZ on absolute deadlines, each stamped with its index and time: each push's
+    duration (ns) and the process's CPU time over all (s). `push=None`: the loop alone."""
     push_ns = np.zeros(n, dtype=np.int64)
     block = np.zeros((1, COLS))
     cpu0 = time.process_time()
@@ -220,8 +210,16 @@ def _floor(n: int) -> dict:
         sleep_until(start + k / RATE_HZ)
         block[0, 0], block[0, 1] = k, time.perf_counter_ns()
         t0 = time.perf_counter_ns()
+        if push is not None:
+            push(block)
         push_ns[k] = time.perf_counter_ns() - t0
-    cpu_s = time.process_time() - cpu0
+    return push_ns, time.process_time() - cpu0
+
+
+def _floor(n: int) -> dict:
+    """The producer's loop with no transport: pacing, stamping and timing alone (the harness's part
+    of every row)."""
+    push_ns, cpu_s = _paced_pushes(None, n)
     return {"push_p99_us": float(np.percentile(push_ns / 1e3, 99)), "producer_cpu_us_per_push": 1e6 * cpu_s / n}
 
 
