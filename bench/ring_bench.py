@@ -6,9 +6,9 @@ consumer in another process polling every 20 ms and draining what is there (as t
 Transports:
 - ring: daq.ring (lock-free, fixed slots; a lapped reader counts what it lost);
 - queue: multiprocessing.Queue (pickled arrays through a pipe, by the producer's feeder thread);
-- pipe: an os pipe (multiprocessing.Pipe's, for its descriptors) written and read raw in fixed
-  128-byte records (atomic below PIPE_BUF), the producer's end non-blocking (a full pipe drops the
-  record and counts it, rather than stall the loop);
+- pipe: an os pipe (multiprocessing.Pipe's, for its descriptors) enlarged to the ring's capacity
+  (F_SETPIPE_SZ), written and read raw in fixed 128-byte records (atomic below PIPE_BUF), the
+  producer's end non-blocking (a full pipe drops the record and counts it, rather than stall the loop);
 - shm+lock: a ring of slots in multiprocessing.shared_memory guarded by a multiprocessing.Lock.
 
 What the loop pays is the producer's side, so that is the comparison: the time a push takes (p50,
@@ -21,6 +21,7 @@ runs once per round, rounds interleaved.
 
 from __future__ import annotations
 
+import fcntl
 import multiprocessing as mp
 import os
 import queue as queue_module
@@ -37,6 +38,7 @@ CONSUMER_POLL_S = 0.02  # the logger's
 STALL_S = 1.0
 SLOTS = 1024  # ring and shm+lock capacity: 1 s at 1 kHz
 TRANSPORTS = ("ring", "queue", "pipe", "shm+lock")
+F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 
 
 # --- consumers (spawned processes) ------------------------------------------------------------
@@ -130,6 +132,10 @@ class _Producer:
             self.reader, self.writer = ctx.Pipe(duplex=False)
             self.w = self.writer.fileno()
             os.set_blocking(self.w, False)
+            try:  # as large as the ring (1024 x 128 B), as a capable user would make it (Linux)
+                fcntl.fcntl(self.w, F_SETPIPE_SZ, 8 * COLS * SLOTS)
+            except OSError:
+                pass
             self.handle = self.reader
         else:
             from multiprocessing import shared_memory

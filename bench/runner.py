@@ -26,6 +26,10 @@ def machine() -> dict:
         info["memory_gib"] = round(kb / 2**20, 1)
     except (OSError, StopIteration, ValueError):
         pass
+    try:  # what the CPUs' frequency follows: "performance" holds it, "powersave"/"schedutil" move it
+        info["cpu_governor"] = open("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor").read().strip()
+    except OSError:
+        info["cpu_governor"] = "not exposed (a VM without cpufreq)"
     from importlib.metadata import PackageNotFoundError, version
 
     packages = {}
@@ -142,7 +146,8 @@ def summary_rows(results: dict) -> list[dict]:
     row("plant alone, lockstep", "x real time vs an interpreted right-hand side", default["realtime_factor"],
         base["name"], base["realtime_factor"], p["speedup_vs_baseline"], "-", None)
     c = b["closed_loop"]
-    row("closed loop, lockstep", "x real time, the whole sweep", c["ours"]["realtime_factor"], None, None, None,
+    row("closed loop, lockstep", "x real time, the whole sweep", c["ours"]["realtime_factor"],
+        "none yet: a closed loop on the compiled peer is not built (the next row: solve_ivp, a segment)", None, None,
         ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
     seg = c["ours_on_the_baseline_segment"]
     row("closed loop, lockstep", f"x real time, the first {seg['simulated_s']:g} s", seg["realtime_factor"],
@@ -192,10 +197,10 @@ def summary_rows(results: dict) -> list[dict]:
         row("real-time loop", f"overruns (% of scheduled ticks), {name}", 100 * v["overrun_rate"],
             "a bare loop beside it (same priority, same roles)", 100 * v["bare_overrun_rate"], None,
             "<= 1.5 x the bare loop", met, ratio_text=f"{ratio:.2f} x the bare loop")
-    row("real-time loop", "tick CPU time p99 (us)", 1e6 * chosen["tick_cpu_p99_s"], None, None, None, "<= 150 us",
-        chosen["tick_cpu_p99_s"] <= 150e-6)
-    row("viewer role", "CPU (% of a core)", 100 * chosen["viewer_cpu_share"], None, None, None, "<= 15 % of a core",
-        chosen["viewer_cpu_share"] <= 0.15)
+    row("real-time loop", "tick CPU time p99 (us)", 1e6 * chosen["tick_cpu_p99_s"],
+        "none: a budget of the issue, not a peer", None, None, "<= 150 us", chosen["tick_cpu_p99_s"] <= 150e-6)
+    row("viewer role", "CPU (% of a core)", 100 * chosen["viewer_cpu_share"], "none: a budget of the issue, not a peer",
+        None, None, "<= 15 % of a core", chosen["viewer_cpu_share"] <= 0.15)
     d = b["daq"]
     lg = d["logger"]
     row("logger, 16 ch x 10 kHz SWMR", "CPU s per s of data", lg["whole_chunks"]["cpu_s_per_s_of_data"],
@@ -242,6 +247,13 @@ def _num(x) -> str:
     return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
 
 
+def _baseline_text(r: dict) -> str:
+    """The baseline's figure and name; a row without one says why (its name is the reason)."""
+    if r["baseline"] is None:
+        return r["baseline_name"] or "-"
+    return f"{_num(r['baseline'])} ({r['baseline_name']})"
+
+
 def _met(met) -> str:
     return "-" if met is None else ("yes" if met else "NO")
 
@@ -251,7 +263,7 @@ def summary_table(results: dict) -> Table:
     for c in ("benchmark", "measure", "ours", "baseline", "ratio", "target", "met"):
         t.add_column(c, justify="right" if c in ("ours", "ratio") else "left")
     for r in results["summary"]:
-        base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
+        base = _baseline_text(r)
         t.add_row(r["benchmark"], r["measure"], _num(r["ours"]), base, r["ratio_text"], r["target"], _met(r["met"]))
     return t
 
@@ -267,12 +279,13 @@ def markdown(results: dict, command: str) -> str:
              f"- CPU: {m.get('cpu_model', m['processor'])}, {m['cpus']} logical CPUs ({m['machine']})",
              f"- Memory: {m.get('memory_gib', '?')} GiB",
              f"- System: {m['system']}",
+             f"- CPU governor: {m.get('cpu_governor', 'not recorded')}",
              f"- Python {m['python']}; " + ", ".join(f"{k} {v}" for k, v in m.get("packages", {}).items()), "",
              "## Results", "",
              "| benchmark | measure | ours | baseline (same run) | ratio | target | met |",
              "|---|---|---:|---|---:|---|---|"]
     for r in results["summary"]:
-        base = f"{_num(r['baseline'])} ({r['baseline_name']})" if r["baseline_name"] else "-"
+        base = _baseline_text(r)
         lines.append(f"| {r['benchmark']} | {r['measure']} | {_num(r['ours'])} | {base} | {r['ratio_text']} | "
                      f"{r['target']} | {_met(r['met']).replace('NO', '**no**')} |")
     lines += ["", "The detailed tables (every identifier at every noise level, settling, every kernel variant) "

@@ -47,6 +47,7 @@ def publish(status, *, clock, samples: int, counters, decision, record: TickReco
     status[rs.S_SAMPLES] = samples
     status[rs.S_OVERRUNS] = clock.overruns
     status[rs.S_SKIPPED] = clock.skipped
+    status[rs.S_REPEATED] = clock.repeated
     status[rs.S_BAD_FRAMES] = counters.bad_crc + counters.bad_header
     status[rs.S_FRAMES_MISSED] = counters.frames_missed
     status[rs.S_FREQUENCY] = f

@@ -123,9 +123,10 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     for kind, v in rg["paced"].items():  # paced, every transport delivers every block to the polling consumer
         assert v["lost"] == 0 and v["delivered"] == v["messages"] > 0, kind
         assert v["push_p50_us"] <= v["push_p99_us"] <= v["push_max_us"], kind
-    # a consumer stalled past what a pipe holds: the pipe's non-blocking producer drops, the queue never does
-    assert rg["consumer_stall"]["pipe"]["dropped_by_producer"] > 0
-    assert rg["consumer_stall"]["queue"]["lost"] == 0
+    # a consumer that stalls: what the pipe's non-blocking producer drops is all it loses, the queue loses nothing
+    stall = rg["consumer_stall"]
+    assert stall["pipe"]["lost"] == stall["pipe"]["dropped_by_producer"]
+    assert stall["queue"]["lost"] == 0
     assert all(r["frames_per_s"] > 0 for r in daq["reader"])
     rt = by_name["realtime"]
     for name, runs in rt["runs"].items():
@@ -143,6 +144,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
                                                   "viewer role", "logger, 16 ch x 10 kHz SWMR",
                                                   "ring between processes", "identifier sine_fit"}
     assert all(r["ours"] is not None for r in summary)
+    # every row has its baseline, or says why it has none
+    assert all(r["baseline_name"] for r in summary), [r["measure"] for r in summary if not r["baseline_name"]]
     text = doc.read_text()
     assert "## Machine" in text and f"{result['machine']['cpus']} logical CPUs" in text
     assert text.count("\n| ") == len(summary) + 1  # the header and a row per benchmark
