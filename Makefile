@@ -35,7 +35,7 @@ test: setup tools
 	$(BIN)/python -m pytest -q
 
 bench: setup tools
-	$(BIN)/rig bench --json bench/results.json --markdown docs/benchmarks.md
+	$(BIN)/rig bench --json docs/benchmarks.json --markdown docs/benchmarks.md
 
 lint: setup
 	$(BIN)/ruff check .
