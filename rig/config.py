@@ -79,6 +79,9 @@ class RunConfig:
     # no sensor frame for this long is a fault (mock hardware on a loaded 2-core VM stalls up to ~50 ms)
     stale_data_s: float = field(default=0.2, metadata={"unit": "s", "gt": 0.0})
     max_consecutive_overruns: int = field(default=50, metadata={"ge": 1})
+    # a loop that skipped more than this fraction of its ticks over the last second is starved, even
+    # when each overrun is followed by a tick on time (so the consecutive count never grows)
+    max_missed_fraction: float = field(default=0.5, metadata={"gt": 0.0, "le": 1.0})
     # what starts a tick: "timer", absolute deadlines every sample period; "frames", a frame's
     # arrival (the board is the clock), with the deadline one period on as the guard
     pacing: Literal["timer", "frames"] = "frames"

@@ -86,7 +86,8 @@ class RealTimeLoop:
         self.controller = make_damping(config, config.run.damping)
         self.codes = (CRITERIA.index(self.controller.criterion_in_force), MODES.index(self.controller.mode))
         self.tare = np.zeros(len(SIGNAL_NAMES))
-        self.clock = TickClock(self.fs, config.run.max_consecutive_overruns, config.run.pacing)
+        self.clock = TickClock(self.fs, config.run.max_consecutive_overruns, config.run.pacing,
+                               config.run.max_missed_fraction)
         self.safety = DeviceChecks(config, self.backend, self.fs)
         self.limits = Limits(config.run.limits, 1.0 / self.fs, self.event)
         self.ending = StopSequence(self.fs, config.run.taper_s, self.n_total)
@@ -296,6 +297,9 @@ class RealTimeLoop:
                                    control_s, st["decided"] - st["read"] - control_s, st["written"] - st["decided"]))
         self.record.add(latency, st["lateness"], st["cpu"])
         if overrun:
+            if self.clock.starved:
+                raise Fault(f"the loop skipped {100 * self.clock.missed_fraction:.0f} % of its ticks over the last "
+                            f"second (limit {100 * self.config.run.max_missed_fraction:.0f} %): starved of CPU")
             if self.clock.too_many_overruns:
                 raise Fault(f"{self.clock.consecutive} consecutive overruns "
                             f"(limit {self.config.run.max_consecutive_overruns})")

@@ -25,6 +25,9 @@ import time
 
 from .clock import sleep_until
 
+MISSED_WINDOW_S = 1.0  # the window of the missed fraction
+MISSED_BUCKETS = 10
+
 # frames pacing: how the grid follows the frames' arrivals
 FOLLOW_GAIN = 0.1  # of an arrival's phase error, per tick
 FOLLOW_MAX_STEP = 0.05  # of a period, per tick
@@ -33,11 +36,17 @@ ALREADY_THERE_S = 20e-6  # a wait that ended sooner found the frame waiting: no 
 
 
 class TickClock:
-    def __init__(self, sample_rate_hz: float, max_consecutive_overruns: int, pacing: str = "timer"):
+    def __init__(self, sample_rate_hz: float, max_consecutive_overruns: int, pacing: str = "timer",
+                 max_missed_fraction: float = 1.0):
         if pacing not in ("timer", "frames"):
             raise ValueError(f"pacing must be 'timer' or 'frames', got {pacing!r}")
         self.period_s = 1.0 / sample_rate_hz
         self.max_consecutive = max_consecutive_overruns
+        self.max_missed_fraction = max_missed_fraction
+        # ticks scheduled and skipped per tenth of a second, the last MISSED_WINDOW_S of them
+        self.bucket_scheduled = [0] * MISSED_BUCKETS
+        self.bucket_skipped = [0] * MISSED_BUCKETS
+        self.bucket = 0
         self.pacing = pacing
         # how long past the next deadline a tick may end: paced by frames, the next frame is due then
         self.overrun_after_s = 0.5 * self.period_s if pacing == "frames" else 0.0
@@ -118,12 +127,14 @@ class TickClock:
         # a tick whose late frame took ticks back is late by the frame, not by its work
         overrun = behind_s > self.taken_back * self.period_s
         self.taken_back = 0
+        missed = 0
         if behind_s > 0:
             # the next tick is the one whose frame came last (frames), or whose deadline is next (timer)
             behind = (time.monotonic() - self.t_start - self.due_after_s) / self.period_s
             missed = max(int(behind) - self.k - (1 if self.pacing == "frames" else 0), 0)
             self.skipped += missed
             self.k += missed
+        self._count_missed(ended, missed)
         if overrun:
             self.consecutive += 1
             self.overruns += 1
@@ -132,6 +143,27 @@ class TickClock:
         self.max_seen_consecutive = max(self.max_seen_consecutive, self.consecutive)
         self.k += 1
         return overrun
+
+    def _count_missed(self, ended: float, missed: int) -> None:
+        b = int((ended - self.t_start) / (MISSED_WINDOW_S / MISSED_BUCKETS))
+        if b != self.bucket:  # a new tenth of a second: clear the ones it passed
+            for i in range(self.bucket + 1, min(b, self.bucket + MISSED_BUCKETS) + 1):
+                self.bucket_scheduled[i % MISSED_BUCKETS] = self.bucket_skipped[i % MISSED_BUCKETS] = 0
+            self.bucket = b
+        self.bucket_scheduled[b % MISSED_BUCKETS] += 1 + missed
+        self.bucket_skipped[b % MISSED_BUCKETS] += missed
+
+    @property
+    def missed_fraction(self) -> float:
+        """Of the ticks scheduled over the last second, the fraction skipped."""
+        scheduled = sum(self.bucket_scheduled)
+        return sum(self.bucket_skipped) / scheduled if scheduled else 0.0
+
+    @property
+    def starved(self) -> bool:
+        """Over the last whole second, more of the ticks skipped than `max_missed_fraction`."""
+        return (self.bucket >= MISSED_BUCKETS and self.max_missed_fraction < 1.0
+                and self.missed_fraction > self.max_missed_fraction)
 
     @property
     def scheduled(self) -> int:

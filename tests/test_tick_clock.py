@@ -230,3 +230,35 @@ def test_consecutive_overruns_trip_past_the_limit(fake_time):
             break
     assert tripped_at == 5  # the sixth overrun in a row
     assert clock.skipped >= 2 * 5
+
+
+@pytest.mark.parametrize("pacing", ["timer", "frames"])
+def test_a_loop_starved_between_ticks_on_time_is_caught_by_its_missed_fraction(fake_time, pacing):
+    """Every fifth tick takes 60 ms (the CPU went to others) and the ones after it keep time: the
+    consecutive count never passes 1, but most of the grid's ticks are skipped."""
+    clock = TickClock(FS, max_consecutive_overruns=50, pacing=pacing, max_missed_fraction=0.5)
+    board = Board(fake_time, [fake_time.now + 0.01 + i * PERIOD for i in range(100_000)])
+    assert board.wait_readable(1.0)
+    clock.start(first_frame_at=fake_time.now) if pacing == "frames" else clock.start()
+    for j in range(2000):
+        clock.wait(board.wait_readable if pacing == "frames" else None)
+        board.read_all()
+        fake_time.now += 0.06 if j % 5 == 4 else 100e-6
+        clock.end_tick(fake_time.now)
+        assert not clock.too_many_overruns
+        if clock.starved:
+            break
+    assert clock.starved and clock.missed_fraction > 0.9
+    assert fake_time.now - clock.t_start < 2.0  # within a second of the window filling
+
+
+def test_a_host_that_pauses_now_and_then_is_not_starved(fake_time):
+    """150 ms pauses a second apart (test_device_faults' host pause): 13 % of the ticks skipped."""
+    clock = TickClock(FS, max_consecutive_overruns=50, pacing="timer", max_missed_fraction=0.5)
+    clock.start()
+    for j in range(5000):
+        clock.wait()
+        fake_time.now += 100e-6 + (0.15 if j % 1000 == 999 else 0.0)
+        clock.end_tick(fake_time.now)
+        assert not clock.starved, (j, clock.missed_fraction)
+    assert clock.skipped >= 4 * 149

@@ -89,7 +89,8 @@ def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
     # normal scheduling, and stale data and silent devices only after a second (the starved loop
     # reads them late), so it is the overrun count that trips
     s = start_session(tmp_path, "run.realtime_priority=0", f"run.max_consecutive_overruns={limit}",
-                      "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0", duration_s=20.0)
+                      "run.max_missed_fraction=1.0", "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0",
+                      duration_s=20.0)
     s.injected_at = time.monotonic()
     with hogs(cores, -20) as unload:
         s.watch(before_finish=unload)
@@ -104,3 +105,24 @@ def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
     assert safe is not None and safe < detected + 3.0
     record(f"{cores} hogs at nice -20, loop at normal priority", detected_s=detected,
            safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])
+
+
+def test_a_starved_loop_with_the_default_overrun_limit_trips_on_its_missed_ticks(tmp_path):
+    # the default limit of 50 in a row: a starved loop's overruns are each followed by a tick on
+    # time (it skips what it missed), so that count stays low while the ticks come hundreds of ms
+    # apart; what trips is the share of the last second's ticks it skipped. Stale data, silent
+    # devices and the sensor link's loss only after a second or not at all (the starved host fills
+    # the board's buffer too), so it is the missed share that trips
+    s = start_session(tmp_path, "run.realtime_priority=0", "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0",
+                      "run.max_frame_loss=1.0", duration_s=20.0)
+    s.injected_at = time.monotonic()
+    with hogs(os.cpu_count() or 2, -20) as unload:
+        s.watch(before_finish=unload)
+    assert s.sup.fault is not None and "of its ticks over the last second (limit 50 %)" in s.sup.fault, s.sup.fault
+    f = read_session(s.sup.session_path)
+    t_fault, message = f.first_fault()
+    detected = t_fault - s.injected_session_time
+    safe = s.bus.safe_after(s.injected_at)
+    assert safe is not None and safe < detected + 3.0
+    record("2 hogs at nice -20, loop at normal priority, default overrun limit", detected_s=detected, safe_s=safe,
+           kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])
