@@ -1,7 +1,9 @@
 """The real-time loop's clock: tick k's deadline is t_start + k / fs (absolute: no drift), lateness
 is how late the loop woke, and a tick that ends after the next deadline is an overrun. The ticks
 an overrun made the loop miss are skipped and counted, never caught up silently; the overrun rate
-is over every scheduled tick (run or skipped).
+is over every scheduled tick (run or skipped). Two counts say a loop cannot keep up: overruns in a
+row, and the share of the last second's ticks skipped (`starved`), which catches a loop starved
+between ticks that keep time (each overrun resets the count in a row).
 
 Paced by frames (`run.pacing = "frames"`, the default) a tick starts when a frame arrives: the
 board is the clock. With the timer a frame waited in the host's buffer for up to a whole period
