@@ -10,6 +10,8 @@ from rich.table import Table
 
 from . import closed_loop_bench, daq_bench, estimators, identifiers, plant_lockstep, realtime_bench, recording_bench
 
+NO_PEER_REQUIREMENT = "none: a requirement of the issue, every case must pass"
+
 
 def machine() -> dict:
     info = {"python": platform.python_version(), "machine": platform.machine(),
@@ -168,14 +170,14 @@ def summary_rows(results: dict) -> list[dict]:
     for r in est["rows"]:
         st = r["steps"]
         row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz, harmonics, 20 dB: re-acquired / {st['cases']}",
-            st["reacquired"], None, None, None, "all", st["reacquired"] == st["cases"])
+            st["reacquired"], NO_PEER_REQUIREMENT, None, None, "all", st["reacquired"] == st["cases"])
         if st["has_target"]:
             w = st["worst"]
             row(f"identifier {r['identifier']}", f"settled within its target / {st['cases']} (worst "
                 f"{w['f0']:g} -> {w['f1']:g} Hz: {w['settle_s']:.2f} s, target {w['target_s']:.2f} s)",
-                st["within_target"], None, None, None, "all", st["within_target"] == st["cases"])
+                st["within_target"], NO_PEER_REQUIREMENT, None, None, "all", st["within_target"] == st["cases"])
         row(f"identifier {r['identifier']}", "median error after settling, worst step (%)",
-            100 * st["median_error_max"], None, None, None, "<= 1 %", st["median_error_max"] <= 0.01)
+            100 * st["median_error_max"], NO_PEER_REQUIREMENT, None, None, "<= 1 %", st["median_error_max"] <= 0.01)
     worst = max(ident["rows"], key=lambda r: r["us_per_sample"])
     row("identifiers, cost", f"us per sample (worst: {worst['identifier']})", worst["us_per_sample"],
         "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],
@@ -189,7 +191,7 @@ def summary_rows(results: dict) -> list[dict]:
         other["device_latency_p99_ms"], other["device_latency_p99_ms"] / chosen["device_latency_p99_ms"], "<= 1 ms",
         chosen["device_latency_p99_ms"] <= 1.0 and not chosen["faults"])
     row("real-time loop", "latency p99 in the loop, frame read -> command sent (ms)",
-        1e3 * chosen["loop_latency_p99_s"], None, None, None, "-", None)
+        1e3 * chosen["loop_latency_p99_s"], "none: the in-process part of the row above", None, None, "-", None)
     for name, v in rt["variants"].items():
         bare = v["bare_overrun_rate"]
         ratio = v["overrun_rate"] / bare if bare > 0 else float("inf")
