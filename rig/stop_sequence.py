@@ -21,6 +21,7 @@ class StopSequence:
         self.taper_from: int | None = None  # the tick the taper began at
         self.hold_index: int | None = None  # the profile sample held, once a limit asks to hold
         self.at_rest = 0  # ticks run with the input at zero after the taper
+        self.least_weight = 1.0  # the taper only falls, even when a tick is taken back (tick_clock)
 
     @property
     def stopping(self) -> bool:
@@ -43,12 +44,13 @@ class StopSequence:
     def weight(self, k: int) -> float:
         if self.taper_from is None:
             return 1.0
-        return max(0.0, 1.0 - (k - self.taper_from) / self.taper_ticks)
+        return min(self.least_weight, max(0.0, 1.0 - (k - self.taper_from) / self.taper_ticks))
 
     def setpoint_index(self, k: int) -> int:
         return self.hold_index if self.hold_index is not None else min(k, self.last_index)
 
     def after_tick(self, weight: float) -> None:
+        self.least_weight = min(self.least_weight, weight)
         self.at_rest += weight == 0.0
 
     @property

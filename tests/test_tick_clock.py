@@ -262,3 +262,18 @@ def test_a_host_that_pauses_now_and_then_is_not_starved(fake_time):
         clock.end_tick(fake_time.now)
         assert not clock.starved, (j, clock.missed_fraction)
     assert clock.skipped >= 4 * 149
+
+
+def test_the_taper_only_falls_when_a_tick_is_taken_back():
+    """A late frame takes a tick back (the set-point's sample repeated): during the taper that must
+    not lift the input again."""
+    from rig.stop_sequence import StopSequence
+
+    ending = StopSequence(FS, 2.0, 10_000)
+    assert ending.request_stop(100)
+    weights = []
+    for k in [100, 101, 102, 101, 102, 103, 102, 104]:  # two ticks taken back on the way
+        w = ending.weight(k)
+        ending.after_tick(w)
+        weights.append(w)
+    assert all(b <= a for a, b in zip(weights[:-1], weights[1:], strict=True)), weights
