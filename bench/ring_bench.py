@@ -97,15 +97,12 @@ def _taker(kind: str, handle):
             return [(int(r[0]), int(r[1])) for r in rows]
         return take_pipe
     name, lock = handle
-    from multiprocessing import shared_memory
-
     from daq.ring import _attach
 
     shm = _attach(name)
     head = np.ndarray((1,), dtype=np.int64, buffer=shm.buf)
     slots = np.ndarray((SLOTS, COLS), dtype=np.float64, buffer=shm.buf, offset=8)
     state = {"read": 0}
-    del shared_memory
 
     def take_shm():
         with lock:
