@@ -6,7 +6,10 @@ in white noise, maximum-likelihood) frequency, which reaches the Cramer-Rao boun
 `update_every` samples the estimate is refined from the previous one by parabolic interpolation of J
 on a shrinking bracket; when the fit explains too little, a coarse search over the whole range
 re-acquires. The window holds `periods` periods of the current estimate, within [min_window_s,
-max_window_s], in a ring buffer of fixed size (constant memory).
+max_window_s], in a ring buffer of fixed size (constant memory). After a re-acquisition the window
+reaches back no further than it (but at least one period of the guide): the samples before it
+belong to the old input, and after a step down they are the larger (an acceleration scales with
+f^2), so a full window waited for them to leave before the fit explained enough.
 """
 
 from __future__ import annotations
@@ -20,9 +23,9 @@ from .dsp import dc_block, guided_lowpass, highpass_pole, within_factor
 
 P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = range(9)
 N_PARAMS = 9
-S_N, S_W, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP, S_GUIDE = range(7)
-S_LP = 7  # four one-pole low-pass states
-S_BUFFER = 11  # ring buffer of NMAX samples follows
+S_N, S_W, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP, S_GUIDE, S_ACQUIRED_AT = range(8)
+S_LP = 8  # four one-pole low-pass states
+S_BUFFER = 12  # ring buffer of NMAX samples follows
 # the identifier's filter bank writes its coarse frequency into S_GUIDE: a fit further than this
 # factor from it starts again from it, and a re-acquisition searches only around it (the strongest
 # line of the wheel acceleration can be a harmonic of friction, twice the fundamental)
@@ -157,6 +160,8 @@ def step(s, p, x):
         wg = 2.0 * math.pi * g / p[P_FS]
         if not within_factor(w, wg, GUIDE_AGREE):
             w = 0.0  # re-acquire around the guide
+    if w <= 0.0 and g > 0.0:
+        s[S_ACQUIRED_AT] = count
     if w > 0.0:
         n = int(p[P_PERIODS] * 2.0 * math.pi / w)
     elif g > 0.0:  # re-acquiring: over the window of the guide's frequency, not the whole (old) buffer
@@ -164,6 +169,8 @@ def step(s, p, x):
     else:
         n = nmax
     n = min(max(n, int(p[P_NMIN])), nmax, count)
+    if g > 0.0:  # not back past the last re-acquisition, except for one period of the guide
+        n = min(n, max(count - int(s[S_ACQUIRED_AT]), int(p[P_FS] / g), 8))
     n_acquire = n if g > 0.0 else min(nmax, count)
     if w > 0.0:
         w, fit = _refine(s, p, n, w)
