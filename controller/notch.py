@@ -5,7 +5,9 @@ and k2 (the bandwidth); the notch output is y = (x + allpass(x)) / 2, which vani
 lattice keeps the filter stable for |k1|, |k2| < 1 and decouples frequency from bandwidth, so k1
 alone is adapted, by a normalised gradient step that drives y towards zero with the first lattice
 stage's delayed output as the regressor. The bandwidth follows the estimate (a fixed fraction of
-it), so the notch is as selective at 0.5 Hz as at 20 Hz.
+it), so the notch is as selective at 0.5 Hz as at 20 Hz. The estimate is smoothed over half a
+period (as the SOGI's): k1's gradient steps are fixed in k1, and at low frequency a step of k1
+is a large step of frequency (dw = dk1 / sin w), so at 0.5 Hz the raw estimate rippled 2.6 %.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ P_FS, P_KMIN, P_KMAX, P_MU, P_REL_BW, P_POWER, P_HP = range(7)
 N_PARAMS = 7
 S_K1, S_B0, S_B1, S_POWER, S_X_PREV, S_HP, S_GUIDE = range(7)
 S_LP = 7  # four one-pole low-pass states
-N_STATE = 11
+S_F_OUT = 11  # the estimate, smoothed over half a period
+N_STATE = 12
 # the identifier's filter bank writes its coarse frequency into S_GUIDE: a notch further than this
 # factor from it is re-seeded there (after a large step down the gradient alone never came back)
 GUIDE_AGREE = 1.4
@@ -74,4 +77,10 @@ def step(s, p, x):
     s[S_B0] = f0
     s[S_B1] = b1
     s[S_POWER] = power
-    return math.acos(-k1) * p[P_FS] / (2.0 * math.pi)
+    f = math.acos(-k1) * p[P_FS] / (2.0 * math.pi)
+    prev = s[S_F_OUT]
+    if prev <= 0.0 or abs(f - prev) > 0.2 * prev:  # a re-seed or a start: no smoothing across it
+        s[S_F_OUT] = f
+    else:
+        s[S_F_OUT] = prev + (1.0 - math.exp(-2.0 * f / p[P_FS])) * (f - prev)
+    return s[S_F_OUT]
