@@ -7,7 +7,8 @@ The bound is for the span of raw samples the estimate rests on (theory.md: var >
 - zero_crossing: the period it reports (two when the period is at most 0.1 s, which it then
   averages), plus the memory of the four low-passes its crossings come out of (8 time constants at
   the channel's corner, 95 % of their impulse response): without them it "beat" the bound;
-- sine_fit: its window (4 periods within 0.5-4 s); fft: its 512 samples at fs / 8 (4096 raw);
+- sine_fit: its window (4 periods within 0.5-4 s); fft: its 512 samples at fs / 8 (4096 raw), or
+  at fs / 16 below 0.7 Hz;
 - sogi_fll and notch have no window: their span is twice the e-folding time of their answer to a
   small frequency step, measured here (an exponential memory of time constant tau has the noise
   bandwidth of a window 2 tau long).
@@ -28,7 +29,7 @@ import math
 
 import numpy as np
 
-from controller import sine_fit
+from controller import fft_peak, sine_fit
 from controller.identifier import ESTIMATORS, Identifier
 
 FS = 1000.0
@@ -73,7 +74,7 @@ def span_s(name: str, f: float) -> float:
     if name == "sine_fit":
         return min(max(4.0 / f, 0.5), 4.0)
     if name == "fft":
-        return 4096 / FS
+        return fft_peak.window_s(FS / 8, 512, f)
     return _recursive_span_s(name, f)
 
 
@@ -115,7 +116,7 @@ def settle_target_s(name: str, f: float) -> float | None:
     if name == "sine_fit":
         return min(max(sine_fit.make(FS / 8, 0.4, 25.0)[0][sine_fit.P_PERIODS] / f, 0.5), 4.0) + 1.0 / f
     if name == "fft":
-        return 4096 / FS + 1.0 / f
+        return fft_peak.window_s(FS / 8, 512, f) + 1.0 / f
     return None
 
 
