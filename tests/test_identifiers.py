@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from controller.identifier import ESTIMATORS, Identifier
 
@@ -122,3 +126,36 @@ def test_zero_crossing_does_not_lock_onto_the_friction_harmonic():
     window = slice(int(20 * FS), int(25 * FS))  # 3.2 to 4.8 Hz
     err = np.abs(f[window] / block.frequency_hz[window] - 1)
     assert np.nanmedian(err) < 0.03 and np.nanpercentile(err, 95) < 0.10
+
+
+def harmonic_step(f0, f1, t0, t1, seed, amplitude_m=1e-3, snr_db=20.0):
+    """The wheel-like acceleration of a phase-continuous displacement step f0 -> f1 at t0 (issue 11's
+    case): a 2nd harmonic of 10 % and a 3rd of 5 %, white noise at snr_db of the second step."""
+    rng = np.random.default_rng(seed)
+    freq = np.r_[np.full(int(t0 * FS), f0), np.full(int(t1 * FS), f1)]
+    phase = 2 * np.pi * np.cumsum(freq) / FS + rng.uniform(0, 2 * np.pi)
+    a = (2 * np.pi * freq) ** 2 * amplitude_m
+    x = -a * np.sin(phase) + a * (0.10 * np.sin(2 * phase + 1.0) + 0.05 * np.sin(3 * phase + 2.0))
+    return x + rng.normal(0.0, a[-1] * math.sqrt(0.5 / 10 ** (snr_db / 10)), x.shape)
+
+
+log_frequency = st.floats(math.log(0.5), math.log(20.0)).map(math.exp)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f0=log_frequency, f1=log_frequency, seed=st.integers(0, 2**31 - 1))
+def test_every_estimator_reacquires_after_any_step(f0, f1, seed):
+    """Issue 11: every estimator re-acquires after any step up or down in 0.5-20 Hz with harmonics and
+    20 dB noise, then reads within 1 % (median). (How fast is a bench row: `rig bench`.)"""
+    if max(f0, f1) / min(f0, f1) < 1.1:
+        f1 = f0 * 1.5 if f0 < 10.0 else f0 / 1.5
+    t0, t1 = max(6.0, 8.0 / f0), max(10.0, 16.0 / f1)
+    x = harmonic_step(f0, f1, t0, t1, seed)
+    n0 = int(t0 * FS)
+    for name in NAMES:
+        f, _, _ = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(x)
+        err = np.abs(f[n0:] / f1 - 1.0)
+        off = np.nonzero(~(err <= 0.02))[0]
+        settle_s = (off[-1] + 1) / FS if off.size else 0.0
+        assert settle_s < t1 - 2.0, f"{name} did not re-acquire {f0:.3f} -> {f1:.3f} Hz"
+        assert np.median(err[int(settle_s * FS):]) <= 0.01, name
