@@ -15,7 +15,9 @@ The bound is for the span of raw samples the estimate rests on (theory.md: var >
 A ratio below 1 beats the bound: that is a bug in the comparison and is flagged, never reported as a
 result.
 
-Steps: every ordered pair of SETTLE_FREQUENCIES (0.5-20 Hz), the wheel acceleration of a
+Steps: every ordered pair of a set of frequencies in 0.5-20 Hz, twice: the fixed SETTLE_FREQUENCIES
+(the grid the notes have reported since issue 11) and as many drawn from a seed (stratified
+log-uniform, as `rig robustness` draws them), which is a grid nobody tuned on; the wheel acceleration of a
 phase-continuous displacement sine of 1 mm with a 2nd harmonic of 10 %, a 3rd of 5 % and white noise
 at 20 dB of the second step. Settled: the last time the estimate was more than 2 % off; targets (issue
 11): zero_crossing and sogi_fll within 3 periods or 0.3 s, whichever is longer; the windowed ones
@@ -145,16 +147,20 @@ def steps(name: str, freqs) -> dict:
             "worst": worst, "median_error_max": float(max(c["median_error"] for c in cases))}
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False, seed: int = 0) -> dict:
+    from rig.robustness import draw_frequencies
+
     trials = 30 if quick else TRIALS
     acc_freqs = (2.0, 10.0) if quick else ACCURACY_FREQUENCIES
     settle_freqs = (0.8, 2.0, 5.0, 12.0, 20.0) if quick else SETTLE_FREQUENCIES
+    drawn = [round(f, 3) for f in draw_frequencies(len(settle_freqs), seed)]
     rows = []
     for name in ESTIMATORS:
         acc = accuracy(name, trials, acc_freqs)
         rows.append({"identifier": name, "accuracy": acc,
                      "rmse_over_crlb_median": float(np.median([a["rmse_over_crlb"] for a in acc])),
                      "any_below_the_bound": any(a["below_the_bound"] for a in acc),
-                     "steps": steps(name, settle_freqs)})
+                     "steps_fixed_grid": steps(name, settle_freqs), "steps": steps(name, drawn)})
     return {"benchmark": "estimators", "sample_rate_hz": FS, "snr_db": SNR_DB, "trials": trials, "rows": rows,
+            "fixed_grid_hz": list(settle_freqs), "drawn_grid_hz": drawn, "seed": seed,
             "targets": {"best_rmse_over_crlb_max": 1.5, "median_error_max": 0.01}}

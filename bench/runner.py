@@ -75,7 +75,7 @@ def _plant_verdict(plant: dict) -> str:
             f">= {t['speedup_vs_peer_min']:g} x the compiled peer)")
 
 
-def run_all(config, quick: bool, console) -> dict:
+def run_all(config, quick: bool, console, seed: int = 0) -> dict:
     started = time.perf_counter()
     results = {"machine": machine(), "quick": quick, "benchmarks": []}
     console.print("plant lockstep vs a compiled LSODA and solve_ivp ...")
@@ -90,8 +90,8 @@ def run_all(config, quick: bool, console) -> dict:
         console.print(table)
     zc_loop = ident["closed_loop"]["loop, zero_crossing"]["realtime_factor"]
     console.print(f"closed loop with the zero-crossing identifier {zc_loop:.0f} x real time (target >= 1000)")
-    console.print("estimators against the bound of their own span, and after steps ...")
-    est = estimators.run(quick=quick)
+    console.print(f"estimators against the bound of their own span, and after steps (seed {seed}) ...")
+    est = estimators.run(quick=quick, seed=seed)
     results["benchmarks"].append(est)
     console.print(_estimator_table(est))
     console.print("closed loop vs the same loop around solve_ivp ...")
@@ -169,7 +169,9 @@ def summary_rows(results: dict) -> list[dict]:
         ratio_text=f"{q:.2f} x the bound")
     for r in est["rows"]:
         st = r["steps"]
-        row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz, harmonics, 20 dB: re-acquired / {st['cases']}",
+        grid = f"{len(est['drawn_grid_hz'])} frequencies drawn with seed {est['seed']}"
+        row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz ({grid}), harmonics, 20 dB: re-acquired / "
+            f"{st['cases']}",
             st["reacquired"], NO_PEER_REQUIREMENT, None, None, "all", st["reacquired"] == st["cases"])
         if st["has_target"]:
             w = st["worst"]
@@ -353,18 +355,25 @@ def _ring_table(rg: dict) -> Table:
 def _estimator_table(result: dict) -> Table:
     t = Table(title=f"estimators: RMSE / CRLB of their own span ({result['snr_db']:g} dB, {result['trials']} trials "
                     "per frequency) and steps with harmonics")
-    for c in ("estimator", "frequency (Hz)", "span (s)", "RMSE / CRLB", "re-acquired", "within target",
-              "median error, worst"):
+    for c in ("estimator", "frequency (Hz)", "span (s)", "RMSE / CRLB", "re-acquired, fixed / drawn",
+              "within target, fixed / drawn", "median error, worst"):
         t.add_column(c, justify="left" if c == "estimator" else "right")
+
+    def within(st):
+        return f"{st['within_target']} / {st['cases']}" if st["has_target"] else "no target"
+
     for r in result["rows"]:
-        st = r["steps"]
+        fixed, st = r["steps_fixed_grid"], r["steps"]
         for i, a in enumerate(r["accuracy"]):
             flag = " (!)" if a["below_the_bound"] else ""
-            t.add_row(r["identifier"] if i == 0 else "", f"{a['frequency_hz']:g}", f"{a['span_s']:.3f}",
+            first = i == 0
+            t.add_row(r["identifier"] if first else "", f"{a['frequency_hz']:g}", f"{a['span_s']:.3f}",
                       f"{a['rmse_over_crlb']:.2f}{flag}",
-                      f"{st['reacquired']} / {st['cases']}" if i == 0 else "",
-                      (f"{st['within_target']} / {st['cases']}" if st["has_target"] else "no target") if i == 0 else "",
-                      f"{100 * st['median_error_max']:.2f} %" if i == 0 else "")
+                      f"{fixed['reacquired']} / {fixed['cases']}, {st['reacquired']} / {st['cases']}" if first else "",
+                      f"{within(fixed)}, {within(st)}" if first else "",
+                      f"{100 * max(fixed['median_error_max'], st['median_error_max']):.2f} %" if first else "")
+    t.caption = (f"fixed grid {', '.join(f'{f:g}' for f in result['fixed_grid_hz'])} Hz; drawn (seed {result['seed']}) "
+                 f"{', '.join(f'{f:g}' for f in result['drawn_grid_hz'])} Hz")
     return t
 
 

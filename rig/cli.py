@@ -167,6 +167,8 @@ def _add_tool_commands(sub) -> None:
     p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
     p.add_argument("--markdown", dest="markdown_path", metavar="FILE",
                    help="write the table and the machine as Markdown (docs/benchmarks.md)")
+    p.add_argument("--seed", type=_seed, default=None,
+                   help="the seed of the estimators' drawn step grid (default: drawn from the clock, printed)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("soak", help="a long mock session: memory, overruns, ring losses and file growth per interval")
@@ -212,6 +214,16 @@ def _number_list(text: str, what: str, unit: str, high: float) -> list[float]:
     if any(not 0 < v <= high for v in values) or any(b <= a for a, b in zip(values, values[1:], strict=False)):
         raise argparse.ArgumentTypeError(f"expected increasing {what} in (0, {high:g}] {unit}, got {text!r}")
     return values
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is not negative, got {value}")
+    return value
 
 
 def _frequency_list(text: str) -> list[float]:
@@ -692,7 +704,8 @@ def cmd_bench(args) -> int:
     from bench.runner import run_all
 
     config = load_config(args.config, args.overrides)
-    results = run_all(config, quick=args.quick, console=console)
+    seed = args.seed if args.seed is not None else int(time.time()) % 100000
+    results = run_all(config, quick=args.quick, console=console, seed=seed)
     if args.json_path:
         Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json_path).write_text(json.dumps(results, indent=2))
@@ -700,7 +713,8 @@ def cmd_bench(args) -> int:
     if args.markdown_path:
         from bench.runner import markdown
 
-        command = "rig bench" + (" --quick" if args.quick else "") + f" --markdown {args.markdown_path}"
+        command = ("rig bench" + (" --quick" if args.quick else "") + f" --seed {seed}"
+                   + f" --markdown {args.markdown_path}")
         Path(args.markdown_path).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown_path).write_text(markdown(results, command))
         console.print(f"wrote {args.markdown_path}")

@@ -78,7 +78,7 @@ def test_compile_leaves_numba_caches_for_every_cached_kernel(tmp_path):
 def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     out = tmp_path / "bench.json"
     doc = tmp_path / "benchmarks.md"
-    assert main(["bench", "--quick", "--json", str(out), "--markdown", str(doc)]) == 0
+    assert main(["bench", "--quick", "--seed", "3", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
     by_name = {b["benchmark"]: b for b in result["benchmarks"]}
     assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "daq", "realtime",
@@ -110,7 +110,10 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
             # against the bound of the estimator's own span, which no estimator can beat
             assert a["span_samples"] > 0 and a["rmse_over_crlb"] > 0
             assert a["below_the_bound"] == (a["rmse_over_crlb"] < 1.0)
-        assert r["steps"]["cases"] > 0
+        assert r["steps"]["cases"] > 0 and r["steps_fixed_grid"]["cases"] > 0
+    # the steps also run on a grid drawn from the seed (each seed a grid nobody tuned on)
+    assert est["seed"] == 3 and all(0.5 <= f <= 20.0 for f in est["drawn_grid_hz"])
+    assert est["drawn_grid_hz"] != est["fixed_grid_hz"]
     loop = by_name["closed_loop"]
     assert loop["ours"]["realtime_factor"] > 0 and loop["baseline"]["realtime_factor"] > 0
     same = loop["ours_on_the_baseline_segment"]  # compared on the same seconds of input
