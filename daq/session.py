@@ -208,17 +208,20 @@ class SessionWriter:
         return float(g.datasets["time"][-1]) if g.rows else 0.0
 
 
-def open_session(path: str | Path, require_format: bool = True) -> h5py.File:
+def open_session(path: str | Path, require_format: bool = True, cache_bytes: int | None = None) -> h5py.File:
     """Open a session for reading; a file left open by a crashed SWMR writer opens in SWMR mode.
-    With require_format=False any HDF5 file is accepted (tools that need only a few datasets)."""
+    With require_format=False any HDF5 file is accepted (tools that need only a few datasets).
+    cache_bytes: the chunk cache of each dataset (h5py's default, 8 MB here, times 30 datasets is
+    240 MB for a reader that passes through once)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such session file")
+    cache = {} if cache_bytes is None else {"rdcc_nbytes": int(cache_bytes)}
     try:
-        f = h5py.File(path, "r")
+        f = h5py.File(path, "r", **cache)
     except OSError:
         try:
-            f = h5py.File(path, "r", libver=LIBVER, swmr=True)
+            f = h5py.File(path, "r", libver=LIBVER, swmr=True, **cache)
         except OSError as exc:
             raise OSError(f"{path}: not a readable HDF5 session file ({exc})") from None
     if require_format and f.attrs.get("format") != FORMAT:

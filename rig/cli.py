@@ -142,6 +142,14 @@ def _add_file_commands(sub) -> None:
     p.add_argument("--rrd", required=True, metavar="FILE.rrd")
     p.set_defaults(func=cmd_replay)
 
+    p = sub.add_parser("export", help="a session as MF4 (asammdf), Parquet or CSV, with units and descriptions")
+    p.add_argument("session", metavar="SESSION.h5")
+    p.add_argument("--format", dest="fmt", required=True, choices=("mf4", "parquet", "csv"))
+    p.add_argument("--out", metavar="FILE",
+                   help="mf4: the file (default SESSION.mf4); parquet and csv: the prefix of one file per group "
+                        "(default SESSION: SESSION.signals.csv, ...)")
+    p.set_defaults(func=cmd_export)
+
     p = sub.add_parser("report", help="figures and a summary of metrics for a session or a study directory")
     _common(p)
     p.add_argument("path", metavar="SESSION.h5|STUDY_DIR")
@@ -659,6 +667,23 @@ def cmd_replay(args) -> int:
         _error("replay", f"the recording is complete but was not optimised: {optimized.error}")
     else:
         console.print(optimized.describe())
+    return 0
+
+
+def cmd_export(args) -> int:
+    from daq.export import export
+
+    with _progress_bar() as bar:
+        task = bar.add_task(f"exporting {args.fmt}", total=1)
+
+        def progress(done, total):
+            bar.update(task, completed=done, total=total)
+
+        started = time.perf_counter()
+        files = export(args.session, args.fmt, args.out, progress=progress)
+    for path in files:
+        console.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    console.print(f"exported in {time.perf_counter() - started:.1f} s")
     return 0
 
 
