@@ -169,6 +169,14 @@ def _add_tool_commands(sub) -> None:
     _common(p)
     p.set_defaults(func=cmd_compile)
 
+    p = sub.add_parser("devices", help="serial ports and CAN channels found; --probe: do the configured devices "
+                                       "answer?")
+    _common(p)
+    p.add_argument("--probe", action="store_true",
+                   help="open the configured port and bus and check the board and the ECUs (commands nothing "
+                        "that moves); on mock hardware the emulator")
+    p.set_defaults(func=cmd_devices)
+
     p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
     _common(p)
     p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
@@ -721,6 +729,48 @@ def cmd_recover(args) -> int:
     signals = rows.get("signals/time", 0)
     console.print(f"recovered {len(rows)} datasets, {signals} samples of /signals; wrote {out}")
     return 0
+
+
+# --- rig devices ---------------------------------------------------------------------------------
+
+def cmd_devices(args) -> int:
+    from rich.table import Table
+
+    from .bring_up import list_devices, probe
+
+    found = list_devices()
+    ports = Table(title="serial ports")
+    for c in ("device", "description", "USB vid:pid", "serial number", "manufacturer"):
+        ports.add_column(c)
+    for p in found["serial"]:
+        ports.add_row(p["device"], p["description"], p["usb"], p["serial_number"], p["manufacturer"])
+    console.print(ports if found["serial"] else "no serial ports found")
+    if found["can"]:
+        buses = Table(title="CAN channels python-can detects")
+        buses.add_column("interface")
+        buses.add_column("channel")
+        for c in found["can"]:
+            buses.add_row(c["interface"], c["channel"])
+        console.print(buses)
+    else:
+        console.print("no CAN adapter detected by python-can (socketcand servers are not detected: give host "
+                      "and port in daq.can)")
+    if not args.probe:
+        return 0
+    config = load_config(args.config, args.overrides)
+    console.print(f"probing the {config.session.backend} devices of {args.config or 'configs/mock.toml'} ...")
+
+    def show(check):
+        mark = "[green]ok  [/green]" if check.ok else "[red]FAIL[/red]"
+        console.print(f"{mark} {check.name}: {check.detail}")
+        if not check.ok and check.fix:
+            console.print(f"       fix: {check.fix}")
+
+    checks = probe(config, progress=show)
+    failed = [c for c in checks if not c.ok]
+    console.print(f"{len(checks) - len(failed)} of {len(checks)} checks passed"
+                  + (f"; first failure: {failed[0].name}" if failed else ""))
+    return 1 if failed else 0
 
 
 # --- rig bench -----------------------------------------------------------------------------------
