@@ -215,6 +215,9 @@ class CanDevices(Device):
         self.counters = {DAMPER_CMD: 0, VIB_SETPOINT: 0}
         self.status: dict[str, DeviceStatus] = {}
         self.sent = 0
+        # every frame sent and received, (time.monotonic(), received, arbitration id, data), while
+        # a list: the real-time process moves them to the CAN log's ring each tick
+        self.traffic: list | None = None
 
     def _bus_kwargs(self) -> dict:
         cfg = self.config
@@ -258,8 +261,11 @@ class CanDevices(Device):
         return can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False)
 
     def _send(self, name: str, values: dict) -> None:
-        self.bus.send(self._message(name, values))
+        msg = self._message(name, values)
+        self.bus.send(msg)
         self.sent += 1
+        if self.traffic is not None:
+            self.traffic.append((time.monotonic(), False, msg.arbitration_id, bytes(msg.data)))
 
     def send_together(self, messages: list) -> None:
         """Frames of one tick. On socketcand (TCP) they go in one write: a loopback sendall costs
@@ -275,6 +281,9 @@ class CanDevices(Device):
             for m in messages:
                 self.bus.send(m)
         self.sent += len(messages)
+        if self.traffic is not None:
+            now = time.monotonic()
+            self.traffic.extend((now, False, m.arbitration_id, bytes(m.data)) for m in messages)
 
     def send_commands(self, level: float, mode: int, frame_seq: int, displacement_m: float, enable: bool) -> None:
         """The damper command and the vibrator set-point of one tick, sent together."""
@@ -297,6 +306,8 @@ class CanDevices(Device):
             if msg is None:
                 return valid
             wait = 0.0
+            if self.traffic is not None:
+                self.traffic.append((time.monotonic(), True, msg.arbitration_id, bytes(msg.data)))
             result = self.checker.check(msg.arbitration_id, bytes(msg.data))
             if result is not None:
                 name, values = result

@@ -85,6 +85,9 @@ class RunConfig:
     # what starts a tick: "timer", absolute deadlines every sample period; "frames", a frame's
     # arrival (the board is the clock), with the deadline one period on as the guard
     pacing: Literal["timer", "frames"] = "frames"
+    # the CAN traffic log beside session.h5: every frame the loop sent and received, written by the
+    # logger role with python-can's writers (can.blf / can.asc), timestamps on the session's clock
+    can_log: Literal["blf", "asc", "none"] = "blf"
     # the sensor link over each half second: more lost or corrupt frames than this fraction is a
     # fault, and a board whose count advances more than 10 % off the session's rate is a fault
     max_frame_loss: float = field(default=0.1, metadata={"ge": 0.0, "le": 1.0})

@@ -44,11 +44,48 @@ class LoggerContext:
     truth_columns: tuple | None = None
     ready_event: object = None
     viewer_events: object = None  # the live dashboard's event log, fed from here
+    can_log: str = "none"  # "blf" | "asc" | "none": the CAN traffic log beside the session file
 
 
 def by_name(rows: np.ndarray, ring: str) -> dict[str, np.ndarray]:
     """A ring's popped rows as named columns (rs.RINGS gives each ring's column names)."""
     return {name: rows[:, i] for i, name in enumerate(rs.RINGS[ring])}
+
+
+CAN_LOG_FORMATS = ("blf", "asc")
+
+
+class CanLog:
+    """The CAN traffic log, with python-can's own writers. A frame's time is the session's (s since its
+    first tick); the file gets absolute times, the session's start on the wall clock plus that."""
+
+    def __init__(self, path: Path, status):
+        self.path = path
+        self.status = status
+        self.writer = None
+        self.epoch_start = 0.0
+        self.frames = 0
+
+    def write(self, rows: np.ndarray) -> None:
+        import can
+
+        if self.writer is None:
+            # the real-time process's t_start is on its monotonic clock: the same clock here
+            self.epoch_start = time.time() - (time.monotonic() - float(self.status[rs.S_T_START]))
+            self.writer = can.BLFWriter(self.path) if self.path.suffix == ".blf" else can.ASCWriter(self.path)
+        c = by_name(rows, "can")
+        data = rows[:, 4:12].astype(np.uint8)
+        for i in range(len(rows)):
+            dlc = int(c["dlc"][i])
+            self.writer.on_message_received(can.Message(
+                timestamp=self.epoch_start + float(c["time"][i]), arbitration_id=int(c["arbitration_id"][i]),
+                is_extended_id=False, data=bytes(data[i, :dlc]), dlc=dlc, is_rx=bool(c["direction"][i] > 0.5),
+                channel=0))
+        self.frames += len(rows)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.stop()
 
 
 class SessionLogger:
@@ -64,6 +101,8 @@ class SessionLogger:
         self.parent = ParentWatch()
         self.orphaned_at = None  # the supervisor is gone: log until the real-time process has ended, then close
         self.ended_at = 0.0
+        self.can_log = CanLog(Path(ctx.out_path).with_name(f"can.{ctx.can_log}"), ctx.status) \
+            if ctx.can_log in CAN_LOG_FORMATS else None
         self.writer = SessionWriter(ctx.out_path, mode="realtime", backend=ctx.backend,
                                     sample_rate_hz=ctx.sample_rate_hz, config_toml=ctx.config_toml,
                                     software_version=software_version(),
@@ -127,6 +166,9 @@ class SessionLogger:
             c = by_name(ctl, "control")
             w.append("control", time=c["time"], damping=c["damping"], criterion=c["criterion"].astype(np.uint8),
                      mode=c["mode"].astype(np.uint8))
+        frames = self.consumers["can"].pop_rows()
+        if frames.size and self.can_log is not None:
+            self.can_log.write(frames)
         tim = self.consumers["timing"].pop_rows()
         if tim.size:
             c = by_name(tim, "timing")
@@ -161,6 +203,8 @@ class SessionLogger:
         self.ctx.status[rs.S_LOGGER_ROWS] = self.rows_written
 
     def close(self) -> None:
+        if self.can_log is not None:
+            self.can_log.close()
         for c in self.consumers.values():
             c.close()
         if self.truth:

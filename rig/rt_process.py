@@ -193,6 +193,7 @@ class RealTimeLoop:
         # the session's time origin; the clock's grid may move from it to follow the board's frames
         self.t_start = self.clock.t_start
         self.status[rs.S_T_START] = self.t_start
+        self.backend.can.traffic = []  # the CAN log: every frame from the session's start on
         self.safety.last_frame = self.t_start
         wait_readable = self.backend.board.wait_readable if by_frames else None
         while not self.ending.done:
@@ -204,6 +205,7 @@ class RealTimeLoop:
             self.write(time_s, period_s)
             self.end_tick(time_s)
         self.backend.safe()
+        self.log_can_traffic()
         for b in self.blocks.values():
             b.flush()
         self.publish_status(time.monotonic() - self.t_start)
@@ -286,6 +288,18 @@ class RealTimeLoop:
         self.stamps["cpu"] = time.thread_time() - self.stamps["cpu"]
         self.blocks["control"].add((time_s, u, *self.codes))
         self.ending.after_tick(weight)
+        self.log_can_traffic()
+
+    def log_can_traffic(self) -> None:
+        """The frames sent and received since the last tick, onto the CAN log's ring (a few rows)."""
+        traffic = self.backend.can.traffic
+        if traffic:
+            block = self.blocks["can"]
+            for t, received, frame_id, data in traffic:
+                row = [t - self.t_start, 1.0 if received else 0.0, float(frame_id), float(len(data))]
+                row += [float(b) for b in data[:8]] + [0.0] * (8 - min(len(data), 8))
+                block.add(row)
+            traffic.clear()
 
     def end_tick(self, time_s: float) -> None:
         """The tick's timing row, its overrun accounting, and the status now and then."""

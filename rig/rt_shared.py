@@ -18,7 +18,11 @@ SIGNAL_RING = ("time", "a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input",
 ESTIMATE_RING = ("time", "frequency_hz", "amplitude", "valid")
 CONTROL_RING = ("time", "damping", "criterion", "mode")
 TIMING_RING = ("time", "latency_s", "overrun", "lateness_s", "read_s", "identify_s", "decide_s", "write_s")
-RINGS = {"signals": SIGNAL_RING, "estimates": ESTIMATE_RING, "control": CONTROL_RING, "timing": TIMING_RING}
+# every CAN frame sent or received while running (direction 0 sent, 1 received), for the CAN log
+CAN_RING = ("time", "direction", "arbitration_id", "dlc", "b0", "b1", "b2", "b3", "b4", "b5", "b6", "b7")
+RINGS = {"signals": SIGNAL_RING, "estimates": ESTIMATE_RING, "control": CONTROL_RING, "timing": TIMING_RING,
+         "can": CAN_RING}
+VIEWER_RINGS = ("signals", "estimates", "control", "timing")  # what the live view draws (the CAN log is the logger's)
 
 # slots of the shared status array (float64), written by the roles, read by the supervisor
 (S_STATE, S_SAMPLES, S_OVERRUNS, S_BAD_FRAMES, S_FRAMES_MISSED, S_FREQUENCY, S_AMPLITUDE, S_DAMPING,

@@ -187,7 +187,8 @@ class Supervisor:
                 str(self.session_path), toml, self.config.session.sample_rate_hz, self.config.session.backend,
                 rings, self.status, self.events, self.logger_done, recording_id=self.recording_id,
                 truth_ring=truth_ring, truth_columns=truth_columns, ready_event=self.logger_ready,
-                viewer_events=self.viewer_events if self.viewer_mode != "none" else None),))
+                viewer_events=self.viewer_events if self.viewer_mode != "none" else None,
+                can_log=self.config.run.can_log),))
         self.rings = rings
         self.roles["logger"].start()
         self.start_viewer()
@@ -222,7 +223,8 @@ class Supervisor:
         self.viewer_started_at = time.monotonic()
         self.roles["viewer"] = self.ctx.Process(
             target=ring_consumer.main, name="rig-viewer", args=(ring_consumer.ViewerContext(
-                self.rings, rs.RINGS, self.status, rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
+                {name: ring for name, ring in self.rings.items() if name in rs.VIEWER_RINGS}, rs.RINGS, self.status,
+                rs.S_VIEWER_BLOCKS, self.viewer_stop, rrd, self.recording_id,
                 self.config.controller.amplitude_gate_m_s2, self.viewer_ready, self.viewer_events,
                 (rs.S_VIEWER_CPU, rs.S_VIEWER_WALL), self.web.grpc_url if self.web else self.viewer_url),))
         self.roles["viewer"].start()
