@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup tools demo test bench lint clean clean-cache
+.PHONY: setup tools demo test bench lint clean clean-cache firmware-host
 
 setup: $(STAMP)
 
@@ -16,16 +16,24 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py),
-# and the compilers the benchmarks' compiled peer builds with (numbalsoda: the bench extra); installed when this
-# is a Debian machine and we may (root), otherwise those tests are skipped
+# the compilers the benchmarks' compiled peer builds with (numbalsoda: the bench extra), and the C compiler of
+# the sensor board firmware's host build (tests/test_firmware.py); installed when this is a Debian machine and we
+# may (root), otherwise those tests are skipped
 tools: setup
 	@command -v h5dump >/dev/null && command -v gfortran >/dev/null && command -v cmake >/dev/null \
+	  && command -v cc >/dev/null \
 	  || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
-	  && apt-get update -qq && apt-get install -y -qq hdf5-tools gfortran cmake; } \
-	  || echo "note: h5dump/gfortran/cmake not installed (apt-get install hdf5-tools gfortran cmake): some tests are skipped"
+	  && apt-get update -qq && apt-get install -y -qq hdf5-tools gfortran cmake gcc; } \
+	  || echo "note: h5dump/gfortran/cmake/gcc not installed (apt-get install hdf5-tools gfortran cmake gcc): some tests are skipped"
 	@$(BIN)/python -c "import numbalsoda" 2>/dev/null || { command -v gfortran >/dev/null \
 	  && $(BIN)/pip install -q -e '.[dev,bench]'; } \
 	  || echo "note: numbalsoda not installed: the compiled-peer benchmark and its tests are skipped"
+
+# the sensor board's firmware built for this machine (stdin/stdout for the serial link): build/board-host
+firmware-host:
+	mkdir -p build
+	cc -std=c99 -O2 -Wall -Wextra -Werror -o build/board-host firmware/src/protocol.c firmware/src/app.c \
+	  firmware/host/hal_host.c
 
 demo: setup
 	$(BIN)/rig run --out demo
