@@ -62,18 +62,24 @@ class Board:
         return err
 
 
-@pytest.mark.timeout(60)
-def test_frames_round_trip_through_the_decoder(board_host):
-    board = Board(board_host)
+def stream(exe: Path, rate_hz: int, seconds: float) -> tuple[bytes, str]:
+    """Set the rate, start, read for `seconds`, stop: the bytes the board sent and its stderr."""
+    board = Board(exe)
     try:
-        board.send(encode_command(CMD_SET_RATE, 1000) + encode_command(CMD_START))
-        board.read_for(0.5)
+        board.send(encode_command(CMD_SET_RATE, rate_hz) + encode_command(CMD_START))
+        board.read_for(seconds)
         board.send(encode_command(CMD_STOP))
         board.read_for(0.3)
     finally:
         err = board.close()
+    return bytes(board.raw), err
+
+
+@pytest.mark.timeout(60)
+def test_frames_round_trip_through_the_decoder(board_host):
+    raw, err = stream(board_host, 1000, 0.5)
     decoder = FrameDecoder()
-    block = decoder.feed(bytes(board.raw))
+    block = decoder.feed(raw)
     assert block.acks[:2] == [(CMD_SET_RATE, 0), (CMD_START, 0)] and block.acks[-1] == (CMD_STOP, 0)
     n = len(block.sequence)
     assert n >= 300  # about 0.5 s at 1 kHz, paced by the host build's timer
@@ -107,15 +113,7 @@ def test_commands_are_checked_and_acknowledged(board_host):
 
 @pytest.mark.timeout(60)
 def test_the_decoder_resynchronises_on_the_firmwares_stream(board_host):
-    board = Board(board_host)
-    try:
-        board.send(encode_command(CMD_SET_RATE, 2000) + encode_command(CMD_START))
-        board.read_for(0.3)
-        board.send(encode_command(CMD_STOP))
-        board.read_for(0.2)
-    finally:
-        board.close()
-    raw = bytes(board.raw)
+    raw, _ = stream(board_host, 2000, 0.3)
     first = raw.index(SYNC + b"\x01\x01")  # the first sample frame
     frames = [raw[i:i + FRAME_SIZE] for i in range(first, first + 100 * FRAME_SIZE, FRAME_SIZE)]
     rng = np.random.default_rng(3)
