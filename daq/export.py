@@ -4,10 +4,13 @@ Each group of the session (signals, estimates, control, timing, truth) has its o
 each becomes one MF4 channel group with its own master channel, or one Parquet / CSV file
 (`PREFIX.signals.parquet`, ...). Units and descriptions go with every column: MF4 channel units and
 comments, Parquet field metadata, CSV headers `name [unit]`. The configuration, the session's
-attributes and its events go along: MF4 attachments and the header comment, Parquet schema
-metadata, `PREFIX.events.csv`. Rows are read and written CHUNK_ROWS at a time, so memory stays flat
-for any length of session. Enumerations (criterion, mode) stay integer codes with their names:
-an MF4 value-to-text conversion, the names in the Parquet metadata and the CSV description row.
+attributes go along (MF4 attachment and header comment, Parquet schema metadata) and so do the
+events (an MF4 attachment, `PREFIX.events.csv` beside the CSV files; Parquet has no place for them:
+they stay in the session file). Rows are read and written CHUNK_ROWS at a time, so memory stays
+flat for any length of session. Enumerations (criterion, mode) stay integer codes with their names:
+an MF4 value-to-text conversion, the names in the Parquet field metadata (CSV: the codes only).
+A group whose columns hold different numbers of rows (a recovered or damaged file) is exported to
+the shortest, and said so. Existing files are not overwritten unless asked (`overwrite=True`).
 """
 
 from __future__ import annotations
@@ -44,7 +47,11 @@ class _Group:
         self.datasets = {"time": time}
         self.datasets.update({c: g[c] for c in g if c != "time" and g[c].ndim == 1})
         self.columns = list(self.datasets)
-        self.rows = min(ds.shape[0] for ds in self.datasets.values())
+        lengths = {c: ds.shape[0] for c, ds in self.datasets.items()}
+        self.rows = min(lengths.values())
+        longer = {c: n for c, n in lengths.items() if n > self.rows}
+        self.warning = (f"/{name}: exported to its shortest column ({self.rows} rows); longer: "
+                        + ", ".join(f"{c} ({n})" for c, n in longer.items())) if longer else ""
 
     def __getitem__(self, column: str) -> h5py.Dataset:
         return self.datasets[column]
@@ -103,24 +110,51 @@ def _events(f: h5py.File) -> list[tuple[float, str, str, str]]:
     return rows
 
 
-def default_output(session: Path, fmt: str) -> Path:
-    """MF4: SESSION.mf4; Parquet and CSV: the prefix SESSION (files SESSION.GROUP.EXT)."""
-    return session.with_suffix(".mf4") if fmt == "mf4" else session.with_suffix("")
+def output_path(session: Path, fmt: str, out: str | Path | None = None) -> Path:
+    """MF4: a file (default SESSION.mf4); Parquet and CSV: the prefix of one file per group (default
+    SESSION: SESSION.signals.csv, ...). An existing directory (or a path ending in /) means: in it,
+    named after the session."""
+    if out is None:
+        base = session.with_suffix("")
+    else:
+        text = str(out)
+        base = Path(out)
+        if base.is_dir() or text.endswith(("/", "\\")):
+            base = base / session.stem
+        elif fmt == "mf4" and base.suffix.lower() in (".mf4", ".mdf"):
+            return base
+        elif fmt != "mf4":
+            return base
+    return base.with_name(base.name + ".mf4") if fmt == "mf4" else base
+
+
+def planned_files(f: h5py.File, fmt: str, out: Path) -> list[Path]:
+    if fmt == "mf4":
+        return [out]
+    files = [out.parent / f"{out.name}.{g.name}.{fmt}" for g in _groups(f)]
+    return files + ([out.parent / f"{out.name}.events.csv"] if fmt == "csv" else [])
 
 
 def export(session: str | Path, fmt: str, out: str | Path | None = None,
-           progress: Callable[[int, int], None] | None = None) -> list[Path]:
-    """Write the session in `fmt`; returns the files written. `progress(rows_done, rows_total)`."""
+           progress: Callable[[int, int], None] | None = None, overwrite: bool = False,
+           warn: Callable[[str], None] | None = None) -> list[Path]:
+    """Write the session in `fmt`; returns the files written. `progress(rows_done, rows_total)`;
+    `warn(message)` hears of what was not exported whole."""
     session = Path(session)
     if fmt not in FORMATS:
         raise ValueError(f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    out = Path(out) if out is not None else default_output(session, fmt)
-    if fmt == "mf4" and out.suffix.lower() != ".mf4":  # asammdf would add it
-        out = out.with_name(out.name + ".mf4")
+    out = output_path(session, fmt, out)
     with open_session(session, cache_bytes=READ_CACHE_BYTES) as f:
         groups = _groups(f)
         if not groups:
             raise ValueError(f"{session}: the session holds no rows to export")
+        existing = [p for p in planned_files(f, fmt, out) if p.exists()]
+        if existing and not overwrite:
+            more = f" (and {len(existing) - 1} more of the files to write)" if len(existing) > 1 else ""
+            raise FileExistsError(f"{existing[0]} exists{more}; --force overwrites")
+        for g in groups:
+            if g.warning and warn is not None:
+                warn(g.warning)
         total = sum(g.rows * len(g.columns) for g in groups)
         done = [0]
 
@@ -181,7 +215,8 @@ def _write_mf4(f: h5py.File, groups, out: Path, advance) -> list[Path]:
                 mdf.extend(index, [(t, None)] + [(a, None) for a in data])
             advance((stop - start) * len(columns))
     out.parent.mkdir(parents=True, exist_ok=True)
-    mdf.save(out, overwrite=True, compression=0)
+    # compression 2 (transposed deflate): 2-4 x smaller, read by every MDF 4.1 tool
+    mdf.save(out, overwrite=True, compression=2)
     mdf.close()
     return [out]
 

@@ -24,12 +24,18 @@ from .backends import hardware_for
 from .config import Config
 
 ACK_TIMEOUT_S = 0.5
-STREAM_S = 0.5
+STREAM_S = 0.3  # 300 frames at 1 kHz: the rate to 0.3 %
 STATUS_WAIT_S = 1.0
 RATE_TOLERANCE = 0.05
 # the interfaces a lab's CAN adapter is found by (python-can's virtual and UDP multicast buses are
 # always "available" and say nothing about the hardware)
 CAN_INTERFACES = ("socketcan", "pcan", "kvaser", "vector", "ixxat", "gs_usb", "nican", "neovi", "etas", "canalystii")
+
+
+# every check, in order (a failed one skips those that need it)
+PROBE_CHECKS = ("rates agree", "mock hardware", "serial port opens", "board answers", "board streams",
+                "CAN bus opens", "damper ECU status", "damper ECU reports no fault", "vibrator controller status",
+                "vibrator controller reports no fault")
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,13 @@ def probe(config: Config, progress: Callable[[Check], None] | None = None) -> li
             progress(check)
         return check
 
+    rate = config.daq.serial.sample_rate_hz
+    if rate != round(rate) or rate != config.session.sample_rate_hz:
+        add(Check("rates agree", False, f"the board's daq.serial.sample_rate_hz is {rate:g} Hz and the session's "
+                  f"session.sample_rate_hz {config.session.sample_rate_hz:g} Hz",
+                  "set both to the same whole number of Hz"))
+    else:
+        add(Check("rates agree", True, f"board and session at {rate:g} Hz"))
     hardware = hardware_for(config)
     started = time.monotonic()
     try:
@@ -179,7 +192,7 @@ def _probe_can(config: Config, endpoints: dict, add) -> None:
     except DeviceError as exc:
         add(Check("CAN bus opens", False, str(exc),
                   f"set daq.can.interface / channel / bitrate (now {ccfg.interface} {ccfg.channel} {ccfg.bitrate}); "
-                  "socketcan: `ip link set can0 up type can bitrate 500000`"))
+                  f"socketcan: `ip link set {ccfg.channel} up type can bitrate {ccfg.bitrate}`"))
         return
     try:
         add(Check("CAN bus opens", True, f"{ccfg.interface} {ccfg.channel}"))
@@ -187,9 +200,30 @@ def _probe_can(config: Config, endpoints: dict, add) -> None:
         while time.monotonic() < deadline and not all(n in can_devices.status for n in (DAMPER_STATUS, VIB_STATUS)):
             can_devices.poll(0.02)
         for name, who in ((DAMPER_STATUS, "damper ECU"), (VIB_STATUS, "vibrator controller")):
-            ok = name in can_devices.status
-            add(Check(f"{who} status", ok, f"{name} received" if ok else f"no {name} within {STATUS_WAIT_S:g} s",
-                      "" if ok else f"is the {who} powered and on this bus? same bitrate ({ccfg.bitrate})? "
-                                    "is the bus terminated (120 ohm at both ends)?"))
+            status = can_devices.status.get(name)
+            if status is None:
+                add(Check(f"{who} status", False, f"no {name} within {STATUS_WAIT_S:g} s",
+                          f"is the {who} powered and on this bus? same bitrate ({ccfg.bitrate})? "
+                          "is the bus terminated (120 ohm at both ends)?"))
+                continue
+            add(Check(f"{who} status", True, f"{name} received"))
+            problems = _status_problems(name, status.values)
+            add(Check(f"{who} reports no fault", not problems, "; ".join(problems) or "no fault flags",
+                      "" if not problems else f"see the {who}'s own diagnostics (docs/hardware.md, section 3)"))
     finally:
         can_devices.close()
+
+
+# fault bits of the status frames (daq/data/rig.dbc); bit 0 of both is "no command lately", which is
+# what a device at rest reports while the probe commands nothing
+DAMPER_FAULTS = {1: "valve overcurrent", 2: "valve open circuit"}
+VIBRATOR_FAULTS = {1: "stroke limit", 2: "overload"}
+
+
+def _status_problems(name: str, values: dict) -> list[str]:
+    bits = DAMPER_FAULTS if name == DAMPER_STATUS else VIBRATOR_FAULTS
+    faults = int(values.get("faults", 0))
+    problems = [label for bit, label in bits.items() if faults & (1 << bit)]
+    if name == VIB_STATUS and int(values.get("interlock", 0)):
+        problems.append("the interlock is open (the rig's safety circuit)")
+    return problems

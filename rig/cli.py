@@ -143,11 +143,13 @@ def _add_file_commands(sub) -> None:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("export", help="a session as MF4 (asammdf), Parquet or CSV, with units and descriptions")
+    _common(p)
     p.add_argument("session", metavar="SESSION.h5")
     p.add_argument("--format", dest="fmt", required=True, choices=("mf4", "parquet", "csv"))
     p.add_argument("--out", metavar="FILE",
                    help="mf4: the file (default SESSION.mf4); parquet and csv: the prefix of one file per group "
-                        "(default SESSION: SESSION.signals.csv, ...)")
+                        "(default SESSION: SESSION.signals.csv, ...); an existing directory: into it")
+    p.add_argument("--force", action="store_true", help="overwrite files that exist")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("report", help="figures and a summary of metrics for a session or a study directory")
@@ -263,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, UsageError) as exc:
         _error(args.command, exc)
         return 2
-    except (FileNotFoundError, KeyError, ValueError, OSError) as exc:
+    except (FileNotFoundError, FileExistsError, KeyError, ValueError, OSError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         _error(args.command, message)
         return 1
@@ -688,7 +690,8 @@ def cmd_export(args) -> int:
             bar.update(task, completed=done, total=total)
 
         started = time.perf_counter()
-        files = export(args.session, args.fmt, args.out, progress=progress)
+        files = export(args.session, args.fmt, args.out, progress=progress, overwrite=args.force,
+                       warn=lambda message: print(f"rig export: warning: {message}", file=sys.stderr))
     for path in files:
         console.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     console.print(f"exported in {time.perf_counter() - started:.1f} s")
@@ -736,7 +739,7 @@ def cmd_recover(args) -> int:
 def cmd_devices(args) -> int:
     from rich.table import Table
 
-    from .bring_up import list_devices, probe
+    from .bring_up import PROBE_CHECKS, list_devices, probe
 
     found = list_devices()
     ports = Table(title="serial ports")
@@ -768,9 +771,12 @@ def cmd_devices(args) -> int:
 
     checks = probe(config, progress=show)
     failed = [c for c in checks if not c.ok]
+    ran = {c.name for c in checks}
+    skipped = [name for name in PROBE_CHECKS if name not in ran and name != "mock hardware"]
     console.print(f"{len(checks) - len(failed)} of {len(checks)} checks passed"
-                  + (f"; first failure: {failed[0].name}" if failed else ""))
-    return 1 if failed else 0
+                  + (f"; first failure: {failed[0].name}" if failed else "")
+                  + (f"; not reached: {', '.join(skipped)}" if skipped else ""))
+    return 1 if failed or skipped else 0
 
 
 # --- rig bench -----------------------------------------------------------------------------------

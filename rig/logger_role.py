@@ -53,6 +53,7 @@ def by_name(rows: np.ndarray, ring: str) -> dict[str, np.ndarray]:
 
 
 CAN_LOG_FORMATS = ("blf", "asc")
+CAN_LOG_CONTAINER_BYTES = 16 * 1024  # about 340 frames: 0.15 s of a 1 kHz loop's traffic
 
 
 class CanLog:
@@ -73,6 +74,10 @@ class CanLog:
             # the real-time process's t_start is on its monotonic clock: the same clock here
             self.epoch_start = time.time() - (time.monotonic() - float(self.status[rs.S_T_START]))
             self.writer = can.BLFWriter(self.path) if self.path.suffix == ".blf" else can.ASCWriter(self.path)
+            if isinstance(self.writer, can.BLFWriter):
+                # small containers, so that a crash loses a fraction of a second, not python-can's
+                # 128 KiB (seconds of traffic)
+                self.writer.max_container_size = CAN_LOG_CONTAINER_BYTES
         c = by_name(rows, "can")
         data = rows[:, 4:12].astype(np.uint8)
         for i in range(len(rows)):
@@ -82,6 +87,7 @@ class CanLog:
                 is_extended_id=False, data=bytes(data[i, :dlc]), dlc=dlc, is_rx=bool(c["direction"][i] > 0.5),
                 channel=0))
         self.frames += len(rows)
+        self.writer.file.flush()  # to the OS every pass of the logger (20 ms)
 
     def close(self) -> None:
         if self.writer is not None:

@@ -14,10 +14,9 @@ from rig.cli import main
 def test_probe_on_mock_hardware_passes_every_check(capsys):
     assert main(["devices", "--probe"]) == 0
     out = capsys.readouterr().out
-    for name in ("mock hardware", "serial port opens", "board answers", "board streams", "CAN bus opens",
-                 "damper ECU status", "vibrator controller status"):
+    for name in bring_up.PROBE_CHECKS:
         assert f"ok   {name}" in out, name
-    assert "7 of 7 checks passed" in out
+    assert f"{len(bring_up.PROBE_CHECKS)} of {len(bring_up.PROBE_CHECKS)} checks passed" in out
 
 
 def test_nothing_connected_says_which_check_failed_and_how_to_fix_it(tmp_path, capsys):
@@ -28,6 +27,23 @@ def test_nothing_connected_says_which_check_failed_and_how_to_fix_it(tmp_path, c
     assert "FAIL serial port opens" in out and "fix: is the board plugged in?" in out
     assert "FAIL CAN bus opens" in out
     assert "first failure: serial port opens" in out
+    assert "not reached: board answers, board streams" in out  # what the failures kept from running
+
+
+def test_rates_that_disagree_fail_the_probe(capsys):
+    assert main(["devices", "--probe", "--set", 'session.backend="rig"', "--set", "daq.serial.url=\"/nonexistent\"",
+                 "--set", "daq.serial.sample_rate_hz=999.5", "--set", "daq.can.port=1"]) == 1
+    assert "FAIL rates agree" in capsys.readouterr().out
+
+
+def test_status_fault_flags_are_problems_but_a_device_at_rest_is_not():
+    from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
+
+    assert bring_up._status_problems(DAMPER_STATUS, {"faults": 0b001}) == []  # no command lately: at rest
+    assert bring_up._status_problems(DAMPER_STATUS, {"faults": 0b110}) == ["valve overcurrent", "valve open circuit"]
+    assert bring_up._status_problems(VIB_STATUS, {"faults": 0, "interlock": 1}) == [
+        "the interlock is open (the rig's safety circuit)"]
+    assert bring_up._status_problems(VIB_STATUS, {"faults": 0b100, "interlock": 0}) == ["overload"]
 
 
 def test_a_port_with_no_board_behind_fails_at_the_answer(capsys):

@@ -118,3 +118,31 @@ def test_export_refuses_what_it_cannot_read(tmp_path, capsys):
     assert "not a rig session file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["export", str(other), "--format", "xlsx"])
+
+
+def test_out_names_a_directory_and_nothing_is_overwritten_unasked(session, tmp_path, capsys):
+    out_dir = tmp_path / "exports"
+    out_dir.mkdir()
+    assert main(["export", str(session), "--format", "csv", "--out", str(out_dir)]) == 0
+    assert (out_dir / "s.signals.csv").is_file() and (out_dir / "s.events.csv").is_file()
+    assert main(["export", str(session), "--format", "mf4", "--out", f"{out_dir}/"]) == 0
+    assert (out_dir / "s.mf4").is_file()
+    before = (out_dir / "s.mf4").stat().st_mtime_ns
+    assert main(["export", str(session), "--format", "mf4", "--out", str(out_dir)]) == 1
+    assert "exists" in capsys.readouterr().err and (out_dir / "s.mf4").stat().st_mtime_ns == before
+    assert main(["export", str(session), "--format", "mf4", "--out", str(out_dir), "--force"]) == 0
+
+
+def test_a_group_with_a_short_column_is_exported_to_it_and_said_so(session, tmp_path, capsys):
+    import shutil
+
+    damaged = tmp_path / "damaged.h5"
+    shutil.copy(session, damaged)
+    with h5py.File(damaged, "a") as f:
+        f["signals/a_body"].resize((1000,))
+    assert main(["export", str(damaged), "--format", "parquet", "--out", str(tmp_path / "d")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: /signals: exported to its shortest column (1000 rows)" in err and "a_wheel" in err
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(tmp_path / "d.signals.parquet").num_rows == 1000

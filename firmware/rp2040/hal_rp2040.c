@@ -1,13 +1,16 @@
 /* The board: a Raspberry Pi Pico (RP2040) with an MCP3208 (8 channels, 12 bits) on SPI0, the host
- * link on USB CDC (TinyUSB), the sample timer a repeating hardware alarm. Built with the Pico SDK
- * (firmware/rp2040/CMakeLists.txt); not built in CI, which builds the same application and protocol
- * source against host/hal_host.c. Wiring and flashing: docs/hardware.md.
+ * link on USB CDC through the SDK's stdio_usb (it brings TinyUSB's configuration and descriptors),
+ * the sample timer a repeating hardware alarm. Built with the Pico SDK (firmware/rp2040/CMakeLists.txt);
+ * not built in CI, which builds the same application and protocol source against host/hal_host.c.
+ * Wiring and flashing: docs/hardware.md (everything at 3.3 V: the RP2040's pins are not 5 V tolerant).
  *
  * Channels 0-5 of the MCP3208 are a_body, a_wheel, defl_susp, defl_tyre, x_input, spare; the counts
  * are sent as they are (0..4095), the host's daq.serial.scale / offset make them SI. */
+#include <stdio.h>
+
 #include "hardware/spi.h"
+#include "pico/stdio_usb.h"
 #include "pico/stdlib.h"
-#include "tusb.h"
 
 #include "../src/app.h"
 #include "../src/board.h"
@@ -16,14 +19,15 @@
 #define PIN_CS 17
 #define PIN_SCK 18
 #define PIN_MOSI 19
-#define SPI_HZ 2000000 /* the MCP3208 at 5 V: 2 MHz, 6 channels take about 75 us of each tick */
+#define SPI_HZ 1000000 /* the MCP3208 at 3.3 V: 1 MHz; six channels take about 150 us of each tick */
 
 static repeating_timer_t timer;
 static int timer_running;
 static void (*tick)(void);
 
 void hal_init(void) {
-    stdio_init_all();
+    stdio_usb_init();
+    stdio_set_translate_crlf(&stdio_usb, false); /* binary frames: no \n -> \r\n */
     spi_init(spi0, SPI_HZ);
     gpio_set_function(PIN_MISO, GPIO_FUNC_SPI);
     gpio_set_function(PIN_SCK, GPIO_FUNC_SPI);
@@ -31,7 +35,6 @@ void hal_init(void) {
     gpio_init(PIN_CS);
     gpio_set_dir(PIN_CS, GPIO_OUT);
     gpio_put(PIN_CS, 1);
-    tusb_init();
 }
 
 static int32_t mcp3208(int channel) {
@@ -49,18 +52,16 @@ void hal_adc_read(int32_t counts[RIG_CHANNELS]) {
 }
 
 void hal_serial_write(const uint8_t *data, size_t n) {
-    while (n && tud_cdc_connected()) {
-        uint32_t w = tud_cdc_write(data, (uint32_t)n);
-        data += w;
-        n -= w;
-        tud_cdc_write_flush();
-        tud_task();
-    }
+    if (!stdio_usb_connected()) return; /* no host: the frames go nowhere (the host counts the gap) */
+    fwrite(data, 1, n, stdout);
+    fflush(stdout);
 }
 
 size_t hal_serial_read(uint8_t *data, size_t max) {
-    tud_task();
-    return tud_cdc_available() ? tud_cdc_read(data, (uint32_t)max) : 0;
+    size_t n = 0;
+    int c;
+    while (n < max && (c = getchar_timeout_us(0)) != PICO_ERROR_TIMEOUT) data[n++] = (uint8_t)c;
+    return n;
 }
 
 uint64_t hal_micros(void) { return time_us_64(); }
