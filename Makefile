@@ -28,6 +28,8 @@ tools: setup
 	@$(BIN)/python -c "import numbalsoda" 2>/dev/null || { command -v gfortran >/dev/null \
 	  && $(BIN)/pip install -q -e '.[dev,bench]'; } \
 	  || echo "note: numbalsoda not installed: the compiled-peer benchmark and its tests are skipped"
+	@$(BIN)/python -c "import distributed" 2>/dev/null || $(BIN)/pip install -q -e '.[dev,dask]' \
+	  || echo "note: dask[distributed] not installed: the Dask campaign test is skipped"
 
 # the sensor board's firmware built for this machine (stdin/stdout for the serial link): build/board-host
 firmware-host:

@@ -171,6 +171,15 @@ def _add_tool_commands(sub) -> None:
     _common(p)
     p.set_defaults(func=cmd_compile)
 
+    p = sub.add_parser("campaign", help="many lockstep sessions from a spec (axes x strategies), on local "
+                                        "processes or Dask; resumes")
+    p.add_argument("spec", metavar="SPEC.toml")
+    p.add_argument("--out", required=True, metavar="DIR", help="results.parquet, summary.md, plots, tasks/ cache")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: every CPU)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (with --executor dask)")
+    p.set_defaults(func=cmd_campaign)
+
     p = sub.add_parser("devices", help="serial ports and CAN channels found; --probe: do the configured devices "
                                        "answer?")
     _common(p)
@@ -732,6 +741,31 @@ def cmd_recover(args) -> int:
     signals = rows.get("signals/time", 0)
     console.print(f"recovered {len(rows)} datasets, {signals} samples of /signals; wrote {out}")
     return 0
+
+
+# --- rig campaign --------------------------------------------------------------------------------
+
+def cmd_campaign(args) -> int:
+    from .campaign import SpecError, load_spec, run_campaign
+
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.scheduler and args.executor != "dask":
+        raise UsageError("--scheduler needs --executor dask")
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as exc:
+        raise UsageError(str(exc)) from None
+    console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({' x '.join(str(len(a.values)) for a in spec.axes)}"
+                  f" axis values x {len(spec.strategies)} strategies x {len(spec.identifiers)} identifiers), "
+                  f"{args.executor} executor, {args.jobs} workers")
+    with _progress_bar() as bar:
+        task = bar.add_task("campaign", total=len(spec.tasks))
+        result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
+                              progress=lambda done, total: bar.update(task, completed=done, total=total))
+    console.print(f"{result.ran} tasks ran, {result.cached} were done already, {result.failed} failed; "
+                  f"wrote {Path(args.out) / 'results.parquet'} and summary.md")
+    return 1 if result.failed else 0
 
 
 # --- rig devices ---------------------------------------------------------------------------------

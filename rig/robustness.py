@@ -134,12 +134,15 @@ def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s
 
 
 def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
-    """The whole two-step session in memory: true signals, command, estimate."""
+    """The whole session in memory (the profile's length, or session.duration_s if shorter): true
+    signals, command, estimate."""
     fs = config.session.sample_rate_hz
     loop = PlantLoop(damping)
     plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
     profile = make_profile(config.profile, fs, config.plant.vibrator)
     n_total = profile.n_samples
+    if config.session.duration_s > 0:
+        n_total = min(n_total, int(round(config.session.duration_s * fs)))
     sensors = SensorChain(config.sensors)
     out = np.empty((n_total, pk.N_OUT))
     measured = np.empty((BLOCK, N_SENSORS))

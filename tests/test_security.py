@@ -45,7 +45,8 @@ def test_a_session_writes_only_under_its_directory(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out / "session"), "--duration", "2"],
                           cwd=cwd, env=env, capture_output=True, text=True, timeout=100)
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in (out / "session").iterdir()) == ["can.blf", "session.h5", "session.rrd", "status.json"]
+    written = sorted(p.name for p in (out / "session").iterdir())
+    assert written == ["can.blf", "session.h5", "session.rrd", "status.json"]
     for d in (home, tmp, cwd):
         left = [str(p.relative_to(d)) for p in d.rglob("*")]
         assert left == [], f"written outside the session directory, in {d.name}: {left}"
