@@ -1,0 +1,325 @@
+"""`rig campaign SPEC.toml --out DIR`: many lockstep sessions, on local processes or a Dask cluster.
+
+A spec names a base configuration, a profile, the axes (any configuration key, with a list of
+values, a linear range, or random samples drawn from the spec's seed), the strategies and
+identifiers, and the metrics to keep. Each task is one lockstep session of the resolved
+configuration, run in memory: a pure function of that configuration, so its result is cached under
+DIR/tasks/ by a hash of the resolved configuration, the strategy, the identifier and the software
+version. A campaign that is interrupted resumes: what is done is skipped. A task that raises is
+recorded with its error and the campaign goes on. The result is DIR/results.parquet (one row per
+task: its axes, strategy, identifier and every metric), DIR/summary.md and a plot per metric.
+
+Executors are `concurrent.futures.Executor`s: local processes by default, or Dask distributed
+(`pip install '.[dask]'`): a `LocalCluster`, or an existing scheduler (`distributed.Client(address)
+.get_executor()`, with retries, so a lost worker's tasks run again elsewhere).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import itertools
+import json
+import math
+import multiprocessing
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, load_config
+from .lockstep import software_version
+
+# what viewer.report.session_metrics gives of a session (ISO 2631-1 W_k: weighted_rms, MTVV, VDV)
+METRICS = ("rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "mtvv_m_s2", "vdv_m_s1_75", "rms_suspension_travel_m",
+           "max_suspension_travel_m", "rms_a_body_m_s2", "switches", "mean_damping")
+STRATEGIES = ("adaptive", "smooth", "min", "max", "passive", "skyhook", "groundhook")
+
+
+class SpecError(ValueError):
+    """A spec that cannot run: names the file, the entry and what was expected."""
+
+    def __init__(self, path: Path, where: str, message: str):
+        super().__init__(f"{path}: {where}: {message}")
+
+
+@dataclass(frozen=True)
+class Axis:
+    key: str
+    values: tuple
+
+
+@dataclass(frozen=True)
+class Task:
+    overrides: tuple[tuple[str, object], ...]  # (key, value) of each axis
+    strategy: str
+    identifier: str
+
+    def override_texts(self) -> list[str]:
+        return [f"{k}={json.dumps(v)}" for k, v in self.overrides]
+
+
+@dataclass(frozen=True)
+class Spec:
+    path: Path
+    name: str
+    base: Path
+    profile: str | None
+    duration_s: float | None
+    sets: tuple[str, ...]
+    axes: tuple[Axis, ...]
+    strategies: tuple[str, ...]
+    identifiers: tuple[str, ...]
+    metrics: tuple[str, ...]
+    seed: int
+    tasks: tuple[Task, ...] = field(default=())
+
+
+def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
+    where = f"axis {i + 1}"
+    key = entry.get("key")
+    if not isinstance(key, str) or not key:
+        raise SpecError(path, where, "needs key = \"section.name\" (a configuration key)")
+    where = f"axis {key!r}"
+    given = [k for k in ("values", "range", "random") if k in entry]
+    if len(given) != 1:
+        raise SpecError(path, where, "needs exactly one of values = [...], range = {start, stop, num}, "
+                                     "random = {low, high, n}")
+    if "values" in entry:
+        values = entry["values"]
+        if not isinstance(values, list) or not values:
+            raise SpecError(path, where, "values: a non-empty list")
+    elif "range" in entry:
+        r = entry["range"]
+        try:
+            num = int(r["num"])
+            values = [float(v) for v in np.linspace(float(r["start"]), float(r["stop"]), num)]
+        except (KeyError, TypeError, ValueError):
+            raise SpecError(path, where, "range = {start = A, stop = B, num = N}") from None
+        if num < 1:
+            raise SpecError(path, where, f"range: num must be at least 1, got {num}")
+    else:
+        r = entry["random"]
+        try:
+            n = int(r["n"])
+            values = [float(v) for v in rng.uniform(float(r["low"]), float(r["high"]), n)]
+        except (KeyError, TypeError, ValueError):
+            raise SpecError(path, where, "random = {low = A, high = B, n = N}") from None
+        if n < 1:
+            raise SpecError(path, where, f"random: n must be at least 1, got {n}")
+    return Axis(key, tuple(values))
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check the spec, and check every task's configuration: a bad spec is refused here,
+    before anything runs."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SpecError(path, "file", "no such campaign spec") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(path, "TOML", str(exc)) from None
+    c = data.get("campaign")
+    if not isinstance(c, dict):
+        raise SpecError(path, "[campaign]", "the spec needs a [campaign] table")
+    unknown = sorted(set(c) - {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers",
+                               "metrics", "seed"})
+    if unknown:
+        raise SpecError(path, unknown[0], "unknown entry of [campaign]")
+    base = (path.parent / c.get("base", "../mock.toml")).resolve()
+    rng = np.random.default_rng(int(c.get("seed", 0)))
+    axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
+    if len({a.key for a in axes}) != len(axes):
+        raise SpecError(path, "axis", "two axes name the same key")
+    strategies = tuple(c.get("strategies", ["adaptive"]))
+    for s in strategies:
+        if s not in STRATEGIES and not str(s).startswith("fixed:"):
+            raise SpecError(path, "strategies", f"{s!r}: expected one of {', '.join(STRATEGIES)} or fixed:U")
+    identifiers = tuple(c.get("identifiers", ["zero_crossing"]))
+    metrics = tuple(c.get("metrics", list(METRICS)))
+    for m in metrics:
+        if m not in METRICS:
+            raise SpecError(path, "metrics", f"{m!r}: expected some of {', '.join(METRICS)}")
+    if not strategies or not identifiers or not metrics:
+        raise SpecError(path, "strategies / identifiers / metrics", "an empty list")
+    spec = Spec(path, str(c.get("name", path.stem)), base, c.get("profile"),
+                float(c["duration_s"]) if "duration_s" in c else None, tuple(c.get("set", [])), axes,
+                strategies, identifiers, metrics, int(c.get("seed", 0)))
+    tasks = tuple(Task(tuple(zip((a.key for a in axes), combo, strict=True)), s, ident)
+                  for combo in itertools.product(*(a.values for a in axes))
+                  for s in strategies for ident in identifiers)
+    checked = set()
+    for t in tasks:  # every resolved configuration must load: unknown keys, values out of range
+        key = t.overrides
+        if key in checked:
+            continue
+        checked.add(key)
+        try:
+            resolve(spec, t)
+        except ConfigError as exc:
+            axis = next((k for k, _ in t.overrides if k == exc.key), exc.key)
+            raise SpecError(path, f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}",
+                            str(exc)) from None
+    return Spec(**{**spec.__dict__, "tasks": tasks})
+
+
+def resolve(spec: Spec, task: Task):
+    return load_config(spec.base, list(spec.sets) + task.override_texts(), profile=spec.profile,
+                       duration_s=spec.duration_s)
+
+
+def task_key(spec: Spec, task: Task) -> str:
+    """The cache key: what the result depends on, and nothing else."""
+    config = resolve(spec, task)
+    text = "\n".join([config.to_toml(), task.strategy, task.identifier, software_version()])
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def run_task(args: tuple) -> dict:
+    """One lockstep session in memory and its metrics (a pure function: a worker needs nothing else)."""
+    spec, task = args
+    from viewer.report import session_metrics
+
+    from . import robustness as rb
+    from .strategies import make_damping
+
+    try:
+        config = resolve(spec, task)
+        signals = rb._simulate(config, make_damping(config, task.strategy, identifier=task.identifier))
+        fs = config.session.sample_rate_hz
+        sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
+        m = session_metrics(sig, None, {"damping": signals["u"]}, None, fs, config.plant.tyre.stiffness_n_m)
+        return {"metrics": {k: float(m.get(k, math.nan)) for k in spec.metrics}, "error": ""}
+    except Exception as exc:  # noqa: BLE001 - recorded with the task, the campaign goes on
+        return {"metrics": {k: math.nan for k in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def make_executor(kind: str, jobs: int, scheduler: str | None = None):
+    """(executor, close) for "local" (processes) or "dask" (a LocalCluster, or `scheduler`)."""
+    if kind == "local":
+        ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
+    if kind == "dask":
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise RuntimeError("--executor dask needs Dask distributed: pip install '.[dask]'") from None
+        if scheduler:
+            client = Client(scheduler)
+            cluster = None
+        else:
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None)
+            client = Client(cluster)
+
+        def close():
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        return client.get_executor(retries=2, pure=False), close
+    raise ValueError(f"unknown executor {kind!r}; expected local or dask")
+
+
+@dataclass
+class CampaignResult:
+    rows: list[dict]
+    ran: int
+    cached: int
+    failed: int
+
+
+def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, scheduler: str | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> CampaignResult:
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / "tasks"
+    cache.mkdir(exist_ok=True)
+    keys = [task_key(spec, t) for t in spec.tasks]
+    results: dict[str, dict] = {}
+    for key in keys:
+        path = cache / f"{key}.json"
+        if path.exists():
+            results[key] = json.loads(path.read_text())
+    todo = [(k, t) for k, t in zip(keys, spec.tasks, strict=True) if k not in results]
+    cached = len(spec.tasks) - len(todo)
+    done = cached
+    if progress is not None:
+        progress(done, len(spec.tasks))
+    if todo:
+        ex, close = make_executor(executor, jobs, scheduler)
+        try:
+            futures = {ex.submit(run_task, (spec, t)): k for k, t in todo}
+            for fut in cf.as_completed(futures):
+                key = futures[fut]
+                try:
+                    result = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a worker lost for good: recorded, not retried again
+                    result = {"metrics": {m: math.nan for m in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
+                if not result["error"]:  # errors are not cached: a rerun tries them again
+                    tmp = cache / f"{key}.json.tmp"
+                    tmp.write_text(json.dumps(result))
+                    tmp.replace(cache / f"{key}.json")
+                results[key] = result
+                done += 1
+                if progress is not None:
+                    progress(done, len(spec.tasks))
+        finally:
+            close()
+    rows = []
+    for key, t in zip(keys, spec.tasks, strict=True):
+        r = results[key]
+        rows.append({**{k: v for k, v in t.overrides}, "strategy": t.strategy, "identifier": t.identifier,
+                     **r["metrics"], "error": r["error"], "task": key})
+    write_table(out / "results.parquet", rows, spec)
+    write_summary(out, rows, spec)
+    return CampaignResult(rows, len(todo), cached, sum(1 for r in rows if r["error"]))
+
+
+def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pylist(rows)
+    meta = {"rig.campaign": json.dumps({"spec": str(spec.path), "name": spec.name, "seed": spec.seed,
+                                        "axes": [a.key for a in spec.axes], "software_version": software_version()})}
+    pq.write_table(table.replace_schema_metadata(meta), path)
+
+
+def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = [f"# Campaign {spec.name}", "", f"Spec `{spec.path}`, {len(rows)} tasks "
+             f"({sum(1 for r in rows if r['error'])} failed), seed {spec.seed}.", ""]
+    axis = spec.axes[0].key if spec.axes else None
+    for metric in spec.metrics:
+        lines += [f"## {metric}", "", "| strategy | mean | min | max |", "|---|---:|---:|---:|"]
+        for s in spec.strategies:
+            v = np.array([r[metric] for r in rows if r["strategy"] == s and not r["error"]], dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                lines.append(f"| {s} | {v.mean():.4g} | {v.min():.4g} | {v.max():.4g} |")
+        lines.append("")
+        if axis is not None:
+            fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+            for s in spec.strategies:
+                pts = sorted((float(r[axis]), r[metric]) for r in rows if r["strategy"] == s and not r["error"]
+                             and isinstance(r[axis], (int, float)))
+                if pts:
+                    xs = sorted({x for x, _ in pts})
+                    ax.plot(xs, [np.nanmean([y for x2, y in pts if x2 == x]) for x in xs], marker="o", label=s)
+            ax.set_xlabel(axis)
+            ax.set_ylabel(metric)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+            fig.savefig(out / f"{metric}.png", dpi=90)
+            plt.close(fig)
+            lines += [f"![{metric}]({metric}.png)", ""]
+    errors = [r for r in rows if r["error"]]
+    if errors:
+        lines += ["## Failed tasks", ""] + [f"- {r['task']}: {r['error']}" for r in errors] + [""]
+    (out / "summary.md").write_text("\n".join(lines))

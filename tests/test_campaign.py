@@ -1,0 +1,117 @@
+"""`rig campaign`: a spec's tasks run once each, on local processes or Dask, resume, and bad specs are
+refused before anything runs."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from rig.campaign import SpecError, load_spec, run_campaign
+from rig.cli import main
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def write_spec(tmp_path: Path, body: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(f'[campaign]\nname = "t"\nbase = "{CONFIGS / "mock.toml"}"\nprofile = "road"\n'
+                    f"duration_s = 2.0\n{body}")
+    return path
+
+
+SMALL = '''strategies = ["adaptive", "min"]
+metrics = ["rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "switches"]
+[[campaign.axis]]
+key = "plant.sprung_mass_kg"
+values = [330.0, 400.0]
+'''
+
+
+def table(out: Path):
+    return pq.read_table(out / "results.parquet").sort_by("task")
+
+
+@pytest.mark.timeout(300)
+def test_a_campaign_runs_each_task_once_and_resumes(tmp_path):
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    assert len(spec.tasks) == 4
+    first = run_campaign(spec, tmp_path / "out", jobs=2)
+    assert (first.ran, first.cached, first.failed) == (4, 0, 0)
+    t = table(tmp_path / "out")
+    assert t.num_rows == 4 and set(t.column("strategy").to_pylist()) == {"adaptive", "min"}
+    assert sorted(set(t.column("plant.sprung_mass_kg").to_pylist())) == [330.0, 400.0]
+    assert all(math.isfinite(v) and v > 0 for v in t.column("rms_dynamic_tyre_load_n").to_pylist())
+    assert t.column("switches").to_pylist().count(0.0) >= 2  # fixed min never switches
+    assert (tmp_path / "out" / "summary.md").read_text().startswith("# Campaign t")
+    # interrupted: two tasks' results never written; the rerun runs just those, and the table is the same
+    cached = sorted((tmp_path / "out" / "tasks").glob("*.json"))
+    for path in cached[:2]:
+        path.unlink()
+    again = run_campaign(spec, tmp_path / "out", jobs=2)
+    assert (again.ran, again.cached) == (2, 2)
+    assert table(tmp_path / "out").equals(t)
+
+
+@pytest.mark.timeout(300)
+def test_a_failing_task_is_recorded_and_the_campaign_goes_on(tmp_path, capsys):
+    spec = write_spec(tmp_path, SMALL.replace('["adaptive", "min"]', '["min", "fixed:7"]')
+                      .replace("values = [330.0, 400.0]", "values = [330.0]"))
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
+    assert "1 failed" in capsys.readouterr().out
+    rows = table(tmp_path / "out").to_pylist()
+    by_strategy = {r["strategy"]: r for r in rows}
+    assert by_strategy["min"]["error"] == "" and by_strategy["min"]["rms_dynamic_tyre_load_n"] > 0
+    assert by_strategy["fixed:7"]["error"] and math.isnan(by_strategy["fixed:7"]["rms_dynamic_tyre_load_n"])
+    assert "Failed tasks" in (tmp_path / "out" / "summary.md").read_text()
+
+
+def test_run_task_records_an_error_instead_of_raising(tmp_path):
+    from rig.campaign import Task, run_task
+
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    result = run_task((spec, Task(spec.tasks[0].overrides, "fixed:7", "zero_crossing")))
+    assert result["error"] and all(math.isnan(v) for v in result["metrics"].values())
+
+
+@pytest.mark.parametrize(("body", "expected"), [
+    ('[[campaign.axis]]\nkey = "plant.no_such_key"\nvalues = [1.0]\n', "axis 'plant.no_such_key'"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = []\n', "values: a non-empty list"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [-5.0]\n', "axis 'plant.sprung_mass_kg'"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nrange = { start = 1.0, num = 3 }\n', "range = {start"),
+    ('strategies = ["fuzzy"]\n', "strategies: 'fuzzy'"),
+    ('metrics = ["speed"]\n', "metrics: 'speed'"),
+    ('colour = "red"\n', "colour: unknown entry"),
+])
+def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
+    spec = write_spec(tmp_path, body)
+    with pytest.raises(SpecError, match="spec.toml"):
+        load_spec(spec)
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "spec.toml" in err and expected in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_shipped_specs_load():
+    for name in ("sensitivity", "road"):
+        spec = load_spec(CONFIGS / "campaigns" / f"{name}.toml")
+        assert spec.tasks
+
+
+@pytest.mark.timeout(600)
+def test_dask_local_cluster_gives_the_local_table_row_for_row(tmp_path):
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        if os.environ.get("RIG_REQUIRE_DASK"):
+            pytest.fail("dask[distributed] is required here (pip install '.[dask]')")
+        pytest.skip("dask[distributed] not installed")
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    run_campaign(spec, tmp_path / "local", jobs=2)
+    result = run_campaign(spec, tmp_path / "dask", executor="dask", jobs=2)
+    assert result.ran == 4 and result.failed == 0
+    assert table(tmp_path / "dask").equals(table(tmp_path / "local"))
