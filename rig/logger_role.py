@@ -209,13 +209,15 @@ class SessionLogger:
         self.ctx.status[rs.S_LOGGER_ROWS] = self.rows_written
 
     def close(self) -> None:
-        if self.can_log is not None:
-            self.can_log.close()
-        for c in self.consumers.values():
-            c.close()
-        if self.truth:
-            self.truth.close()
-        self.writer.close()
+        try:
+            if self.can_log is not None:
+                self.can_log.close()  # on a full disk this raises too: the session file closes all the same
+        finally:
+            for c in self.consumers.values():
+                c.close()
+            if self.truth:
+                self.truth.close()
+            self.writer.close()
 
 
 def main(ctx: LoggerContext) -> None:
