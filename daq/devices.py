@@ -306,9 +306,10 @@ class CanDevices(Device):
             if msg is None:
                 return valid
             wait = 0.0
+            data = bytes(msg.data)
             if self.traffic is not None:
-                self.traffic.append((time.monotonic(), True, msg.arbitration_id, bytes(msg.data)))
-            result = self.checker.check(msg.arbitration_id, bytes(msg.data))
+                self.traffic.append((time.monotonic(), True, msg.arbitration_id, data))
+            result = self.checker.check(msg.arbitration_id, data)
             if result is not None:
                 name, values = result
                 if name in (DAMPER_STATUS, VIB_STATUS):

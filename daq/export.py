@@ -128,11 +128,16 @@ def output_path(session: Path, fmt: str, out: str | Path | None = None) -> Path:
     return base.with_name(base.name + ".mf4") if fmt == "mf4" else base
 
 
-def planned_files(f: h5py.File, fmt: str, out: Path) -> list[Path]:
+def part_path(prefix: Path, part: str, ext: str) -> Path:
+    """Parquet and CSV: PREFIX.PART.EXT, one file per group (and the CSV's events)."""
+    return prefix.parent / f"{prefix.name}.{part}.{ext}"
+
+
+def planned_files(groups: list[_Group], fmt: str, out: Path) -> list[Path]:
     if fmt == "mf4":
         return [out]
-    files = [out.parent / f"{out.name}.{g.name}.{fmt}" for g in _groups(f)]
-    return files + ([out.parent / f"{out.name}.events.csv"] if fmt == "csv" else [])
+    files = [part_path(out, g.name, fmt) for g in groups]
+    return files + ([part_path(out, "events", "csv")] if fmt == "csv" else [])
 
 
 def export(session: str | Path, fmt: str, out: str | Path | None = None,
@@ -148,7 +153,7 @@ def export(session: str | Path, fmt: str, out: str | Path | None = None,
         groups = _groups(f)
         if not groups:
             raise ValueError(f"{session}: the session holds no rows to export")
-        existing = [p for p in planned_files(f, fmt, out) if p.exists()]
+        existing = [p for p in planned_files(groups, fmt, out) if p.exists()]
         if existing and not overwrite:
             more = f" (and {len(existing) - 1} more of the files to write)" if len(existing) > 1 else ""
             raise FileExistsError(f"{existing[0]} exists{more}; --force overwrites")
@@ -240,7 +245,7 @@ def _write_parquet(f: h5py.File, groups, prefix: Path, advance) -> list[Path]:
                 m["names"] = json.dumps(list(ENUM_NAMES[c]))
             fields.append(pa.field(c, pa.from_numpy_dtype(_column(g[c], 0, 1).dtype), metadata=m))
         schema = pa.schema(fields, metadata=meta)
-        path = prefix.parent / f"{prefix.name}.{name}.parquet"
+        path = part_path(prefix, name, "parquet")
         path.parent.mkdir(parents=True, exist_ok=True)
         with pq.ParquetWriter(path, schema) as writer:
             for start, stop in _chunks(rows):
@@ -265,7 +270,7 @@ def _write_csv(f: h5py.File, groups, prefix: Path, advance) -> list[Path]:
     written = []
     for g in groups:
         name, columns, rows = g.name, g.columns, g.rows
-        path = prefix.parent / f"{prefix.name}.{name}.csv"
+        path = part_path(prefix, name, "csv")
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
@@ -277,7 +282,7 @@ def _write_csv(f: h5py.File, groups, prefix: Path, advance) -> list[Path]:
                 w.writerows(zip(*text, strict=True))
                 advance((stop - start) * len(columns))
         written.append(path)
-    path = prefix.parent / f"{prefix.name}.events.csv"
+    path = part_path(prefix, "events", "csv")
     path.write_text(_events_csv_text(_events(f)))
     written.append(path)
     return written

@@ -75,6 +75,7 @@ class Spec:
     metrics: tuple[str, ...]
     seed: int
     tasks: tuple[Task, ...] = field(default=())
+    keys: tuple[str, ...] = field(default=())  # each task's cache key (task_key), in the order of tasks
 
 
 def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
@@ -92,24 +93,25 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
         if not isinstance(values, list) or not values:
             raise SpecError(path, where, "values: a non-empty list")
     elif "range" in entry:
-        r = entry["range"]
-        try:
-            num = int(r["num"])
-            values = [float(v) for v in np.linspace(float(r["start"]), float(r["stop"]), num)]
-        except (KeyError, TypeError, ValueError):
-            raise SpecError(path, where, "range = {start = A, stop = B, num = N}") from None
-        if num < 1:
-            raise SpecError(path, where, f"range: num must be at least 1, got {num}")
+        values = _generated(path, where, entry, "range", "{start = A, stop = B, num = N}", "num",
+                            lambda r, n: np.linspace(float(r["start"]), float(r["stop"]), n))
     else:
-        r = entry["random"]
-        try:
-            n = int(r["n"])
-            values = [float(v) for v in rng.uniform(float(r["low"]), float(r["high"]), n)]
-        except (KeyError, TypeError, ValueError):
-            raise SpecError(path, where, "random = {low = A, high = B, n = N}") from None
-        if n < 1:
-            raise SpecError(path, where, f"random: n must be at least 1, got {n}")
+        values = _generated(path, where, entry, "random", "{low = A, high = B, n = N}", "n",
+                            lambda r, n: rng.uniform(float(r["low"]), float(r["high"]), n))
     return Axis(key, tuple(values))
+
+
+def _generated(path: Path, where: str, entry: dict, form: str, usage: str, count_key: str, make) -> list[float]:
+    """The values of an axis given as a generated form (range, random): `make(table, count)`."""
+    table = entry[form]
+    try:
+        count = int(table[count_key])
+        values = [float(v) for v in make(table, count)] if count >= 1 else []
+    except (KeyError, TypeError, ValueError):
+        raise SpecError(path, where, f"{form} = {usage}") from None
+    if count < 1:
+        raise SpecError(path, where, f"{form}: {count_key} must be at least 1, got {count}")
+    return values
 
 
 def load_spec(path: str | Path) -> Spec:
@@ -151,19 +153,19 @@ def load_spec(path: str | Path) -> Spec:
     tasks = tuple(Task(tuple(zip((a.key for a in axes), combo, strict=True)), s, ident)
                   for combo in itertools.product(*(a.values for a in axes))
                   for s in strategies for ident in identifiers)
-    checked = set()
+    resolved: dict[tuple, str] = {}  # each set of axis values, resolved once: its configuration's TOML
     for t in tasks:  # every resolved configuration must load: unknown keys, values out of range
-        key = t.overrides
-        if key in checked:
+        if t.overrides in resolved:
             continue
-        checked.add(key)
         try:
-            resolve(spec, t)
+            resolved[t.overrides] = resolve(spec, t).to_toml()
         except ConfigError as exc:
             axis = next((k for k, _ in t.overrides if k == exc.key), exc.key)
             raise SpecError(path, f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}",
                             str(exc)) from None
-    return Spec(**{**spec.__dict__, "tasks": tasks})
+    version = software_version()
+    keys = tuple(task_key(resolved[t.overrides], t, version) for t in tasks)
+    return Spec(**{**spec.__dict__, "tasks": tasks, "keys": keys})
 
 
 def resolve(spec: Spec, task: Task):
@@ -171,10 +173,10 @@ def resolve(spec: Spec, task: Task):
                        duration_s=spec.duration_s)
 
 
-def task_key(spec: Spec, task: Task) -> str:
-    """The cache key: what the result depends on, and nothing else."""
-    config = resolve(spec, task)
-    text = "\n".join([config.to_toml(), task.strategy, task.identifier, software_version()])
+def task_key(config_toml: str, task: Task, version: str) -> str:
+    """The cache key: what the result depends on (the resolved configuration, the strategy, the
+    identifier, the software version), and nothing else."""
+    text = "\n".join([config_toml, task.strategy, task.identifier, version])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -236,7 +238,7 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "tasks"
     cache.mkdir(exist_ok=True)
-    keys = [task_key(spec, t) for t in spec.tasks]
+    keys = spec.keys
     results: dict[str, dict] = {}
     for key in keys:
         path = cache / f"{key}.json"

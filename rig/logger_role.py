@@ -65,7 +65,6 @@ class CanLog:
         self.status = status
         self.writer = None
         self.epoch_start = 0.0
-        self.frames = 0
 
     def write(self, rows: np.ndarray) -> None:
         import can
@@ -86,7 +85,6 @@ class CanLog:
                 timestamp=self.epoch_start + float(c["time"][i]), arbitration_id=int(c["arbitration_id"][i]),
                 is_extended_id=False, data=bytes(data[i, :dlc]), dlc=dlc, is_rx=bool(c["direction"][i] > 0.5),
                 channel=0))
-        self.frames += len(rows)
         self.writer.file.flush()  # to the OS every pass of the logger (20 ms)
 
     def close(self) -> None:
