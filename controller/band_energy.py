@@ -31,12 +31,12 @@ from numba import njit
 BANDS_PER_OCTAVE = 3
 Q = 2.0  # of each of the two biquads of a band
 
-# parameters: the number of bands, then per band (b0, a1, a2, smoothing alpha, centre Hz, the two
-# weights of its energy); b1 = 0, b2 = -b0
-P_N_BANDS = 0
-P_BASE = 1
-PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW = range(7)
-PB_SIZE = 7
+# parameters: the number of bands, whether the steeper opinion is wanted, then per band (b0, a1, a2,
+# smoothing alpha, centre Hz, the two weights of its energy, the centre's logarithm); b1 = 0, b2 = -b0
+P_N_BANDS, P_WANT_LOW = range(2)
+P_BASE = 2
+PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW, PB_LOG_FC = range(8)
+PB_SIZE = 8
 # state: the two opinions (Hz), then per band (two biquads of two delays each, energy)
 S_F, S_F_LOW = range(2)
 S_BASE = 2
@@ -51,15 +51,17 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
     return 2.0 ** (lo + np.arange(n) / BANDS_PER_OCTAVE)
 
 
-def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float = 3.0
+def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float | None = 3.0
          ) -> tuple[np.ndarray, np.ndarray]:
     """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
-    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`)."""
+    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`), None if nobody reads
+    it (its search and interpolation are a fifth of the bank's cost)."""
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
     n = len(fc)
     p = np.zeros(P_BASE + PB_SIZE * n)
     p[P_N_BANDS] = n
+    p[P_WANT_LOW] = weight_low is not None
     for k, f in enumerate(fc):
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
@@ -71,7 +73,8 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
         p[base + PB_ALPHA] = 1.0 - math.exp(-f / fs)  # energy smoothed over one period of the centre
         p[base + PB_FC] = f
         p[base + PB_W] = (f / fc[0]) ** -weight
-        p[base + PB_W_LOW] = (f / fc[0]) ** -weight_low
+        p[base + PB_W_LOW] = (f / fc[0]) ** -(weight_low or 0.0)
+        p[base + PB_LOG_FC] = math.log(f)
     s = np.zeros(S_BASE + SB_SIZE * n)
     s[S_F] = np.nan
     s[S_F_LOW] = np.nan
@@ -109,6 +112,8 @@ def step(s, p, x):
         s[S_F_LOW] = np.nan
         return s[S_F]
     s[S_F] = _interpolated(s, p, k, PB_W)
+    if p[P_WANT_LOW] == 0.0:
+        return s[S_F]
     k_low = _strongest_peak(s, p, PB_W_LOW)
     if k_low < 0:
         k_low = k
@@ -140,7 +145,7 @@ def _interpolated(s, p, k, column):
     """The band's centre moved by a parabola through the logarithms of its and its neighbours'
     weighted energies."""
     n = int(p[P_N_BANDS])
-    lf = math.log(p[P_BASE + PB_SIZE * k + PB_FC])
+    lf = p[P_BASE + PB_SIZE * k + PB_LOG_FC]
     delta = 0.0
     if 0 < k < n - 1:
         em = _weighted(s, p, k - 1, column)

@@ -157,7 +157,9 @@ class Identifier:
         if f_max_hz >= 0.45 * core_fs:
             raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
         self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
-        bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz)
+        wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
+        bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
+                                          weight_low=3.0 if wants_low else None)
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
                 highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz)]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])

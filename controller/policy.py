@@ -47,15 +47,16 @@ BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value a
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
+LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
 SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this long
 
-# parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, points,
-# per-point hysteresis)
+# parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
+# amplitude, points, per-point hysteresis)
 (P_MODE, P_N_SETS, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
  P_DERIV_ALPHA) = range(11)
 P_SETS = 11
-Q_AMPLITUDE, Q_N_POINTS, Q_FIRST = range(3)
-Q_POINTS = 3
+Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
+Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
 SET_SIZE = Q_POINT_HYST + MAX_POINTS
 # the wheel's transmissibility |z_wheel / h| at min and max damping on a log grid: the identifier sees
@@ -128,6 +129,8 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
         p[q + Q_AMPLITUDE] = amplitude
         p[q + Q_N_POINTS] = len(points)
         p[q + Q_FIRST] = 1.0 if first == "max" else 0.0
+        # the set is chosen every sample by log distance: the logarithms are taken once, here
+        p[q + Q_LOG_AMPLITUDE] = math.log(amplitude) if amplitude > 0.0 else 0.0
         p[q + Q_POINTS:q + Q_POINTS + len(points)] = points
         # hysteresis never wider than a quarter of the band on either side of a point, so a narrow
         # band (comfort's 13.5-14.3 Hz) can still be entered
@@ -213,9 +216,9 @@ def _choose_set(s, p, f, amp):
     s[S_LOG_AMP] = x
     cur = int(s[S_SET])
     best = cur
-    best_d = abs(x - math.log(p[P_SETS + SET_SIZE * cur + Q_AMPLITUDE])) - math.log(SET_HYSTERESIS)
+    best_d = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]) - LOG_SET_HYSTERESIS
     for k in range(n_sets):
-        d = abs(x - math.log(p[P_SETS + SET_SIZE * k + Q_AMPLITUDE]))
+        d = abs(x - p[P_SETS + SET_SIZE * k + Q_LOG_AMPLITUDE])
         if d < best_d:
             best = k
             best_d = d

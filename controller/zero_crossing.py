@@ -38,16 +38,18 @@ from numba import njit
 from .dsp import highpass_pole, within_factor
 
 # parameters: header, then per-channel low-pass coefficients
-P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0 = range(8)
-P_ALPHA = 8  # one per channel, up to MAX_CHANNELS
+# (the sample period and the time-out 1 / f_min are kept beside the rates they come from: a division
+# per channel per sample is a tenth of the estimator's cost)
+P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0, P_DECAY0, P_DT, P_TIMEOUT = range(11)
+P_ALPHA = 11  # one per channel, up to MAX_CHANNELS
 MAX_CHANNELS = 16
 N_PARAMS = P_ALPHA + MAX_CHANNELS
 # state: header (the two guides are the identifier's bank's opinions), then channels of C_SIZE
 S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW = range(7)
 S_CH = 7
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
- C_HALF4) = range(13)
-C_SIZE = 13
+ C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED) = range(17)
+C_SIZE = 17
 N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
@@ -83,27 +85,71 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     p[P_HP] = highpass_pole(DC_BLOCK * f_min, fs)
     p[P_N_CH] = len(corners)
     p[P_FC0] = corners[0]
+    p[P_DECAY0] = _envelope_decay(0.0, f_min, fs)
+    p[P_DT] = 1.0 / fs
+    p[P_TIMEOUT] = 1.0 / f_min
     p[P_ALPHA:P_ALPHA + len(corners)] = 1.0 - np.exp(-2.0 * np.pi * corners / fs)
     s = np.zeros(N_STATE)
     s[S_CHOSEN] = len(corners) - 1  # the widest until the bank has an opinion
+    for c in range(MAX_CHANNELS):
+        s[S_CH + C_SIZE * c + C_DECAY] = p[P_DECAY0]
     return p, s
 
 
+@njit(cache=True, inline="always")
+def _envelope_decay(period, f_min, fs):
+    """Per sample, the peak envelope forgets over about one period, so the hysteresis band follows the
+    signal down after a step (with no period yet: over two periods of f_min). Kept in the state and
+    recomputed only when the period changes: an exponential per channel per sample was a third of the
+    estimator's cost."""
+    dt = 1.0 / fs
+    return math.exp(-dt / period) if period > 0.0 else math.exp(-f_min * dt / 2.0)
+
+
+@njit(cache=True, inline="always")
+def _set_period(s, b, p, period):
+    """The channel's period, with its frequency (0 while none) and its envelope's decay."""
+    s[b + C_PERIOD] = period
+    s[b + C_FREQ] = 1.0 / period if period > 0.0 else 0.0
+    s[b + C_DECAY] = _envelope_decay(period, p[P_FMIN], p[P_FS]) if period > 0.0 else p[P_DECAY0]
+
+
 @njit(cache=True, inline="always", error_model="numpy")
-def _crossings(s, b, p, value, t):
-    """Feed one filtered sample to the channel at state offset b; returns its frequency (Hz) or 0."""
-    dt = 1.0 / p[P_FS]
-    # the peak envelope forgets over about one period, so the hysteresis band follows the signal
-    # down after a step (with no period yet: over two periods of f_min)
-    period = s[b + C_PERIOD]
-    decay = math.exp(-dt / period) if period > 0.0 else math.exp(-p[P_FMIN] * dt / 2.0)
-    env = max(abs(value), s[b + C_ENV] * decay)
+def _filter_and_arm(s, b, p, alpha, x, t):
+    """A channel's sample, the part every sample needs: its four low-passes, the peak envelope, the
+    arming beyond the hysteresis band, and whether it crossed (its instant interpolated between the
+    two samples, into C_CROSS_T) or timed out. Written without branches (selects, `&`, `|`) so the
+    channels run at the machine's width; what a crossing or a time-out changes is `_on_event`'s.
+    Returns True if `_on_event` must see this sample."""
+    y = x
+    for i in range(C_LP1, C_LP4 + 1):
+        y = s[b + i] + alpha * (y - s[b + i])
+        s[b + i] = y
+    dt = p[P_DT]
+    env = max(abs(y), s[b + C_ENV] * s[b + C_DECAY])
     s[b + C_ENV] = env
     band = p[P_HYST] * env
     prev = s[b + C_PREV]
     armed = s[b + C_ARMED]
-    if (armed < 0.0 and prev < 0.0 <= value) or (armed > 0.0 and prev > 0.0 >= value):
-        tc = t - dt + dt * prev / (prev - value)
+    crossed = ((armed < 0.0) & (prev < 0.0) & (0.0 <= y)) | ((armed > 0.0) & (prev > 0.0) & (0.0 >= y))
+    tc = t - dt + dt * prev / (prev - y)  # used only if it crossed (else it may be 0 / 0)
+    s[b + C_CROSS_T] = tc
+    armed = 0.0 if crossed else armed
+    armed = -1.0 if y < -band else (1.0 if y > band else armed)
+    s[b + C_ARMED] = armed
+    s[b + C_PREV] = y
+    last_t = tc if crossed else s[b + C_LAST_T]
+    timed_out = (last_t > 0.0) & (t - last_t > p[P_TIMEOUT])
+    s[b + C_CROSSED] = 1.0 if crossed else 0.0
+    return crossed | timed_out
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _on_event(s, b, p, t):
+    """A crossing's bookkeeping (half periods, the period's consistency, the chain broken by an
+    implausible half period) and the reset after no crossing for 1 / f_min."""
+    if s[b + C_CROSSED] != 0.0:
+        tc = s[b + C_CROSS_T]
         last_t = s[b + C_LAST_T]
         if last_t > 0.0:
             half = tc - last_t
@@ -117,7 +163,7 @@ def _crossings(s, b, p, value, t):
                         older = s[b + C_HALF3] + s[b + C_HALF4]
                         if period < AVERAGE_BELOW_S and s[b + C_HALF4] > 0.0 and abs(older - period) <= SAME * period:
                             accepted = 0.5 * (period + older)
-                        s[b + C_PERIOD] = accepted
+                        _set_period(s, b, p, accepted)
                     s[b + C_LAST_RAW] = period
                 s[b + C_HALF4] = s[b + C_HALF3]
                 s[b + C_HALF3] = last_half
@@ -127,20 +173,12 @@ def _crossings(s, b, p, value, t):
                 s[b + C_HALF3] = 0.0
                 s[b + C_HALF4] = 0.0
         s[b + C_LAST_T] = tc
-        armed = 0.0
-    if value < -band:
-        armed = -1.0
-    elif value > band:
-        armed = 1.0
-    s[b + C_ARMED] = armed
-    s[b + C_PREV] = value
-    if s[b + C_LAST_T] > 0.0 and t - s[b + C_LAST_T] > 1.0 / p[P_FMIN]:
-        s[b + C_PERIOD] = 0.0
+    if s[b + C_LAST_T] > 0.0 and t - s[b + C_LAST_T] > p[P_TIMEOUT]:
+        _set_period(s, b, p, 0.0)
         s[b + C_LAST_HALF] = 0.0
         s[b + C_LAST_RAW] = 0.0
         s[b + C_HALF3] = 0.0
         s[b + C_HALF4] = 0.0
-    return 1.0 / s[b + C_PERIOD] if s[b + C_PERIOD] > 0.0 else 0.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -152,8 +190,7 @@ def _channel_for(p, f, n_ch):
 
 @njit(cache=True, inline="always")
 def _channel_frequency(s, p, c):
-    period = s[S_CH + C_SIZE * c + C_PERIOD]
-    return 1.0 / period if period > 0.0 else 0.0
+    return s[S_CH + C_SIZE * c + C_FREQ]
 
 
 @njit(cache=True, error_model="numpy")
@@ -185,17 +222,14 @@ def step(s, p, x):
         if fc > TRACK * CHANNEL_HOLD * coarse or fc < TRACK / math.sqrt(2.0) / CHANNEL_HOLD * coarse:
             chosen = _channel_for(p, coarse, n_ch)
             s[S_CHOSEN] = chosen
-    fine = 0.0
+    # every channel filters and arms; the few that crossed or timed out then do their bookkeeping
+    events = False
     for c in range(n_ch):
-        b = S_CH + C_SIZE * c
-        alpha = p[P_ALPHA + c]
-        y = hp
-        for i in range(C_LP1, C_LP4 + 1):
-            y = s[b + i] + alpha * (y - s[b + i])
-            s[b + i] = y
-        f = _crossings(s, b, p, y, t)
-        if c == chosen:
-            fine = f
+        events |= _filter_and_arm(s, S_CH + C_SIZE * c, p, p[P_ALPHA + c], hp, t)
+    if events:
+        for c in range(n_ch):
+            _on_event(s, S_CH + C_SIZE * c, p, t)
+    fine = _channel_frequency(s, p, chosen)
     if fine > 0.0:
         if not coarse > 0.0 or within_factor(fine, coarse, AGREE):
             return fine
