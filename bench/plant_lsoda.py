@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller import damping_controller as dc
 from hil import plant_kernel as pk
+from hil.sensors import N_SENSORS, measure_one
 
 EVENT_TOL_S = 1e-9  # the friction switching instant, located to this
 CHUNK = 64  # samples per LSODA call between checks of the friction mode
@@ -114,64 +116,116 @@ if lsoda is not None:
         return sol[1].copy(), ok
 
     @njit
-    def _simulate(d, rtol, atol, out):
-        """Rows of `out` (a_body, a_wheel, defl_susp, defl_tyre, x_input) at the end of each sample."""
+    def _chunk(y, t, i, d, rtol, atol, out, ends):
+        """Integrate on from y at t (inside or at the start of sample i) over up to CHUNK samples,
+        to the first change of the command or of the friction mode. Writes the rows of the samples
+        it completes, and in `ends` their end states (7) and friction mode (stuck, slip); returns
+        (y, t, i) to go on from and whether LSODA failed."""
         dt, n = d[H_DT], int(d[H_N])
         p, spring, damper, knots, u = _views(d)
         m, mw = p[pk.P_M], p[pk.P_MW]
         f_break = p[pk.P_FC] + p[pk.P_FS]
+        # a chunk ends at a change of the command too (a known discontinuity: a restart there)
+        j_end = min(n, i + CHUNK)
+        for j in range(i + 1, j_end):
+            if u[j] != u[i]:
+                j_end = j
+                break
+        ts = np.empty(j_end - i + 1)
+        ts[0] = t
+        for j in range(i, j_end):
+            ts[j - i + 1] = (j + 1) * dt
+        sol, ok = lsoda(_RHS, y, ts, d, rtol=rtol, atol=atol, mxstep=100_000)
+        # the first sample end where the friction mode had to change
+        fired = -1
+        for k in range(1, ts.shape[0]):
+            if _switch_condition(sol[k], ts[k], d)[0] > 0.0:
+                fired = k
+                break
+        last = ts.shape[0] - 1 if fired < 0 else fired - 1
+        for k in range(1, last + 1):
+            _write(out, i + k - 1, sol[k], ts[k], d)
+            _keep(ends, i + k - 1, sol[k], d)
+        if fired < 0:
+            return sol[last].copy(), ts[last], j_end, not ok
+        # bisect the instant in (ts[fired - 1], ts[fired]] from the state at its start
+        y0, lo, hi = sol[fired - 1].copy(), ts[fired - 1], ts[fired]
+        while hi - lo > EVENT_TOL_S:
+            mid = 0.5 * (lo + hi)
+            ym, _ = _advance(y0, ts[fired - 1], mid, d, rtol, atol)
+            if _switch_condition(ym, mid, d)[0] > 0.0:
+                hi = mid
+            else:
+                lo = mid
+        y, _ = _advance(y0, ts[fired - 1], hi, d, rtol, atol)
+        f_stick = _switch_condition(y, hi, d)[1]
+        if d[H_STUCK] != 0.0:
+            d[H_STUCK], d[H_SLIP] = 0.0, 1.0 if f_stick > 0.0 else -1.0
+        elif abs(f_stick) <= f_break:
+            d[H_STUCK] = 1.0
+            v_common = (m * y[1] + mw * y[3]) / (m + mw)  # momentum kept, as in the kernel
+            y[1] = v_common
+            y[3] = v_common
+        else:
+            d[H_SLIP] = -d[H_SLIP]
+        t, i = hi, i + fired - 1
+        if ts[fired] - hi <= EVENT_TOL_S:  # the switch came at the sample's end: the sample is done
+            _write(out, i, y, ts[fired], d)
+            _keep(ends, i, y, d)
+            t, i = ts[fired], i + 1
+        return y, t, i, not ok
+
+    @njit(cache=True, inline="always")
+    def _keep(ends, j, y, d):
+        ends[j, :7] = y
+        ends[j, 7] = d[H_STUCK]
+        ends[j, 8] = d[H_SLIP]
+
+    @njit
+    def _simulate(d, rtol, atol, out):
+        """Rows of `out` (a_body, a_wheel, defl_susp, defl_tyre, x_input) at the end of each sample."""
+        ends = np.empty((int(d[H_N]), 9))
         y = np.zeros(7)
         t, i = 0.0, 0  # y is the state at t; samples before i are written
         failures = 0
+        while i < int(d[H_N]):
+            y, t, i, failed = _chunk(y, t, i, d, rtol, atol, out, ends)
+            failures += failed
+        return failures
+
+    @njit  # not cached: it calls the controller's kernels, whose changes numba's cache would not see
+    def _simulate_closed(d, rtol, atol, out, state, params, noise, sensor_p, t0, fs, u0):
+        """The plant under the damping controller, as `rig.closed_loop` runs it: the command decided
+        on sample i's measurements (the plant's rows through the sensor chain) holds over sample
+        i + 1. LSODA integrates on while the command stays; when the controller changes it after
+        sample k, the samples integrated beyond k are taken back and the run restarts from k's end
+        (its state and friction mode kept in `ends`), the new command in force from k + 1."""
+        n = int(d[H_N])
+        _, _, _, _, u = _views(d)
+        ends = np.empty((n, 9))
+        measured = np.empty(N_SENSORS)
+        u[:] = u0
+        y = np.zeros(7)
+        t, i = 0.0, 0  # y is the state at t; samples before i are written
+        decided = 0  # samples before this one are the controller's
+        failures = 0
         while i < n:
-            # a chunk ends at a change of the command too (a known discontinuity: a restart there)
-            j_end = min(n, i + CHUNK)
-            for j in range(i + 1, j_end):
-                if u[j] != u[i]:
-                    j_end = j
+            y, t, i, failed = _chunk(y, t, i, d, rtol, atol, out, ends)
+            failures += failed
+            while decided < i:
+                k = decided
+                for c in range(N_SENSORS):
+                    measured[c] = measure_one(out[k, c], noise[k, c], sensor_p[0, c], sensor_p[1, c])
+                cmd = dc.step(state, params, t0 + k / fs, measured[pk.O_A_WHEEL], measured[pk.O_A_BODY],
+                              measured[pk.O_DEFL_SUSP])[0]
+                decided += 1
+                if k + 1 < n and cmd != u[k + 1]:
+                    # from the end of sample k on (anything integrated past it had the old command)
+                    u[k + 1:] = cmd
+                    y = ends[k, :7].copy()
+                    d[H_STUCK], d[H_SLIP] = ends[k, 7], ends[k, 8]
+                    t, i = (k + 1) * d[H_DT], k + 1
                     break
-            ts = np.empty(j_end - i + 1)
-            ts[0] = t
-            for j in range(i, j_end):
-                ts[j - i + 1] = (j + 1) * dt
-            sol, ok = lsoda(_RHS, y, ts, d, rtol=rtol, atol=atol, mxstep=100_000)
-            failures += 0 if ok else 1
-            # the first sample end where the friction mode had to change
-            fired = -1
-            for k in range(1, ts.shape[0]):
-                if _switch_condition(sol[k], ts[k], d)[0] > 0.0:
-                    fired = k
-                    break
-            last = ts.shape[0] - 1 if fired < 0 else fired - 1
-            for k in range(1, last + 1):
-                _write(out, i + k - 1, sol[k], ts[k], d)
-            if fired < 0:
-                y, t, i = sol[last].copy(), ts[last], j_end
-                continue
-            # bisect the instant in (ts[fired - 1], ts[fired]] from the state at its start
-            y0, lo, hi = sol[fired - 1].copy(), ts[fired - 1], ts[fired]
-            while hi - lo > EVENT_TOL_S:
-                mid = 0.5 * (lo + hi)
-                ym, ok = _advance(y0, ts[fired - 1], mid, d, rtol, atol)
-                if _switch_condition(ym, mid, d)[0] > 0.0:
-                    hi = mid
-                else:
-                    lo = mid
-            y, ok = _advance(y0, ts[fired - 1], hi, d, rtol, atol)
-            f_stick = _switch_condition(y, hi, d)[1]
-            if d[H_STUCK] != 0.0:
-                d[H_STUCK], d[H_SLIP] = 0.0, 1.0 if f_stick > 0.0 else -1.0
-            elif abs(f_stick) <= f_break:
-                d[H_STUCK] = 1.0
-                v_common = (m * y[1] + mw * y[3]) / (m + mw)  # momentum kept, as in the kernel
-                y[1] = v_common
-                y[3] = v_common
-            else:
-                d[H_SLIP] = -d[H_SLIP]
-            t, i = hi, i + fired - 1
-            if ts[fired] - hi <= EVENT_TOL_S:  # the switch came at the sample's end: the sample is done
-                _write(out, i, y, ts[fired], d)
-                t, i = ts[fired], i + 1
         return failures
 
     @njit(cache=True, inline="always")
@@ -185,6 +239,23 @@ if lsoda is not None:
         out[j, 2] = y[2] - y[0]
         out[j, 3] = y[5] - y[2]
         out[j, 4] = y[5]
+
+
+def simulate_closed(plant, controller, sensors, setpoint: np.ndarray, rtol: float, atol: float, t0: float = 0.0
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The closed loop on the peer: plant rows (a_body, a_wheel, defl_susp, defl_tyre, x_input) at the
+    end of each sample and the command in force over each, for a `DampingController` in closed loop
+    and a `SensorChain` (its draws used as `rig.closed_loop.PlantLoop` uses them)."""
+    if lsoda is None:
+        raise RuntimeError("numbalsoda is not installed (pip install -e '.[bench]', needs gfortran)")
+    n = len(setpoint)
+    d = pack(plant.params, plant.spring, plant.damper, np.asarray(setpoint, float), np.zeros(n))
+    out = np.zeros((n, 5))
+    failures = _simulate_closed(d, rtol, atol, out, controller.state, controller.params, sensors.draw(n),
+                                sensors.params, t0, controller.sample_rate_hz, 0.0)
+    if failures:
+        raise RuntimeError(f"LSODA failed on {failures} chunk(s) at rtol={rtol:g}")
+    return out, d[-n:].copy()
 
 
 def simulate(params, spring, damper, setpoint: np.ndarray, command: np.ndarray, rtol: float,

@@ -94,8 +94,9 @@ def run_all(config, quick: bool, console, seed: int = 0) -> dict:
     est = estimators.run(quick=quick, seed=seed)
     results["benchmarks"].append(est)
     console.print(_estimator_table(est))
-    console.print("closed loop vs the same loop around solve_ivp ...")
-    loop = closed_loop_bench.run(config, quick=quick)
+    console.print("closed loop vs the same loop on the compiled peer, and around solve_ivp ...")
+    peer_rtol = next((r["rtol"] for r in plant["rows"] if r["kind"] == "peer"), None)
+    loop = closed_loop_bench.run(config, quick=quick, peer_rtol=peer_rtol)
     results["benchmarks"].append(loop)
     console.print("DAQ paths ...")
     daq = daq_bench.run(config, quick=quick)
@@ -148,9 +149,24 @@ def summary_rows(results: dict) -> list[dict]:
     row("plant alone, lockstep", "x real time vs an interpreted right-hand side", default["realtime_factor"],
         base["name"], base["realtime_factor"], p["speedup_vs_baseline"], "-", None)
     c = b["closed_loop"]
-    row("closed loop, lockstep", "x real time, the whole sweep", c["ours"]["realtime_factor"],
-        "none yet: a closed loop on the compiled peer is not built (the next row: solve_ivp, a segment)", None, None,
-        ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
+    cl_measure = f"x real time, the whole sweep (median of {c['ours']['repeats']} interleaved)"
+    if c["peer"] is not None:
+        agree = "same switch samples" if c["peer"]["same_switch_samples"] else "switches differ"
+        row("closed loop, lockstep", f"{cl_measure}, vs the compiled peer ({agree})", c["ours"]["realtime_factor"],
+            c["peer"]["name"], c["peer"]["realtime_factor"], c["speedup_vs_peer"], ">= 1000 x real time",
+            c["ours"]["realtime_factor"] >= 1000)
+    else:
+        row("closed loop, lockstep", cl_measure, c["ours"]["realtime_factor"], c["peer_missing"], None, None,
+            ">= 1000 x real time", c["ours"]["realtime_factor"] >= 1000)
+    ps = c["per_sample"]
+    row("closed loop, lockstep", "controller cost per sample (ns), each alone over the same session",
+        ps["controller_ns_per_sample"], "the plant's (ns per sample)", ps["plant_ns_per_sample"], None,
+        "<= 30 % of the plant's", ps["controller_over_plant"] <= c["targets"]["controller_over_plant_max"],
+        ratio_text=f"{100 * ps['controller_over_plant']:.0f} % of the plant's")
+    sim = c["rig_sim"]
+    row("rig sim", f"x real time, a whole {sim['simulated_s']:g} s session with its gzip HDF5 file "
+        f"(median of {sim['repeats']})", sim["realtime_factor"], "none: the figure the README quotes", None, None,
+        "-", None)
     seg = c["ours_on_the_baseline_segment"]
     row("closed loop, lockstep", f"x real time, the first {seg['simulated_s']:g} s", seg["realtime_factor"],
         c["baseline"]["name"], c["baseline"]["realtime_factor"], c["speedup"], "-", None)

@@ -119,6 +119,14 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     same = loop["ours_on_the_baseline_segment"]  # compared on the same seconds of input
     assert same["simulated_s"] == loop["baseline"]["simulated_s"]
     assert loop["speedup"] == pytest.approx(same["realtime_factor"] / loop["baseline"]["realtime_factor"])
+    if loop["peer"] is not None:  # the compiled peer runs the same closed loop: timed as often, and it agrees
+        peer = loop["peer"]
+        assert peer["repeats"] == loop["ours"]["repeats"] >= 3
+        assert peer["switches"] >= 1
+        if peer["same_switch_samples"]:
+            assert peer["a_wheel_max_difference_over_rms"] < 0.01
+    sim = loop["rig_sim"]  # the README's figure: a whole default session, its file written
+    assert sim["simulated_s"] > loop["ours"]["simulated_s"] and sim["file_bytes"] > 0
     daq = by_name["daq"]
     assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
     rg = daq["ring"]
