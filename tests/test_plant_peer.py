@@ -75,3 +75,32 @@ def test_friction_switches_are_located_not_stepped_over(mock_config):
     assert _rms_error(located, ref) < 1e-5
     kernel_stuck = plant.step(setpoint, command)[:, 15]  # the kernel's own stuck flag: the input does stick
     assert 0.05 < kernel_stuck.mean() < 0.95
+
+
+@settings(max_examples=2, deadline=None)
+@given(f0=st.floats(0.8, 2.0), f1=st.floats(3.0, 15.0), amplitude_m=st.floats(0.002, 0.005))
+def test_the_closed_loop_on_the_peer_decides_as_lockstep_does(mock_config, f0, f1, amplitude_m):
+    """The benchmark's closed-loop peer runs the lockstep loop's controller on its own integration:
+    with a tight tolerance it must switch the damper at the same samples (a step from below the first
+    switching point, at max damping, to above it) and read the same wheel acceleration."""
+    from hil.sensors import SensorChain
+    from rig.closed_loop import PlantLoop
+    from rig.strategies import make_damping
+
+    t = np.arange(int(6.0 * FS)) / FS
+    f = np.where(t < 3.0, f0, f1)
+    w = 2 * np.pi * f
+    a = np.minimum.reduce([np.full_like(t, amplitude_m), 0.8 * 0.5 / w, 0.8 * 50.0 / w**2]) * np.minimum(1.0, t / 0.1)
+    setpoint = a * np.sin(np.cumsum(w) / FS)
+    plant = Plant(mock_config.plant, FS)
+    out = np.empty((len(t), len(plant.outputs)))
+    u, *_ = PlantLoop(make_damping(mock_config, "adaptive", "safety")).run(plant, setpoint, 0.0, out,
+                                                                          SensorChain(mock_config.sensors))
+    peer, u_peer = plant_lsoda.simulate_closed(Plant(mock_config.plant, FS),
+                                               make_damping(mock_config, "adaptive", "safety"),
+                                               SensorChain(mock_config.sensors), setpoint, 1e-9, 1e-12)
+    switches = np.flatnonzero(np.diff(u) != 0)
+    assert len(switches) >= 1
+    np.testing.assert_array_equal(np.flatnonzero(np.diff(u_peer) != 0), switches)
+    rms = np.sqrt(np.mean(out[:, 1] ** 2))
+    assert np.max(np.abs(peer[:, 1] - out[:, 1])) < 0.01 * rms
