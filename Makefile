@@ -53,6 +53,8 @@ lint: setup
 clean: clean-cache
 	rm -rf $(VENV) demo .pytest_cache
 
-# numba's on-disk cache does not notice changes in modules a cached kernel calls into
+# numba's compiled kernels: a directory per hash of the sources (controller/kernel_cache.py), and
+# what older trees left next to the sources
 clean-cache:
+	rm -rf "$${XDG_CACHE_HOME:-$$HOME/.cache}/rig-service/numba"
 	find . -path ./.venv -prune -o \( -name '*.nbi' -o -name '*.nbc' \) -print -exec rm -f {} +

@@ -193,7 +193,7 @@ if lsoda is not None:
             failures += failed
         return failures
 
-    @njit  # not cached: it calls the controller's kernels, whose changes numba's cache would not see
+    @njit  # not cached: LSODA's right-hand side is a ctypes address, fixed at import
     def _simulate_closed(d, rtol, atol, out, state, params, noise, sensor_p, t0, fs, u0):
         """The plant under the damping controller, as `rig.closed_loop` runs it: the command decided
         on sample i's measurements (the plant's rows through the sensor chain) holds over sample

@@ -7,5 +7,10 @@
 - policy.py, switching.py, baselines.py: when to switch (the invariant points), and fixed strategies.
 - linear.py: the linearised quarter-car (gain curves, invariant points, switching table).
 
+- kernel_cache.py: where numba keeps the compiled kernels (a directory per hash of the sources),
+  set here, before any kernel is defined.
+
 Pure signal processing and decision logic: imports no other package of the project.
 """
+
+from . import kernel_cache  # noqa: F401 - before any kernel module: it points numba's cache

@@ -53,8 +53,7 @@ class Decision(NamedTuple):
     valid: bool
 
 
-# not cached: numba would not notice a change in the kernels this calls (it checks only this file)
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def step(state, params, t, a_wheel, a_body, defl_susp):
     disp, core_s, amp_s, pol_s = state
     common, core_p, amp_p, pol_p = params
@@ -65,14 +64,14 @@ def step(state, params, t, a_wheel, a_body, defl_susp):
     return u, f, amp, valid
 
 
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def fill(state, params, a_wheel):
     disp, core_s, amp_s, _ = state
     common, core_p, amp_p, _ = params
     estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
 
 
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def step_block(state, params, t, a_wheel, a_body, defl_susp, u_out, f_out, amp_out, valid_out):
     for i in range(a_wheel.shape[0]):
         u, f, a, v = step(state, params, t[i], a_wheel[i], a_body[i], defl_susp[i])

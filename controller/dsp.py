@@ -1,8 +1,4 @@
-"""Small numba building blocks shared by the estimators: one-pole coefficients, the DC blocker.
-
-The estimators' kernels are cached by numba, whose cache only watches the file of the cached
-function: after changing this file, run `make clean-cache` (a fresh checkout has no cache).
-"""
+"""Small numba building blocks shared by the estimators: one-pole coefficients, the DC blocker."""
 
 from __future__ import annotations
 

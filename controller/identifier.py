@@ -57,8 +57,7 @@ GUIDE_SLOTS = np.array([zero_crossing.S_GUIDE, sogi_fll.S_GUIDE, notch.S_GUIDE, 
 GUIDE_LOW_SLOTS = np.array([zero_crossing.S_GUIDE_LOW, -1, -1, -1, -1], dtype=np.int64)
 
 
-# not cached: numba would not notice a change in the estimators' modules (it checks only this file)
-@njit
+@njit(cache=True)
 def _core_step(code, s, p, x):
     if code == 0:
         return zero_crossing.step(s, p, x)
@@ -80,7 +79,7 @@ def flush_subnormal(state):
             state[i] = 0.0
 
 
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out. The amplitude is the
     paper's (sliding RMS x sqrt 2); validity and the policy's gate use the fundamental's amplitude
@@ -132,7 +131,7 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     return f, amp, valid
 
 
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def estimate_block(common, core_s, core_p, disp, amp_s, amp_p, xs, f_out, amp_out, valid_out):
     for i in range(xs.shape[0]):
         f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, xs[i])

@@ -18,8 +18,7 @@ from hil import plant_kernel as pk
 from hil.sensors import N_SENSORS, SensorChain, SensorConfig, measure_one
 
 
-# not cached: it calls kernels of other modules, whose changes numba's cache would not see
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command, state, params,
                     noise, sensor_p, out, measured, u_out, f_out, amp_out, valid_out):
     """`command` (length 1) carries the command between calls: the one for the next sample.

@@ -2,9 +2,9 @@
 does not spend its start compiling (about 25 s on a 2-core machine). `make setup` runs it.
 
 It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
-(plant, sensor chain, filter bank, estimators, policy) and the mock hardware's plant. Kernels that
-call into other modules are not cached by design (numba would not notice those modules change):
-they compile again in each process, in about two seconds.
+(plant, sensor chain, filter bank, estimators, policy) and the mock hardware's plant, into the
+cache directory of this source tree (`controller.kernel_cache`), where every later process finds
+them.
 """
 
 from __future__ import annotations

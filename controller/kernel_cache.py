@@ -1,0 +1,67 @@
+"""Where numba caches the project's compiled kernels: a directory named by a hash of the sources.
+
+Why: numba's cache checks only the file of the cached function, so a kernel that calls into another
+module (the controller's `step`, the closed loop) would run stale code after that module changed,
+and so those were left uncached and compiled again in every process (about two seconds each: every
+real-time process, emulator, campaign worker and test that starts one). Keyed by the hash of every
+source file of the project's packages, a changed file means a new directory and a full compile, and
+an unchanged tree finds every kernel compiled, cross-module ones included.
+
+The directory is `$NUMBA_CACHE_DIR/<hash>` if that is set, else `~/.cache/rig-service/numba/<hash>`
+(`$XDG_CACHE_HOME` honoured); the oldest trees beyond KEEP are removed when a new one is made.
+`configure()` runs when `controller` is imported, before any of its kernels is defined; every module
+with a kernel that calls across modules imports `controller` first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+from pathlib import Path
+
+import numba
+
+PACKAGES = ("controller", "hil", "daq", "rig", "bench", "viewer")  # siblings of this package's directory
+KEEP = 3
+
+
+def source_hash(root: Path) -> str:
+    h = hashlib.sha256(numba.__version__.encode())
+    for package in PACKAGES:
+        for path in sorted((root / package).glob("*.py")):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _base() -> Path:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rig-service" / "numba"
+
+
+def _prune(base: Path, current: Path) -> None:
+    trees = sorted((p for p in base.iterdir() if p.is_dir() and p != current and len(p.name) == 16),
+                   key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in trees[KEEP - 1:]:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def configure() -> Path | None:
+    """Point numba's cache at this tree's directory; None (numba's default) if it cannot be made."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        base = _base()
+        directory = base / source_hash(root)
+        new = not directory.exists()
+        directory.mkdir(parents=True, exist_ok=True)
+        if new:
+            _prune(base, directory)
+    except OSError:  # a read-only home: numba's own default (next to the sources) still works
+        return None
+    numba.config.CACHE_DIR = str(directory)
+    return directory
+
+
+CACHE_DIR = configure()
