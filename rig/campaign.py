@@ -32,7 +32,7 @@ import numpy as np
 from .config import ConfigError, load_config
 from .lockstep import software_version
 
-# what viewer.report.session_metrics gives of a session (ISO 2631-1 W_k: weighted_rms, MTVV, VDV)
+# what viewer.metrics.session_metrics gives of a session (ISO 2631-1 W_k: weighted_rms, MTVV, VDV)
 METRICS = ("rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "mtvv_m_s2", "vdv_m_s1_75", "rms_suspension_travel_m",
            "max_suspension_travel_m", "rms_a_body_m_s2", "switches", "mean_damping")
 STRATEGIES = ("adaptive", "smooth", "min", "max", "passive", "skyhook", "groundhook")
@@ -183,7 +183,7 @@ def task_key(config_toml: str, task: Task, version: str) -> str:
 def run_task(args: tuple) -> dict:
     """One lockstep session in memory and its metrics (a pure function: a worker needs nothing else)."""
     spec, task = args
-    from viewer.report import session_metrics
+    from viewer.metrics import session_metrics
 
     from . import robustness as rb
     from .strategies import make_damping

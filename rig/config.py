@@ -7,7 +7,9 @@ problem is one ConfigError naming the file (or `--set`), the dotted key and what
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import tomllib
 import typing
@@ -19,7 +21,7 @@ import tomli_w
 
 from controller.config import ControllerConfig
 from daq.config import DaqConfig
-from hil.emulator import EmulatorConfig
+from hil.emulator_config import EmulatorConfig
 from hil.plant_config import PlantConfig
 from hil.profiles import PROFILE_KINDS
 from hil.sensors import SensorConfig
@@ -145,9 +147,30 @@ SECTIONS: dict[str, Any] = {
 }
 
 
+@functools.cache
+def _type_hints(cls) -> dict:
+    """A configuration dataclass's field types, resolved once (typing's resolution per field is a
+    third of a configuration's load)."""
+    return typing.get_type_hints(cls)
+
+
 # --- reading files ------------------------------------------------------------------------------
 
 def _read_toml(path: Path) -> dict:
+    """The file's tables (a deep copy: callers merge into them). Parsed once per version of the file
+    (its size and modification time): a campaign resolves thousands of configurations from the same
+    few files."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise ConfigError(str(path), "", "file not found") from None
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot be read ({exc.strerror})") from None
+    return copy.deepcopy(_parsed(path, st.st_mtime_ns, st.st_size))
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(path: Path, mtime_ns: int, size: int) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -392,7 +415,7 @@ def _build(cls: Any, data: Any, prefix: str, sources: dict[str, str], default_so
             raise ConfigError(_where(f"{prefix}.kind", sources, default_source), f"{prefix}.kind",
                               f"expected one of {sorted(cls)}, got {kind!r}")
         cls = cls[kind]
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

@@ -8,6 +8,7 @@ with the bilinear transform (pre-warped at 10 Hz) and applied with scipy.signal'
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -39,6 +40,12 @@ def wk_gain(frequency_hz) -> np.ndarray:
 
 
 def wk_sos(sample_rate_hz: float) -> np.ndarray:
+    return _wk_sos(float(sample_rate_hz)).copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _wk_sos(sample_rate_hz: float) -> np.ndarray:
+    """Designed once per rate: a campaign computes the metrics of thousands of sessions."""
     if sample_rate_hz < 2.5 * F2:
         raise ValueError(f"W_k needs a sample rate of at least {2.5 * F2:g} Hz, got {sample_rate_hz:g}")
     num, den = wk_analog()
