@@ -57,6 +57,41 @@ def test_a_campaign_runs_each_task_once_and_resumes(tmp_path):
 
 
 @pytest.mark.timeout(300)
+def test_a_campaign_killed_half_way_reruns_only_what_is_missing(tmp_path):
+    """`rig campaign` killed (SIGKILL, its workers with it) while tasks are completing: the rerun
+    runs exactly the tasks whose results were not written, and the table is the one an
+    uninterrupted campaign writes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    body = SMALL.replace("values = [330.0, 400.0]", "values = [300.0, 330.0, 360.0, 400.0, 430.0, 460.0]")
+    path = write_spec(tmp_path, body)
+    path.write_text(path.read_text().replace("duration_s = 2.0", "duration_s = 40.0"))  # tasks long enough to kill
+    spec = load_spec(path)
+    total = len(spec.tasks)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
+        while len(list((out / "tasks").glob("*.json"))) < 3 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    done_before = len(list((out / "tasks").glob("*.json")))
+    assert 0 < done_before < total, "the kill came before or after every task: nothing was tested"
+    assert not (out / "results.parquet").exists()
+    resumed = run_campaign(spec, out, jobs=1)
+    assert (resumed.ran, resumed.cached, resumed.failed) == (total - done_before, done_before, 0)
+    whole = run_campaign(spec, tmp_path / "whole", jobs=1)
+    assert whole.ran == total
+    assert table(out).equals(table(tmp_path / "whole"))
+
+
+@pytest.mark.timeout(300)
 def test_a_failing_task_is_recorded_and_the_campaign_goes_on(tmp_path, capsys):
     spec = write_spec(tmp_path, SMALL.replace('["adaptive", "min"]', '["min", "fixed:7"]')
                       .replace("values = [330.0, 400.0]", "values = [330.0]"))
