@@ -36,6 +36,11 @@ from .lockstep import software_version
 METRICS = ("rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "mtvv_m_s2", "vdv_m_s1_75", "rms_suspension_travel_m",
            "max_suspension_travel_m", "rms_a_body_m_s2", "switches", "mean_damping")
 STRATEGIES = ("adaptive", "smooth", "min", "max", "passive", "skyhook", "groundhook")
+# the metrics where less is better: each row gets <metric>_over_envelope, its value over the better of
+# fixed min and max damping on the same configuration (when the spec runs both), the paper's measure
+LOWER_IS_BETTER = ("rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "mtvv_m_s2", "vdv_m_s1_75",
+                   "rms_suspension_travel_m", "max_suspension_travel_m", "rms_a_body_m_s2")
+ENVELOPE = "_over_envelope"
 
 
 class SpecError(ValueError):
@@ -274,9 +279,33 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
         r = results[key]
         rows.append({**{k: v for k, v in t.overrides}, "strategy": t.strategy, "identifier": t.identifier,
                      **r["metrics"], "error": r["error"], "task": key})
+    add_envelope_ratios(rows, spec)
     write_table(out / "results.parquet", rows, spec)
     write_summary(out, rows, spec)
     return CampaignResult(rows, len(todo), cached, sum(1 for r in rows if r["error"]))
+
+
+def envelope_metrics(spec: Spec) -> list[str]:
+    if not {"min", "max"} <= set(spec.strategies):
+        return []
+    return [m for m in spec.metrics if m in LOWER_IS_BETTER]
+
+
+def add_envelope_ratios(rows: list[dict], spec: Spec) -> None:
+    """<metric>_over_envelope on every row: its value over min(fixed min's, fixed max's) for the same
+    axis values and identifier; NaN where either of those failed."""
+    metrics = envelope_metrics(spec)
+    if not metrics:
+        return
+    axes = [a.key for a in spec.axes]
+    fixed = {(tuple(r[k] for k in axes), r["identifier"], r["strategy"]): r for r in rows
+             if r["strategy"] in ("min", "max")}
+    for r in rows:
+        where = tuple(r[k] for k in axes)
+        lo, hi = fixed.get((where, r["identifier"], "min")), fixed.get((where, r["identifier"], "max"))
+        for m in metrics:
+            bound = min(lo[m], hi[m]) if lo and hi and not lo["error"] and not hi["error"] else math.nan
+            r[m + ENVELOPE] = r[m] / bound if bound > 0 else math.nan
 
 
 def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
@@ -289,38 +318,125 @@ def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
     pq.write_table(table.replace_schema_metadata(meta), path)
 
 
+def _envelope_summary(rows: list[dict], spec: Spec) -> list[str]:
+    """Per strategy and metric: its value over the better fixed setting, mean and worst, and per value
+    of each axis the worst (where the strategy stops paying)."""
+    metrics = envelope_metrics(spec)
+    if not metrics:
+        return []
+    lines = ["## Over the lower envelope of fixed min and max", "",
+             "Each configuration's value over the better of fixed min and max damping on it (1 = the envelope; "
+             "below 1 beats both).", "", "| strategy | metric | mean | worst | worst at |", "|---|---|---:|---:|---|"]
+    for s in spec.strategies:
+        if s in ("min", "max"):
+            continue
+        for m in metrics:
+            ok = [r for r in rows if r["strategy"] == s and math.isfinite(r.get(m + ENVELOPE, math.nan))]
+            if ok:
+                v = np.array([r[m + ENVELOPE] for r in ok])
+                worst = ok[int(np.argmax(v))]
+                at = ", ".join(f"{a.key} = {worst[a.key]}" for a in spec.axes) or "-"
+                lines.append(f"| {s} | {m} | {v.mean():.3f} | {v.max():.3f} | {at} |")
+    lines.append("")
+    for a in spec.axes:
+        lines += [f"Worst over the envelope by `{a.key}` (adaptive):", "",
+                  "| " + a.key + " | " + " | ".join(metrics) + " |", "|---|" + "---:|" * len(metrics)]
+        for value in a.values:
+            cells = []
+            for m in metrics:
+                v = [r[m + ENVELOPE] for r in rows if r["strategy"] == "adaptive" and r[a.key] == value
+                     and math.isfinite(r.get(m + ENVELOPE, math.nan))]
+                cells.append(f"{max(v):.3f}" if v else "-")
+            lines.append(f"| {value} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def _numeric(axis: Axis) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in axis.values)
+
+
+def _line_groups(rows: list[dict], spec: Spec) -> dict[str, list[dict]]:
+    """Rows by strategy and by the value of every axis that is not a number (a line each)."""
+    labelled = [a.key for a in spec.axes if not _numeric(a)]
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        if not r["error"]:
+            name = " ".join([r["strategy"]] + [f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in labelled])
+            groups.setdefault(name, []).append(r)
+    return groups
+
+
+def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: str) -> None:
+    """The metric against a numeric axis, averaged over the other axes: a line per group."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    for name, group in _line_groups(rows, spec).items():
+        xs = sorted({float(r[axis]) for r in group})
+        ys = [np.nanmean([r[metric] for r in group if float(r[axis]) == x]) for x in xs]
+        ax.plot(xs, ys, marker="o", label=name)
+    ax.set_xlabel(axis)
+    ax.set_ylabel(metric + (" (mean over the other axes)" if len(spec.axes) > 1 else ""))
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title: str) -> None:
+    """Adaptive's `value` over two numeric axes, the worst over the others."""
+    import matplotlib.pyplot as plt
+
+    grid = np.full((len(y.values), len(x.values)), np.nan)
+    for i, yv in enumerate(y.values):
+        for j, xv in enumerate(x.values):
+            v = [r[value] for r in rows if r["strategy"] == "adaptive" and r[x.key] == xv and r[y.key] == yv
+                 and math.isfinite(r.get(value, math.nan))]
+            grid[i, j] = max(v) if v else np.nan
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="RdYlGn_r")
+    ax.set_xticks(range(len(x.values)), [f"{v:g}" for v in x.values])
+    ax.set_yticks(range(len(y.values)), [f"{v:g}" for v in y.values])
+    for i in range(grid.shape[0]):
+        for j in range(grid.shape[1]):
+            if np.isfinite(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=8)
+    ax.set_xlabel(x.key)
+    ax.set_ylabel(y.key)
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     lines = [f"# Campaign {spec.name}", "", f"Spec `{spec.path}`, {len(rows)} tasks "
              f"({sum(1 for r in rows if r['error'])} failed), seed {spec.seed}.", ""]
-    axis = spec.axes[0].key if spec.axes else None
+    numeric = [a for a in spec.axes if _numeric(a)]
     for metric in spec.metrics:
         lines += [f"## {metric}", "", "| strategy | mean | min | max |", "|---|---:|---:|---:|"]
-        for s in spec.strategies:
-            v = np.array([r[metric] for r in rows if r["strategy"] == s and not r["error"]], dtype=float)
+        for name, group in _line_groups(rows, spec).items():
+            v = np.array([r[metric] for r in group], dtype=float)
             v = v[np.isfinite(v)]
             if v.size:
-                lines.append(f"| {s} | {v.mean():.4g} | {v.min():.4g} | {v.max():.4g} |")
+                lines.append(f"| {name} | {v.mean():.4g} | {v.min():.4g} | {v.max():.4g} |")
         lines.append("")
-        if axis is not None:
-            fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-            for s in spec.strategies:
-                pts = sorted((float(r[axis]), r[metric]) for r in rows if r["strategy"] == s and not r["error"]
-                             and isinstance(r[axis], (int, float)))
-                if pts:
-                    xs = sorted({x for x, _ in pts})
-                    ax.plot(xs, [np.nanmean([y for x2, y in pts if x2 == x]) for x in xs], marker="o", label=s)
-            ax.set_xlabel(axis)
-            ax.set_ylabel(metric)
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8)
-            fig.savefig(out / f"{metric}.png", dpi=90)
-            plt.close(fig)
+        if numeric:
+            _plot_against(out / f"{metric}.png", rows, spec, numeric[0].key, metric)
             lines += [f"![{metric}]({metric}.png)", ""]
+    if len(numeric) >= 2 and "adaptive" in spec.strategies:
+        for metric in envelope_metrics(spec):
+            name = f"heatmap-{metric}{ENVELOPE}.png"
+            _heat_map(out / name, rows, numeric[0], numeric[1], metric + ENVELOPE,
+                      f"adaptive {metric} over the envelope of min and max (worst over the other axes)")
+            lines += [f"![{metric} over the envelope]({name})", ""]
+    lines += _envelope_summary(rows, spec)
     errors = [r for r in rows if r["error"]]
     if errors:
         lines += ["## Failed tasks", ""] + [f"- {r['task']}: {r['error']}" for r in errors] + [""]
