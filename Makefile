@@ -17,14 +17,15 @@ $(STAMP): pyproject.toml
 
 # Debian's HDF5 1.10 command-line tools, to prove session files open outside h5py (tests/test_file_compat.py),
 # the compilers the benchmarks' compiled peer builds with (numbalsoda: the bench extra), and the C compiler of
-# the sensor board firmware's host build (tests/test_firmware.py); installed when this is a Debian machine and we
+# the sensor board firmware's host build (tests/test_firmware.py), and headless Chromium with its driver for the
+# browser test of --viewer serve (tests/test_viewer_serve.py); installed when this is a Debian machine and we
 # may (root), otherwise those tests are skipped
 tools: setup
 	@command -v h5dump >/dev/null && command -v gfortran >/dev/null && command -v cmake >/dev/null \
-	  && command -v cc >/dev/null \
+	  && command -v cc >/dev/null && command -v chromium >/dev/null && command -v chromedriver >/dev/null \
 	  || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
-	  && apt-get update -qq && apt-get install -y -qq hdf5-tools gfortran cmake gcc; } \
-	  || echo "note: h5dump/gfortran/cmake/gcc not installed (apt-get install hdf5-tools gfortran cmake gcc): some tests are skipped"
+	  && apt-get update -qq && apt-get install -y -qq hdf5-tools gfortran cmake gcc chromium chromium-driver; } \
+	  || echo "note: h5dump/gfortran/cmake/gcc/chromium not installed (apt-get install hdf5-tools gfortran cmake gcc chromium chromium-driver): some tests are skipped"
 	@$(BIN)/python -c "import numbalsoda" 2>/dev/null || { command -v gfortran >/dev/null \
 	  && $(BIN)/pip install -q -e '.[dev,bench]'; } \
 	  || echo "note: numbalsoda not installed: the compiled-peer benchmark and its tests are skipped"

@@ -8,7 +8,6 @@ import os
 import shutil
 import signal
 import socket
-import subprocess
 import time
 import urllib.request
 
@@ -41,8 +40,8 @@ def listening(pid):
     return out
 
 
-def serve_session(tmp_path, check):
-    config = load_config(CONFIGS / "mock.toml", duration_s=6.0)
+def serve_session(tmp_path, check, duration_s: float = 6.0):
+    config = load_config(CONFIGS / "mock.toml", duration_s=duration_s)
     sup = Supervisor(config, tmp_path / "s", viewer="serve")
     sup.start()
     try:
@@ -79,25 +78,74 @@ def test_serve_binds_loopback_only_and_the_page_answers(tmp_path):
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+if os.environ.get("RIG_REQUIRE_BROWSER") and not (CHROMIUM and CHROMEDRIVER):  # CI installs them (make tools)
+    raise RuntimeError("chromium and chromium-driver are not installed although RIG_REQUIRE_BROWSER is set "
+                       "(apt-get install chromium chromium-driver)")
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="the screenshot needs Debian's chromium (apt-get install chromium), "
-                                             "which this machine does not have")
-def test_headless_chromium_loads_the_viewer_bundle(tmp_path):
-    # what this can check: a real browser fetches the page and the whole application bundle from
-    # 127.0.0.1 ("Loading Application Bundle... 100%" drawn; a blank page is about 4.8 kB, that screen
-    # about 9 kB). Not the dashboard itself: headless Chromium's --screenshot is taken before the WASM
-    # viewer starts drawing (seen with SwiftShader's WebGL too); that needs a browser driver.
-    shot = tmp_path / "viewer.png"
+def _colourful(png: bytes) -> float:
+    """The share of the screenshot's pixels that are strongly coloured (the plotted series: the
+    viewer's chrome is greys and white but for a logo and an icon or two)."""
+    import io
 
-    def screenshot(sup):
-        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                        "--disable-component-update", "--disable-sync", "--no-first-run",
-                        f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", "--window-size=1280,800",
-                        "--virtual-time-budget=8000", sup.web.url], capture_output=True, timeout=90)
+    import numpy as np
+    from PIL import Image
 
-    serve_session(tmp_path, screenshot)
-    assert shot.exists() and shot.stat().st_size > 5000
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    return float(np.mean(rgb.max(axis=2) - rgb.min(axis=2) > 80))
+
+
+@pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
+                    reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver; "
+                           "make tools installs them)")
+def test_a_browser_draws_the_live_dashboard(tmp_path):
+    """A real browser (headless Chromium driven by Selenium, WebGL on SwiftShader) opens the served
+    URL, the WASM viewer starts (its canvas takes the window, the loading text goes), it draws the
+    session's series (coloured pixels, where the empty viewer is grey), the plots move while the
+    session runs (two screenshots a second apart differ), and nothing in the viewer panics."""
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    seen: dict = {}
+
+    def browse(sup):
+        options = webdriver.ChromeOptions()
+        for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                    "--window-size=1280,800", "--disable-background-networking", "--disable-component-update",
+                    "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}"):
+            options.add_argument(arg)
+        options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+        driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+        try:
+            driver.set_page_load_timeout(60)
+            driver.get(sup.web.url)
+            state = {}
+            deadline = time.monotonic() + 60.0  # a software rasteriser on 2 busy cores
+            while time.monotonic() < deadline:
+                state = driver.execute_script(
+                    "const c = document.querySelector('canvas');"
+                    "return {w: c ? c.width : 0, h: c ? c.height : 0, text: document.body.innerText};")
+                started = state["w"] >= 1000 and "Loading" not in state["text"]
+                if started and _colourful(driver.get_screenshot_as_png()) > 0.01:
+                    break
+                time.sleep(0.5)
+            seen["state"] = state
+            first = driver.get_screenshot_as_png()
+            time.sleep(1.5)
+            second = driver.get_screenshot_as_png()
+            seen["shots"] = (first, second)
+            seen["log"] = driver.get_log("browser")
+        finally:
+            driver.quit()
+
+    serve_session(tmp_path, browse, duration_s=20.0)
+    assert seen["state"]["w"] >= 1000 and "Loading" not in seen["state"]["text"], seen["state"]
+    first, second = seen["shots"]
+    assert _colourful(first) > 0.01, "the viewer started but drew no series"
+    assert first != second, "the dashboard did not move while the session ran"
+    panics = [e["message"] for e in seen["log"] if "panic" in e["message"].lower()]
+    assert not panics, panics
 
 
 def test_connect_streams_to_a_viewer_already_running(tmp_path, capsys):
