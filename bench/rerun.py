@@ -16,9 +16,10 @@ from pathlib import Path
 
 from rich.console import Console
 
-from . import estimators, runner
+from . import campaign_bench, estimators, runner
 
-RERUNNABLE = {"estimators": lambda quick, seed: estimators.run(quick=quick, seed=seed)}
+RERUNNABLE = {"estimators": lambda quick, seed: estimators.run(quick=quick, seed=seed),
+              "campaign": lambda quick, seed: campaign_bench.run(quick=quick)}
 
 
 def rerun(results: dict, name: str, seed: int, why: str, command: str, quick: bool = False) -> dict:

@@ -6,9 +6,19 @@ import os
 import platform
 import time
 
+import numpy as np
 from rich.table import Table
 
-from . import closed_loop_bench, daq_bench, estimators, identifiers, plant_lockstep, realtime_bench, recording_bench
+from . import (
+    campaign_bench,
+    closed_loop_bench,
+    daq_bench,
+    estimators,
+    identifiers,
+    plant_lockstep,
+    realtime_bench,
+    recording_bench,
+)
 
 NO_PEER_REQUIREMENT = "none: a requirement of the issue, every case must pass"
 
@@ -98,6 +108,11 @@ def run_all(config, quick: bool, console, seed: int = 0) -> dict:
     peer_rtol = next((r["rtol"] for r in plant["rows"] if r["kind"] == "peer"), None)
     loop = closed_loop_bench.run(config, quick=quick, peer_rtol=peer_rtol)
     results["benchmarks"].append(loop)
+    console.print("a 200-task campaign on one and on two local workers ...")
+    camp = campaign_bench.run(quick=quick)
+    results["benchmarks"].append(camp)
+    console.print(f"campaign: two workers {camp['speedup_end_to_end']:.2f} x one end to end, "
+                  f"{camp['speedup_task_phase']:.2f} x in the task phase")
     console.print("DAQ paths ...")
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
@@ -170,6 +185,16 @@ def summary_rows(results: dict) -> list[dict]:
     seg = c["ours_on_the_baseline_segment"]
     row("closed loop, lockstep", f"x real time, the first {seg['simulated_s']:g} s", seg["realtime_factor"],
         c["baseline"]["name"], c["baseline"]["realtime_factor"], c["speedup"], "-", None)
+    cp = b.get("campaign")
+    if cp is not None:
+        one, two = (float(np.median(cp["end_to_end_s"][j])) for j in ("1", "2"))
+        row(f"campaign, {cp['tasks']} tasks of {cp['session_s']:g} s", f"end to end, 2 local workers (s), median of "
+            f"{cp['repetitions']} interleaved", two, "1 worker (s)", one, cp["speedup_end_to_end"],
+            ">= 1.8 x one worker", cp["speedup_end_to_end"] >= cp["targets"]["speedup_min"],
+            ratio_text=f"{cp['speedup_end_to_end']:.2f} x one worker")
+        row(f"campaign, {cp['tasks']} tasks of {cp['session_s']:g} s", "the task phase alone, workers started (s)",
+            float(np.median(cp["task_phase_s"]["2"])), "1 worker (s)", float(np.median(cp["task_phase_s"]["1"])),
+            cp["speedup_task_phase"], "-", None, ratio_text=f"{cp['speedup_task_phase']:.2f} x one worker")
     ident = b["identifiers"]
     est = b["estimators"]
     for r in est["rows"]:

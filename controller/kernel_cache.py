@@ -4,8 +4,8 @@ Why: numba's cache checks only the file of the cached function, so a kernel that
 module (the controller's `step`, the closed loop) would run stale code after that module changed,
 and so those were left uncached and compiled again in every process (about two seconds each: every
 real-time process, emulator, campaign worker and test that starts one). Keyed by the hash of every
-source file of the project's packages, a changed file means a new directory and a full compile, and
-an unchanged tree finds every kernel compiled, cross-module ones included.
+module of the project's packages that uses numba, a changed kernel module means a new directory and
+a full compile, and an unchanged tree finds every kernel compiled, cross-module ones included.
 
 The directory is `$NUMBA_CACHE_DIR/<hash>` if that is set, else `~/.cache/rig-service/numba/<hash>`
 (`$XDG_CACHE_HOME` honoured); the oldest trees beyond KEEP are removed when a new one is made.
@@ -27,11 +27,15 @@ KEEP = 3
 
 
 def source_hash(root: Path) -> str:
+    """Over every module of the packages that uses numba (kernels, and the constants they freeze,
+    live there): editing a module without kernels does not cost a full compile."""
     h = hashlib.sha256(numba.__version__.encode())
     for package in PACKAGES:
         for path in sorted((root / package).glob("*.py")):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
+            text = path.read_bytes()
+            if b"numba" in text:
+                h.update(f"{package}/{path.name}".encode())
+                h.update(text)
     return h.hexdigest()[:16]
 
 

@@ -11,21 +11,25 @@ import numba
 from controller import kernel_cache
 
 
-def _tree(root, text="x = 1\n"):
+def _tree(root, text="from numba import njit\nx = 1\n"):
     for package in kernel_cache.PACKAGES:
         (root / package).mkdir(parents=True, exist_ok=True)
-        (root / package / "mod.py").write_text(text if package == "hil" else "")
+        (root / package / "mod.py").write_text(text if package == "hil" else "import numba\n")
 
 
-def test_any_change_of_any_package_moves_the_cache(tmp_path):
+def test_any_change_of_a_kernel_module_moves_the_cache(tmp_path):
     _tree(tmp_path)
     before = kernel_cache.source_hash(tmp_path)
     assert kernel_cache.source_hash(tmp_path) == before  # stable
-    (tmp_path / "hil" / "mod.py").write_text("x = 2\n")  # a callee's module, not the caller's
+    (tmp_path / "hil" / "mod.py").write_text("from numba import njit\nx = 2\n")  # a callee's module
     assert kernel_cache.source_hash(tmp_path) != before
-    (tmp_path / "hil" / "mod.py").write_text("x = 1\n")
-    (tmp_path / "rig" / "new.py").write_text("")  # a new module too
+    (tmp_path / "hil" / "mod.py").write_text("from numba import njit\nx = 1\n")
+    assert kernel_cache.source_hash(tmp_path) == before
+    (tmp_path / "rig" / "new.py").write_text("import numba\n")  # a new kernel module too
     assert kernel_cache.source_hash(tmp_path) != before
+    (tmp_path / "rig" / "new.py").unlink()
+    (tmp_path / "rig" / "cli.py").write_text("print('no kernels here')\n")  # not every edit recompiles
+    assert kernel_cache.source_hash(tmp_path) == before
 
 
 def test_this_process_uses_the_directory_of_these_sources():
