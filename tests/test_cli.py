@@ -81,8 +81,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert main(["bench", "--quick", "--seed", "3", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
     by_name = {b["benchmark"]: b for b in result["benchmarks"]}
-    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "daq", "realtime",
-                            "recording"}
+    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "campaign", "daq",
+                            "realtime", "recording"}
     plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
@@ -127,6 +127,10 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
             assert peer["a_wheel_max_difference_over_rms"] < 0.01
     sim = loop["rig_sim"]  # the README's figure: a whole default session, its file written
     assert sim["simulated_s"] > loop["ours"]["simulated_s"] and sim["file_bytes"] > 0
+    camp = by_name["campaign"]  # both worker counts timed as often, end to end no shorter than the task phase
+    for jobs in ("1", "2"):
+        assert len(camp["end_to_end_s"][jobs]) == len(camp["task_phase_s"][jobs]) == camp["repetitions"]
+        assert min(camp["end_to_end_s"][jobs]) > max(camp["task_phase_s"][jobs])
     daq = by_name["daq"]
     assert daq["logger"]["whole_chunks"]["rows_kept"] == daq["logger"]["whole_chunks"]["rows_sent"]
     rg = daq["ring"]
