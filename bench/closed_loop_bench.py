@@ -59,14 +59,19 @@ def _switches(u: np.ndarray) -> np.ndarray:
 
 
 def _agreement(ours, peer) -> dict:
-    """How far the two closed loops agree: the samples the damper switched at, and the wheel
-    acceleration's largest difference relative to its RMS."""
+    """How far the two closed loops agree: the samples the damper switched at, and the signals'
+    RMS difference relative to their RMS (the plant row's measure of error), wheel acceleration
+    with the others."""
     (out, u), (out_p, u_p) = ours, peer
     a, b = _switches(u), _switches(u_p)
-    rms = float(np.sqrt(np.mean(out[:, 1] ** 2)))
+    names = {"a_body": 0, "a_wheel": 1, "defl_susp": 2, "defl_tyre": 3}
+    diff = {n: float(np.sqrt(np.mean((out[:, c] - out_p[:, c]) ** 2)) / np.sqrt(np.mean(out[:, c] ** 2)))
+            for n, c in names.items()}
     return {"switches": len(a), "peer_switches": len(b),
             "same_switch_samples": bool(len(a) == len(b) and np.array_equal(a, b)),
-            "a_wheel_max_difference_over_rms": float(np.max(np.abs(out[:, 1] - out_p[:, 1])) / rms)}
+            "rms_difference_over_rms": diff,
+            "a_wheel_max_difference_over_rms": float(np.max(np.abs(out[:, 1] - out_p[:, 1]))
+                                                     / np.sqrt(np.mean(out[:, 1] ** 2)))}
 
 
 def _per_sample_costs(cfg, setpoint, repeats: int) -> dict:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -26,14 +27,17 @@ PACKAGES = ("controller", "hil", "daq", "rig", "bench", "viewer")  # siblings of
 KEEP = 3
 
 
+USES_NUMBA = re.compile(rb"^\s*(from numba\b|import numba\b)", re.MULTILINE)
+
+
 def source_hash(root: Path) -> str:
-    """Over every module of the packages that uses numba (kernels, and the constants they freeze,
+    """Over every module of the packages that imports numba (kernels, and the constants they freeze,
     live there): editing a module without kernels does not cost a full compile."""
     h = hashlib.sha256(numba.__version__.encode())
     for package in PACKAGES:
         for path in sorted((root / package).glob("*.py")):
             text = path.read_bytes()
-            if b"numba" in text:
+            if USES_NUMBA.search(text):
                 h.update(f"{package}/{path.name}".encode())
                 h.update(text)
     return h.hexdigest()[:16]

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import campaign_matrix
+from .campaign_matrix import MatrixSettings
 from .config import ConfigError, load_config
 from .lockstep import software_version
 
@@ -79,6 +81,7 @@ class Spec:
     identifiers: tuple[str, ...]
     metrics: tuple[str, ...]
     seed: int
+    matrix: MatrixSettings | None = None  # [campaign.matrix]: the tasks are the matrix's cases
     tasks: tuple[Task, ...] = field(default=())
     keys: tuple[str, ...] = field(default=())  # each task's cache key (task_key), in the order of tasks
 
@@ -133,7 +136,7 @@ def load_spec(path: str | Path) -> Spec:
     if not isinstance(c, dict):
         raise SpecError(path, "[campaign]", "the spec needs a [campaign] table")
     unknown = sorted(set(c) - {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers",
-                               "metrics", "seed"})
+                               "metrics", "seed", "matrix"})
     if unknown:
         raise SpecError(path, unknown[0], "unknown entry of [campaign]")
     base = (path.parent / c.get("base", "../mock.toml")).resolve()
@@ -141,47 +144,68 @@ def load_spec(path: str | Path) -> Spec:
     axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
     if len({a.key for a in axes}) != len(axes):
         raise SpecError(path, "axis", "two axes name the same key")
+    matrix = None
+    if "matrix" in c:
+        def fail(where, message):
+            raise SpecError(path, where, message)
+        matrix = campaign_matrix.parse(c["matrix"], fail) if isinstance(c["matrix"], dict) else \
+            fail("[campaign.matrix]", "must be a table")
+        if c.get("strategies", ["adaptive"]) != ["adaptive"]:
+            raise SpecError(path, "strategies", "a matrix runs adaptive (each case against fixed min and max "
+                                                "itself): leave strategies out")
     strategies = tuple(c.get("strategies", ["adaptive"]))
     for s in strategies:
         if s not in STRATEGIES and not str(s).startswith("fixed:"):
             raise SpecError(path, "strategies", f"{s!r}: expected one of {', '.join(STRATEGIES)} or fixed:U")
     identifiers = tuple(c.get("identifiers", ["zero_crossing"]))
-    metrics = tuple(c.get("metrics", list(METRICS)))
+    known = campaign_matrix.METRICS if matrix else METRICS
+    metrics = tuple(c.get("metrics", list(known)))
     for m in metrics:
-        if m not in METRICS:
-            raise SpecError(path, "metrics", f"{m!r}: expected some of {', '.join(METRICS)}")
+        if m not in known:
+            raise SpecError(path, "metrics", f"{m!r}: expected some of {', '.join(known)}")
     if not strategies or not identifiers or not metrics:
         raise SpecError(path, "strategies / identifiers / metrics", "an empty list")
     spec = Spec(path, str(c.get("name", path.stem)), base, c.get("profile"),
                 float(c["duration_s"]) if "duration_s" in c else None, tuple(c.get("set", [])), axes,
-                strategies, identifiers, metrics, int(c.get("seed", 0)))
-    tasks = tuple(Task(tuple(zip((a.key for a in axes), combo, strict=True)), s, ident)
-                  for combo in itertools.product(*(a.values for a in axes))
-                  for s in strategies for ident in identifiers)
-    resolved: dict[tuple, str] = {}  # each set of axis values, resolved once: its configuration's TOML
-    for t in tasks:  # every resolved configuration must load: unknown keys, values out of range
-        if t.overrides in resolved:
-            continue
-        try:
-            resolved[t.overrides] = resolve(spec, t).to_toml()
+                strategies, identifiers, metrics, int(c.get("seed", 0)), matrix)
+    resolved: dict[tuple, object] = {}  # each set of axis values, resolved once
+    tasks = []
+    for combo in itertools.product(*(a.values for a in axes)):
+        overrides = tuple(zip((a.key for a in axes), combo, strict=True))
+        try:  # every resolved configuration must load: unknown keys, values out of range
+            resolved[overrides] = resolve(spec, Task(overrides, "", ""))
         except ConfigError as exc:
-            axis = next((k for k, _ in t.overrides if k == exc.key), exc.key)
+            axis = next((k for k, _ in overrides if k == exc.key), exc.key)
             raise SpecError(path, f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}",
                             str(exc)) from None
+        cases = campaign_matrix.cases(matrix, resolved[overrides]) if matrix else [()]
+        tasks += [Task(overrides + case, s, ident) for case in cases for s in strategies for ident in identifiers]
+    if not tasks:
+        raise SpecError(path, "[campaign.matrix]", "no pair of its frequencies crosses a switching point")
     version = software_version()
-    keys = tuple(task_key(resolved[t.overrides], t, version) for t in tasks)
-    return Spec(**{**spec.__dict__, "tasks": tasks, "keys": keys})
+    tomls = {k: cfg.to_toml() for k, cfg in resolved.items()}
+    keys = tuple(task_key(tomls[_axes_only(t.overrides)], t, version) for t in tasks)
+    return Spec(**{**spec.__dict__, "tasks": tuple(tasks), "keys": keys})
+
+
+def _axes_only(overrides: tuple) -> tuple:
+    return tuple((k, v) for k, v in overrides if not k.startswith(campaign_matrix.PREFIX))
 
 
 def resolve(spec: Spec, task: Task):
-    return load_config(spec.base, list(spec.sets) + task.override_texts(), profile=spec.profile,
+    """The task's configuration: the base, the spec's `set`, the task's axis values (a matrix case's
+    own entries are not configuration keys)."""
+    axes = Task(_axes_only(task.overrides), task.strategy, task.identifier)
+    return load_config(spec.base, list(spec.sets) + axes.override_texts(), profile=spec.profile,
                        duration_s=spec.duration_s)
 
 
 def task_key(config_toml: str, task: Task, version: str) -> str:
     """The cache key: what the result depends on (the resolved configuration, the strategy, the
     identifier, the software version), and nothing else."""
-    text = "\n".join([config_toml, task.strategy, task.identifier, version])
+    parts = [config_toml, task.strategy, task.identifier, version]
+    case = [f"{k}={v!r}" for k, v in task.overrides if k.startswith(campaign_matrix.PREFIX)]
+    text = "\n".join(parts + case)  # (without a matrix case: the keys of earlier versions)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -195,6 +219,9 @@ def run_task(args: tuple) -> dict:
 
     try:
         config = resolve(spec, task)
+        if spec.matrix is not None:
+            m = campaign_matrix.run(config, task.overrides, task.identifier, spec.matrix)
+            return {"metrics": {k: float(m[k]) for k in spec.metrics}, "error": ""}
         signals = rb._simulate(config, make_damping(config, task.strategy, identifier=task.identifier))
         fs = config.session.sample_rate_hz
         sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
@@ -437,6 +464,8 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
                       f"adaptive {metric} over the envelope of min and max (worst over the other axes)")
             lines += [f"![{metric} over the envelope]({name})", ""]
     lines += _envelope_summary(rows, spec)
+    if spec.matrix is not None:
+        lines += campaign_matrix.summary(rows)
     errors = [r for r in rows if r["error"]]
     if errors:
         lines += ["## Failed tasks", ""] + [f"- {r['task']}: {r['error']}" for r in errors] + [""]

@@ -756,8 +756,14 @@ def cmd_campaign(args) -> int:
         spec = load_spec(args.spec)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
-    console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({' x '.join(str(len(a.values)) for a in spec.axes)}"
-                  f" axis values x {len(spec.strategies)} strategies x {len(spec.identifiers)} identifiers), "
+    shape = " x ".join(str(len(a.values)) for a in spec.axes)
+    if spec.matrix is not None:
+        shape = (f"the matrix's cases (seed {spec.matrix.seed}, {spec.matrix.frequencies} frequencies, "
+                 f"{len(spec.matrix.amplitudes_m)} amplitudes, {', '.join(spec.matrix.criteria)})"
+                 + (f" on {shape} axis values" if shape else ""))
+    else:
+        shape += f" axis values x {len(spec.strategies)} strategies"
+    console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({shape} x {len(spec.identifiers)} identifiers), "
                   f"{args.executor} executor, {args.jobs} workers")
     with _progress_bar() as bar:
         task = bar.add_task("campaign", total=len(spec.tasks))

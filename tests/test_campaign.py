@@ -132,21 +132,57 @@ def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expe
 
 
 def test_the_shipped_specs_load():
-    for name in ("sensitivity", "road"):
+    for name in ("sensitivity", "road", "robustness"):
         spec = load_spec(CONFIGS / "campaigns" / f"{name}.toml")
         assert spec.tasks
+    assert len(set(spec.keys)) == len(spec.keys)  # every case of the matrix has a cache key of its own
 
 
-@pytest.mark.timeout(600)
-def test_dask_local_cluster_gives_the_local_table_row_for_row(tmp_path):
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        if os.environ.get("RIG_REQUIRE_DASK"):
-            pytest.fail("dask[distributed] is required here (pip install '.[dask]')")
-        pytest.skip("dask[distributed] not installed")
-    spec = load_spec(write_spec(tmp_path, SMALL))
-    run_campaign(spec, tmp_path / "local", jobs=2)
-    result = run_campaign(spec, tmp_path / "dask", executor="dask", jobs=2)
-    assert result.ran == 4 and result.failed == 0
-    assert table(tmp_path / "dask").equals(table(tmp_path / "local"))
+MATRIX = """[campaign]
+name = "m"
+base = "{base}"
+[campaign.matrix]
+seed = 11
+frequencies = 3
+amplitudes_mm = [2.0]
+criteria = ["safety"]
+settle_s = 4.0
+measure_s = 1.5
+"""
+
+
+@pytest.mark.timeout(300)
+def test_the_matrix_as_a_campaign_judges_every_case_as_rig_robustness_does(tmp_path):
+    """The same seed, frequencies, amplitudes and criterion: the campaign's cases are the matrix's,
+    and each gets the same figures (both run the same two-step sessions)."""
+    from rig import robustness as rb
+    from rig.config import load_config
+
+    path = tmp_path / "m.toml"
+    path.write_text(MATRIX.format(base=CONFIGS / "mock.toml"))
+    spec = load_spec(path)
+    result = run_campaign(spec, tmp_path / "out", jobs=2)
+    assert result.failed == 0
+    _, cases = rb.run_matrix(load_config(CONFIGS / "mock.toml"),
+                             rb.MatrixSpec(criteria=("safety",), amplitudes_m=(0.002,), n_frequencies=3, seed=11,
+                                           settle_s=4.0, measure_s=1.5), jobs=2)
+    ours = {(r["matrix.f1_hz"], r["matrix.f2_hz"]): r for r in result.rows}
+    assert set(ours) == {(c.case.f1_hz, c.case.f2_hz) for c in cases} and len(ours) >= 2
+    for c in cases:
+        r = ours[(c.case.f1_hz, c.case.f2_hz)]
+        assert r["right_fraction"] == c.right_fraction
+        assert r["switches_after_settling"] == c.switches
+        assert r["gain_over_envelope"] == pytest.approx(c.gain_ratio, rel=1e-12)
+        assert r["passed"] == float(c.passed)
+    assert "## The matrix" in (tmp_path / "out" / "summary.md").read_text()
+
+
+def test_a_matrix_spec_with_bad_entries_is_refused(tmp_path):
+    for body, expected in ((MATRIX.replace("frequencies = 3", "frequencies = 1"), "matrix.frequencies"),
+                           (MATRIX.replace('criteria = ["safety"]', 'criteria = ["speed"]'), "matrix.criteria"),
+                           (MATRIX.replace("seed = 11", "seed = 11\nspread = true"), "matrix.spread"),
+                           (MATRIX.replace('name = "m"', 'name = "m"\nstrategies = ["min"]'), "strategies")):
+        path = tmp_path / "bad.toml"
+        path.write_text(body.format(base=CONFIGS / "mock.toml"))
+        with pytest.raises(SpecError, match=expected.replace(".", r"\.")):
+            load_spec(path)

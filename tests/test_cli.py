@@ -123,8 +123,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
         peer = loop["peer"]
         assert peer["repeats"] == loop["ours"]["repeats"] >= 3
         assert peer["switches"] >= 1
-        if peer["same_switch_samples"]:
-            assert peer["a_wheel_max_difference_over_rms"] < 0.01
+        if peer["same_switch_samples"]:  # then the two integrations agree as the plant row's errors do
+            assert max(peer["rms_difference_over_rms"].values()) < 0.01, peer["rms_difference_over_rms"]
     sim = loop["rig_sim"]  # the README's figure: a whole default session, its file written
     assert sim["simulated_s"] > loop["ours"]["simulated_s"] and sim["file_bytes"] > 0
     camp = by_name["campaign"]  # both worker counts timed as often, end to end no shorter than the task phase

@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+from controller import kernel_cache
+
 from .conftest import REPO
 
 pytestmark = pytest.mark.timeout(120)
@@ -40,8 +42,11 @@ def test_a_session_writes_only_under_its_directory(tmp_path):
     for d in (home, tmp, cwd):
         d.mkdir()
     before = snapshot(REPO)
+    # numba's compiled kernels are the one thing a session may add outside its directory, into the
+    # cache this source tree's `make setup` filled (controller/kernel_cache.py): pointed there, so that
+    # the empty home stands for every other place
     env = {**os.environ, "HOME": str(home), "TMPDIR": str(tmp), "XDG_CACHE_HOME": str(home / ".cache"),
-           "PYTHONPATH": str(REPO)}
+           "PYTHONPATH": str(REPO), "NUMBA_CACHE_DIR": str(kernel_cache.CACHE_DIR.parent)}
     proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--out", str(out / "session"), "--duration", "2"],
                           cwd=cwd, env=env, capture_output=True, text=True, timeout=100)
     assert proc.returncode == 0, proc.stderr
