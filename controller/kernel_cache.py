@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import shutil
 from pathlib import Path
 
@@ -27,17 +26,15 @@ PACKAGES = ("controller", "hil", "daq", "rig", "bench", "viewer")  # siblings of
 KEEP = 3
 
 
-USES_NUMBA = re.compile(rb"^\s*(from numba\b|import numba\b)", re.MULTILINE)
-
-
 def source_hash(root: Path) -> str:
-    """Over every module of the packages that imports numba (kernels, and the constants they freeze,
-    live there): editing a module without kernels does not cost a full compile."""
+    """Over every module of the packages that mentions numba (kernels, and the constants they
+    freeze, live there; a mention anywhere counts, so no way of importing it is missed): editing a
+    module that does not does not cost a full compile."""
     h = hashlib.sha256(numba.__version__.encode())
     for package in PACKAGES:
         for path in sorted((root / package).glob("*.py")):
             text = path.read_bytes()
-            if USES_NUMBA.search(text):
+            if b"numba" in text:
                 h.update(f"{package}/{path.name}".encode())
                 h.update(text)
     return h.hexdigest()[:16]
@@ -64,6 +61,7 @@ def configure() -> Path | None:
         directory = base / source_hash(root)
         new = not directory.exists()
         directory.mkdir(parents=True, exist_ok=True)
+        os.utime(directory)  # in use: the trees pruned are the ones used longest ago
         if new:
             _prune(base, directory)
     except OSError:  # a read-only home: numba's own default (next to the sources) still works

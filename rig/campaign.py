@@ -86,12 +86,33 @@ class Spec:
     keys: tuple[str, ...] = field(default=())  # each task's cache key (task_key), in the order of tasks
 
 
+def _fixed_level(strategy) -> bool:
+    """fixed:U with U a number in [0, 1]."""
+    if not str(strategy).startswith("fixed:"):
+        return False
+    try:
+        return 0.0 <= float(str(strategy)[6:]) <= 1.0
+    except ValueError:
+        return False
+
+
+AXIS_ENTRIES = {"key", "values", "range", "random"}
+FORM_ENTRIES = {"range": {"start", "stop", "num"}, "random": {"low", "high", "n"}}
+
+
 def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
     where = f"axis {i + 1}"
     key = entry.get("key")
     if not isinstance(key, str) or not key:
         raise SpecError(path, where, "needs key = \"section.name\" (a configuration key)")
     where = f"axis {key!r}"
+    unknown = sorted(set(entry) - AXIS_ENTRIES)
+    if unknown:
+        raise SpecError(path, where, f"unknown entry {unknown[0]!r}; expected key and one of values, range, random")
+    for form, names in FORM_ENTRIES.items():
+        if isinstance(entry.get(form), dict) and set(entry[form]) - names:
+            raise SpecError(path, where, f"{form}: unknown entry {sorted(set(entry[form]) - names)[0]!r}; "
+                                         f"expected {', '.join(sorted(names))}")
     given = [k for k in ("values", "range", "random") if k in entry]
     if len(given) != 1:
         raise SpecError(path, where, "needs exactly one of values = [...], range = {start, stop, num}, "
@@ -100,6 +121,8 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
         values = entry["values"]
         if not isinstance(values, list) or not values:
             raise SpecError(path, where, "values: a non-empty list")
+        if len({json.dumps(v) for v in values}) != len(values):
+            raise SpecError(path, where, "values: a value given twice (its tasks would be run twice)")
     elif "range" in entry:
         values = _generated(path, where, entry, "range", "{start = A, stop = B, num = N}", "num",
                             lambda r, n: np.linspace(float(r["start"]), float(r["stop"]), n))
@@ -141,6 +164,11 @@ def load_spec(path: str | Path) -> Spec:
         raise SpecError(path, unknown[0], "unknown entry of [campaign]")
     base = (path.parent / c.get("base", "../mock.toml")).resolve()
     rng = np.random.default_rng(int(c.get("seed", 0)))
+    for entry in ("axis", "set", "strategies", "identifiers", "metrics"):
+        if entry in c and not isinstance(c[entry], list):
+            raise SpecError(path, entry, "must be a list" + (" of [[campaign.axis]] tables" if entry == "axis" else ""))
+    if any(not isinstance(a, dict) for a in c.get("axis", [])):
+        raise SpecError(path, "axis", "each axis is a [[campaign.axis]] table")
     axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
     if len({a.key for a in axes}) != len(axes):
         raise SpecError(path, "axis", "two axes name the same key")
@@ -155,9 +183,18 @@ def load_spec(path: str | Path) -> Spec:
                                                 "itself): leave strategies out")
     strategies = tuple(c.get("strategies", ["adaptive"]))
     for s in strategies:
-        if s not in STRATEGIES and not str(s).startswith("fixed:"):
-            raise SpecError(path, "strategies", f"{s!r}: expected one of {', '.join(STRATEGIES)} or fixed:U")
+        if s not in STRATEGIES and not _fixed_level(s):
+            raise SpecError(path, "strategies", f"{s!r}: expected one of {', '.join(STRATEGIES)} or fixed:U "
+                                                "(U in 0..1)")
     identifiers = tuple(c.get("identifiers", ["zero_crossing"]))
+    from controller.identifier import ESTIMATORS
+
+    for ident in identifiers:
+        if ident not in ESTIMATORS:
+            raise SpecError(path, "identifiers", f"{ident!r}: expected some of {', '.join(ESTIMATORS)}")
+    for entry, values in (("strategies", strategies), ("identifiers", identifiers)):
+        if len(set(values)) != len(values):
+            raise SpecError(path, entry, "a value given twice (its tasks would be run twice)")
     known = campaign_matrix.METRICS if matrix else METRICS
     metrics = tuple(c.get("metrics", list(known)))
     for m in metrics:
@@ -176,15 +213,21 @@ def load_spec(path: str | Path) -> Spec:
             resolved[overrides] = resolve(spec, Task(overrides, "", ""))
         except ConfigError as exc:
             axis = next((k for k, _ in overrides if k == exc.key), exc.key)
-            raise SpecError(path, f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}",
-                            str(exc)) from None
+            where = (f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}" if exc.key
+                     else "base / profile")
+            raise SpecError(path, where, str(exc)) from None
+        if matrix is not None:
+            stroke = resolved[overrides].plant.vibrator.stroke_m
+            if max(matrix.amplitudes_m) > stroke:
+                raise SpecError(path, "matrix.amplitudes_mm", f"{1000 * max(matrix.amplitudes_m):g} mm is beyond the "
+                                                              f"vibrator's stroke ({1000 * stroke:g} mm)")
         cases = campaign_matrix.cases(matrix, resolved[overrides]) if matrix else [()]
         tasks += [Task(overrides + case, s, ident) for case in cases for s in strategies for ident in identifiers]
     if not tasks:
         raise SpecError(path, "[campaign.matrix]", "no pair of its frequencies crosses a switching point")
-    version = software_version()
+    version = code_version()
     tomls = {k: cfg.to_toml() for k, cfg in resolved.items()}
-    keys = tuple(task_key(tomls[_axes_only(t.overrides)], t, version) for t in tasks)
+    keys = tuple(task_key(tomls[_axes_only(t.overrides)], t, version, matrix) for t in tasks)
     return Spec(**{**spec.__dict__, "tasks": tuple(tasks), "keys": keys})
 
 
@@ -200,13 +243,25 @@ def resolve(spec: Spec, task: Task):
                        duration_s=spec.duration_s)
 
 
-def task_key(config_toml: str, task: Task, version: str) -> str:
+def task_key(config_toml: str, task: Task, version: str, matrix: MatrixSettings | None = None) -> str:
     """The cache key: what the result depends on (the resolved configuration, the strategy, the
-    identifier, the software version), and nothing else."""
+    identifier, a matrix case and the matrix's settings, the code), and nothing else."""
     parts = [config_toml, task.strategy, task.identifier, version]
-    case = [f"{k}={v!r}" for k, v in task.overrides if k.startswith(campaign_matrix.PREFIX)]
-    text = "\n".join(parts + case)  # (without a matrix case: the keys of earlier versions)
-    return hashlib.sha256(text.encode()).hexdigest()[:20]
+    if matrix is not None:
+        parts += [repr(matrix)] + [f"{k}={v!r}" for k, v in task.overrides if k.startswith(campaign_matrix.PREFIX)]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
+
+
+def code_version() -> str:
+    """The package's version and a hash of every source file of the project's packages: an edit
+    (an editable install keeps the version) must not be answered from results of the old code."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256(software_version().encode())
+    for package in ("controller", "hil", "daq", "rig", "viewer"):
+        for path in sorted((root / package).glob("*.py")):
+            h.update(f"{package}/{path.name}".encode())
+            h.update(path.read_bytes())
+    return f"{software_version()}+{h.hexdigest()[:12]}"
 
 
 def run_task(args: tuple) -> dict:
@@ -275,7 +330,9 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     for key in keys:
         path = cache / f"{key}.json"
         if path.exists():
-            results[key] = json.loads(path.read_text())
+            cached_result = json.loads(path.read_text())
+            if all(m in cached_result["metrics"] for m in spec.metrics):  # else: a metric added since
+                results[key] = cached_result
     todo = [(k, t) for k, t in zip(keys, spec.tasks, strict=True) if k not in results]
     cached = len(spec.tasks) - len(todo)
     done = cached
@@ -305,7 +362,7 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     for key, t in zip(keys, spec.tasks, strict=True):
         r = results[key]
         rows.append({**{k: v for k, v in t.overrides}, "strategy": t.strategy, "identifier": t.identifier,
-                     **r["metrics"], "error": r["error"], "task": key})
+                     **{m: r["metrics"][m] for m in spec.metrics}, "error": r["error"], "task": key})
     add_envelope_ratios(rows, spec)
     write_table(out / "results.parquet", rows, spec)
     write_summary(out, rows, spec)
@@ -341,7 +398,7 @@ def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
 
     table = pa.Table.from_pylist(rows)
     meta = {"rig.campaign": json.dumps({"spec": str(spec.path), "name": spec.name, "seed": spec.seed,
-                                        "axes": [a.key for a in spec.axes], "software_version": software_version()})}
+                                        "axes": [a.key for a in spec.axes], "software_version": code_version()})}
     pq.write_table(table.replace_schema_metadata(meta), path)
 
 
@@ -362,7 +419,7 @@ def _envelope_summary(rows: list[dict], spec: Spec) -> list[str]:
             if ok:
                 v = np.array([r[m + ENVELOPE] for r in ok])
                 worst = ok[int(np.argmax(v))]
-                at = ", ".join(f"{a.key} = {worst[a.key]}" for a in spec.axes) or "-"
+                at = ", ".join(f"{a.key} = {_text(worst[a.key])}" for a in spec.axes) or "-"
                 lines.append(f"| {s} | {m} | {v.mean():.3f} | {v.max():.3f} | {at} |")
     lines.append("")
     for a in spec.axes:
@@ -374,9 +431,14 @@ def _envelope_summary(rows: list[dict], spec: Spec) -> list[str]:
                 v = [r[m + ENVELOPE] for r in rows if r["strategy"] == "adaptive" and r[a.key] == value
                      and math.isfinite(r.get(m + ENVELOPE, math.nan))]
                 cells.append(f"{max(v):.3f}" if v else "-")
-            lines.append(f"| {value} | " + " | ".join(cells) + " |")
+            lines.append(f"| {_text(value)} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
+
+
+def _text(value) -> str:
+    """An axis value for a table: numbers in at most six significant digits (random axes draw 17)."""
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
 def _numeric(axis: Axis) -> bool:
@@ -389,7 +451,7 @@ def _line_groups(rows: list[dict], spec: Spec) -> dict[str, list[dict]]:
     groups: dict[str, list[dict]] = {}
     for r in rows:
         if not r["error"]:
-            name = " ".join([r["strategy"]] + [f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in labelled])
+            name = " ".join([r["strategy"]] + [f"{k.rsplit('.', 1)[-1]}={_text(r[k])}" for k in labelled])
             groups.setdefault(name, []).append(r)
     return groups
 
@@ -422,10 +484,16 @@ def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title:
             v = [r[value] for r in rows if r["strategy"] == "adaptive" and r[x.key] == xv and r[y.key] == yv
                  and math.isfinite(r.get(value, math.nan))]
             grid[i, j] = max(v) if v else np.nan
+    from matplotlib.colors import TwoSlopeNorm
+
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="RdYlGn_r")
-    ax.set_xticks(range(len(x.values)), [f"{v:g}" for v in x.values])
-    ax.set_yticks(range(len(y.values)), [f"{v:g}" for v in y.values])
+    # green below 1 (better than both fixed settings), red above, whatever the data's range
+    finite = grid[np.isfinite(grid)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.9, 1.1)
+    norm = TwoSlopeNorm(vcenter=1.0, vmin=min(lo, 0.999), vmax=max(hi, 1.001))
+    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="RdYlGn_r", norm=norm)
+    ax.set_xticks(range(len(x.values)), [f"{v:.4g}" for v in x.values])
+    ax.set_yticks(range(len(y.values)), [f"{v:.4g}" for v in y.values])
     for i in range(grid.shape[0]):
         for j in range(grid.shape[1]):
             if np.isfinite(grid[i, j]):

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 PREFIX = "matrix."
 METRICS = ("right_fraction", "switches_after_settling", "median_error", "settle_s", "settle_periods",
            "gain_over_envelope", "passed")
+F_MIN_HZ, F_MAX_HZ = 0.1, 50.0  # where the matrix's frequencies may be drawn: the identifiers' range and a margin
 KEYS = {"seed", "frequencies", "amplitudes_mm", "criteria", "settle_s", "measure_s", "f_lo_hz", "f_hi_hz"}
 
 
@@ -49,6 +50,12 @@ def parse(table: dict, fail) -> MatrixSettings:
     unknown = sorted(set(table) - KEYS)
     if unknown:
         fail(f"matrix.{unknown[0]}", f"unknown entry of [campaign.matrix]; expected some of {', '.join(sorted(KEYS))}")
+    for name in ("amplitudes_mm", "criteria"):
+        if name in table and (not isinstance(table[name], list) or not table[name]):
+            fail(f"matrix.{name}", "a non-empty list")
+    for name in ("seed", "frequencies"):
+        if name in table and (not isinstance(table[name], int) or isinstance(table[name], bool)):
+            fail(f"matrix.{name}", f"a whole number, got {table[name]!r}")
     try:
         m = MatrixSettings(int(table.get("seed", 0)), int(table.get("frequencies", 10)),
                            tuple(float(a) / 1000.0 for a in table.get("amplitudes_mm", [1.0, 2.0, 5.0])),
@@ -59,15 +66,18 @@ def parse(table: dict, fail) -> MatrixSettings:
         fail("matrix", f"a value of the wrong kind ({exc})")
     if m.frequencies < 2:
         fail("matrix.frequencies", f"at least 2, got {m.frequencies}")
-    if not m.amplitudes_m or any(a <= 0 for a in m.amplitudes_m):
+    if not m.amplitudes_m or not all(math.isfinite(a) and a > 0 for a in m.amplitudes_m):
         fail("matrix.amplitudes_mm", "a non-empty list of positive amplitudes (mm)")
+    if len(set(m.amplitudes_m)) != len(m.amplitudes_m) or len(set(m.criteria)) != len(m.criteria):
+        fail("matrix.amplitudes_mm / criteria", "a value given twice (its tasks would be run twice)")
     for c in m.criteria:
         if c not in CRITERION_SIGNAL:
             fail("matrix.criteria", f"{c!r}: expected some of {', '.join(sorted(CRITERION_SIGNAL))}")
-    if not 0 < m.f_lo_hz < m.f_hi_hz:
-        fail("matrix.f_lo_hz / f_hi_hz", f"need 0 < f_lo_hz < f_hi_hz, got {m.f_lo_hz} and {m.f_hi_hz}")
-    if m.settle_s <= 0 or m.measure_s <= 0:
-        fail("matrix.settle_s / measure_s", "must be positive")
+    if not F_MIN_HZ <= m.f_lo_hz < m.f_hi_hz <= F_MAX_HZ:
+        fail("matrix.f_lo_hz / f_hi_hz", f"need {F_MIN_HZ:g} <= f_lo_hz < f_hi_hz <= {F_MAX_HZ:g} Hz, got "
+                                         f"{m.f_lo_hz:g} and {m.f_hi_hz:g}")
+    if not (math.isfinite(m.settle_s) and math.isfinite(m.measure_s) and m.settle_s > 0 and m.measure_s > 0):
+        fail("matrix.settle_s / measure_s", f"finite and positive (s), got {m.settle_s} and {m.measure_s}")
     return m
 
 

@@ -762,7 +762,7 @@ def cmd_campaign(args) -> int:
                  f"{len(spec.matrix.amplitudes_m)} amplitudes, {', '.join(spec.matrix.criteria)})"
                  + (f" on {shape} axis values" if shape else ""))
     else:
-        shape += f" axis values x {len(spec.strategies)} strategies"
+        shape = (f"{shape} axis values x " if shape else "") + f"{len(spec.strategies)} strategies"
     console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({shape} x {len(spec.identifiers)} identifiers), "
                   f"{args.executor} executor, {args.jobs} workers")
     with _progress_bar() as bar:

@@ -93,14 +93,17 @@ def test_a_campaign_killed_half_way_reruns_only_what_is_missing(tmp_path):
 
 @pytest.mark.timeout(300)
 def test_a_failing_task_is_recorded_and_the_campaign_goes_on(tmp_path, capsys):
-    spec = write_spec(tmp_path, SMALL.replace('["adaptive", "min"]', '["min", "fixed:7"]')
-                      .replace("values = [330.0, 400.0]", "values = [330.0]"))
+    # a configuration that loads, and an identifier that cannot run on it (the notch runs at fs / 10:
+    # 100 Hz cannot track up to 60 Hz); fixed min needs no identifier and runs
+    spec = write_spec(tmp_path, 'set = ["controller.max_frequency_hz=60.0"]\nidentifiers = ["notch"]\n'
+                      + SMALL.replace("values = [330.0, 400.0]", "values = [330.0]"))
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
     assert "1 failed" in capsys.readouterr().out
     rows = table(tmp_path / "out").to_pylist()
     by_strategy = {r["strategy"]: r for r in rows}
     assert by_strategy["min"]["error"] == "" and by_strategy["min"]["rms_dynamic_tyre_load_n"] > 0
-    assert by_strategy["fixed:7"]["error"] and math.isnan(by_strategy["fixed:7"]["rms_dynamic_tyre_load_n"])
+    assert "cannot track" in by_strategy["adaptive"]["error"]
+    assert math.isnan(by_strategy["adaptive"]["rms_dynamic_tyre_load_n"])
     assert "Failed tasks" in (tmp_path / "out" / "summary.md").read_text()
 
 
@@ -120,6 +123,15 @@ def test_run_task_records_an_error_instead_of_raising(tmp_path):
     ('strategies = ["fuzzy"]\n', "strategies: 'fuzzy'"),
     ('metrics = ["speed"]\n', "metrics: 'speed'"),
     ('colour = "red"\n', "colour: unknown entry"),
+    ('identifiers = ["zero_crosing"]\n', "identifiers: 'zero_crosing'"),
+    ('strategies = ["fixed:abc"]\n', "strategies: 'fixed:abc'"),
+    ('strategies = ["min", "min"]\n', "strategies: a value given twice"),
+    ('strategies = "adaptive"\n', "strategies: must be a list"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvaules = [300.0]\n', "unknown entry 'vaules'"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nrange = { start = 1.0, stop = 2.0, num = 3, step = 1 }\n',
+     "range: unknown entry 'step'"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [300.0, 300.0]\n', "a value given twice"),
+    ('axis = { key = "plant.sprung_mass_kg", values = [300.0] }\n', "axis: must be a list"),
 ])
 def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
     spec = write_spec(tmp_path, body)
@@ -175,10 +187,39 @@ def test_the_matrix_as_a_campaign_judges_every_case_as_rig_robustness_does(tmp_p
         assert r["gain_over_envelope"] == pytest.approx(c.gain_ratio, rel=1e-12)
         assert r["passed"] == float(c.passed)
     assert "## The matrix" in (tmp_path / "out" / "summary.md").read_text()
+    # the matrix's own settings are part of each case's cache key: changed, nothing is answered from the cache
+    path.write_text(MATRIX.format(base=CONFIGS / "mock.toml").replace("settle_s = 4.0", "settle_s = 3.0"))
+    assert not set(load_spec(path).keys) & set(spec.keys)
+
+
+def test_a_metric_added_to_the_spec_reruns_the_tasks_cached_without_it(tmp_path):
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    run_campaign(spec, tmp_path / "out", jobs=1)
+    more = load_spec(write_spec(tmp_path, SMALL.replace('"switches"]', '"switches", "mtvv_m_s2"]')))
+    again = run_campaign(more, tmp_path / "out", jobs=1)
+    assert (again.ran, again.cached) == (4, 0)
+    assert "mtvv_m_s2" in table(tmp_path / "out").column_names
+    fewer = load_spec(write_spec(tmp_path, SMALL.replace('metrics = ["rms_dynamic_tyre_load_n", "weighted_rms_m_s2", '
+                                                         '"switches"]', 'metrics = ["switches"]')))
+    last = run_campaign(fewer, tmp_path / "out", jobs=1)
+    assert (last.ran, last.cached) == (0, 4)
+    assert "weighted_rms_m_s2" not in table(tmp_path / "out").column_names  # the table has what the spec asks
+
+
+def test_the_cache_key_changes_with_the_code():
+    from rig import campaign
+
+    assert campaign.code_version().startswith(campaign.software_version() + "+")
 
 
 def test_a_matrix_spec_with_bad_entries_is_refused(tmp_path):
     for body, expected in ((MATRIX.replace("frequencies = 3", "frequencies = 1"), "matrix.frequencies"),
+                           (MATRIX.replace("frequencies = 3", "frequencies = 3.9"), "matrix.frequencies"),
+                           (MATRIX.replace("settle_s = 4.0", "settle_s = nan"), "matrix.settle_s"),
+                           (MATRIX.replace("amplitudes_mm = [2.0]", "amplitudes_mm = [5000.0]"), "stroke"),
+                           (MATRIX.replace('criteria = ["safety"]', "criteria = []"), "matrix.criteria"),
+                           (MATRIX.replace('criteria = ["safety"]', 'criteria = "safety"'), "matrix.criteria"),
+                           (MATRIX.replace("measure_s = 1.5", "measure_s = 1.5\nf_hi_hz = 1e6"), "f_hi_hz"),
                            (MATRIX.replace('criteria = ["safety"]', 'criteria = ["speed"]'), "matrix.criteria"),
                            (MATRIX.replace("seed = 11", "seed = 11\nspread = true"), "matrix.spread"),
                            (MATRIX.replace('name = "m"', 'name = "m"\nstrategies = ["min"]'), "strategies")):

@@ -28,6 +28,9 @@ def test_any_change_of_a_kernel_module_moves_the_cache(tmp_path):
     (tmp_path / "rig" / "new.py").write_text("import numba\n")  # a new kernel module too
     assert kernel_cache.source_hash(tmp_path) != before
     (tmp_path / "rig" / "new.py").unlink()
+    (tmp_path / "rig" / "new.py").write_text("import math, numba\n")  # however it is imported
+    assert kernel_cache.source_hash(tmp_path) != before
+    (tmp_path / "rig" / "new.py").unlink()
     (tmp_path / "rig" / "cli.py").write_text("print('no kernels here')\n")  # not every edit recompiles
     assert kernel_cache.source_hash(tmp_path) == before
 
