@@ -132,6 +132,14 @@ def test_a_browser_draws_the_live_dashboard(tmp_path):
             options.add_argument(arg)
         options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
         driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+        # the browser renders WebGL in software (SwiftShader), on every core it can get: at normal
+        # priority it starved the session's real-time loop into its fault on 2 cores. Niced, the
+        # processes it starts later (renderers, the GPU process) inherit it
+        for p in psutil.Process(driver.service.process.pid).children(recursive=True):
+            try:
+                p.nice(19)
+            except psutil.Error:
+                pass
         try:
             driver.set_page_load_timeout(60)
             driver.get(sup.web.url)
