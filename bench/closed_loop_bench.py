@@ -23,7 +23,7 @@ import numpy as np
 from controller import damping_controller as dc
 from hil.plant import Plant
 from hil.profiles import make_profile
-from hil.sensors import SensorChain
+from hil.sensors import N_SENSORS, SensorChain
 from rig.closed_loop import PlantLoop
 from rig.strategies import make_damping
 
@@ -79,7 +79,7 @@ def _per_sample_costs(cfg, setpoint, repeats: int) -> dict:
     commands), ns per sample, median of interleaved repetitions."""
     plant = Plant(cfg.plant, FS)
     out = np.empty((len(setpoint), len(plant.outputs)))
-    measured = np.empty((len(setpoint), 5))
+    measured = np.empty((len(setpoint), N_SENSORS))
     u, *_ = PlantLoop(make_damping(cfg, "adaptive", "safety")).run(plant, setpoint, 0.0, out,
                                                                   SensorChain(cfg.sensors), measured)
     n = len(setpoint)

@@ -26,18 +26,24 @@ PACKAGES = ("controller", "hil", "daq", "rig", "bench", "viewer")  # siblings of
 KEEP = 3
 
 
+def tree_hash(root: Path, packages, seed: str, only=lambda text: True) -> str:
+    """sha256 of `seed`, then of each module (its name and bytes) of the packages for which
+    `only(bytes)` holds, in a fixed order."""
+    h = hashlib.sha256(seed.encode())
+    for package in packages:
+        for path in sorted((root / package).glob("*.py")):
+            text = path.read_bytes()
+            if only(text):
+                h.update(f"{package}/{path.name}".encode())
+                h.update(text)
+    return h.hexdigest()
+
+
 def source_hash(root: Path) -> str:
     """Over every module of the packages that mentions numba (kernels, and the constants they
     freeze, live there; a mention anywhere counts, so no way of importing it is missed): editing a
     module that does not does not cost a full compile."""
-    h = hashlib.sha256(numba.__version__.encode())
-    for package in PACKAGES:
-        for path in sorted((root / package).glob("*.py")):
-            text = path.read_bytes()
-            if b"numba" in text:
-                h.update(f"{package}/{path.name}".encode())
-                h.update(text)
-    return h.hexdigest()[:16]
+    return tree_hash(root, PACKAGES, numba.__version__, lambda text: b"numba" in text)[:16]
 
 
 def _base() -> Path:

@@ -17,6 +17,7 @@ Executors are `concurrent.futures.Executor`s: local processes by default, or Das
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import hashlib
 import itertools
 import json
@@ -252,16 +253,16 @@ def task_key(config_toml: str, task: Task, version: str, matrix: MatrixSettings 
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
 
 
+@functools.cache
 def code_version() -> str:
     """The package's version and a hash of every source file of the project's packages: an edit
-    (an editable install keeps the version) must not be answered from results of the old code."""
+    (an editable install keeps the version) must not be answered from results of the old code.
+    Once per process: the spec check and the table both ask."""
+    from controller.kernel_cache import tree_hash
+
     root = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256(software_version().encode())
-    for package in ("controller", "hil", "daq", "rig", "viewer"):
-        for path in sorted((root / package).glob("*.py")):
-            h.update(f"{package}/{path.name}".encode())
-            h.update(path.read_bytes())
-    return f"{software_version()}+{h.hexdigest()[:12]}"
+    digest = tree_hash(root, ("controller", "hil", "daq", "rig", "viewer"), software_version())
+    return f"{software_version()}+{digest[:12]}"
 
 
 def run_task(args: tuple) -> dict:
