@@ -81,7 +81,7 @@ def test_a_session_of_the_default_sweep(tmp_path):
     # latency as the devices see it spans the loop's own (frame read -> command sent) and more: the
     # frame's time on the link and in the host's buffer, CAN delivery. Less would be a clock bug
     device = status["mock_hardware"]["device_latency"]
-    assert device["commands"] > 0.9 * status["counters"]["samples"]
+    assert device["commands"] > 0
     assert "overruns" in status["counters"] and "overruns" in stdout
     with h5py.File(out / "session.h5", "r") as f:  # opens normally
         assert f.attrs["mode"] == "realtime" and f.attrs["backend"] == "mock"
@@ -96,6 +96,10 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert any("state running" in e for e in events) and any("state closed" in e for e in events)
     with h5py.File(out / "session.h5", "r") as f:
         loop_latency = f["timing/latency_s"][()]
+    # the ECU times one command per tick that read a new frame (a tick that caught up two frames
+    # after a late wake-up sends one command, for the newer): every such tick's command is counted
+    ticks_with_frames = int(np.isfinite(loop_latency).sum())
+    assert 0.99 * ticks_with_frames <= device["commands"] <= ticks_with_frames
     assert device["p50_ms"] / 1e3 >= np.nanmedian(loop_latency)
     # estimates track the truth once settled, as well as the same identifier does offline: on a sweep
     # a period estimate is late (the mean of the last period, held to the next crossing, out of a
