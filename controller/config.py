@@ -81,6 +81,8 @@ class ControllerConfig:
     # band switching: +- fraction around each point, and the shortest time between two switches
     hysteresis: float = field(default=0.03, metadata={"ge": 0.0, "le": 0.5})
     dwell_s: float = field(default=0.2, metadata={"unit": "s", "ge": 0.0, "le": 10.0})
+    # ... narrowed to this once the estimate is steady (no reading off its mean by 1 % for 2 periods)
+    settled_hysteresis: float = field(default=0.005, metadata={"ge": 0.0, "le": 0.5})
     # smooth variant: u ramps across +- this fraction around each point
     smooth_width: float = field(default=0.15, metadata={"gt": 0.0, "lt": 1.0})
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)

@@ -44,6 +44,13 @@ BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
 BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies down
 BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
 # step of the input, not the switch's few percent
+# a steady estimate: every reading within STEADY_TOL of their running mean (over MEAN_PERIODS
+# periods) for STEADY_PERIODS periods; the band is then decided on that mean with the narrower
+# settled hysteresis (the period of a steady periodic response is exact whatever its harmonics, so
+# only the readings' scatter, not their waveform, needs a margin)
+STEADY_TOL = 0.02
+STEADY_PERIODS = 1.0
+MEAN_PERIODS = 2.0
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
@@ -53,8 +60,8 @@ SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
 (P_MODE, P_N_SETS, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
- P_DERIV_ALPHA) = range(11)
-P_SETS = 11
+ P_DERIV_ALPHA, P_SETTLED_HYST) = range(12)
+P_SETS = 12
 Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
 Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
@@ -70,8 +77,8 @@ P_T_MAX = P_T_MIN + T_N
 N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
- S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP) = range(14)
-N_STATE = 14
+ S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN, S_F_NARROW, S_F_STEP, S_STEP_AT) = range(20)
+N_STATE = 20
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -92,8 +99,8 @@ def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
          hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
          smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None,
-         transmissibility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-         ) -> tuple[np.ndarray, np.ndarray]:
+         transmissibility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+         settled_hysteresis: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`schedule`: (input amplitude m, points Hz, first setting) per calibrated amplitude; without it
     the one set `points_hz`, `first_setting` serves every amplitude. `transmissibility`: (frequencies
     Hz on a log grid of T_N, |z_wheel/h| at min, at max damping), to take the wheel's amplitude back
@@ -113,6 +120,8 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_GATE] = gate_m_s2
     p[P_GATE_HYST] = gate_hysteresis
     p[P_WIDTH] = smooth_width
+    # without one, the settled estimate is held to the same margin as any other (the old policy)
+    p[P_SETTLED_HYST] = hysteresis if settled_hysteresis is None else min(settled_hysteresis, hysteresis)
     p[P_DT] = 1.0 / sample_rate_hz
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
@@ -200,20 +209,28 @@ def _smooth_u(p, q, f):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _choose_set(s, p, f, amp):
+def _choose_set(s, p, t, f, amp, may_change):
     """The set for the input's displacement amplitude, amp / (2 pi f)^2 taken back from the wheel to
-    the input; True if it changed."""
+    the input; True if it changed (only when `may_change`)."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not (math.isfinite(f) and f > 0.0 and amp > 0.0):
         return False
     amp /= _transmissibility(p, f, s[S_U])  # the wheel's amplitude back to the input's
     # the 0.5 s RMS swings by tens of percent below 1 Hz, and friction's harmonics add to it: the set
-    # follows a slow, log-smoothed displacement amplitude
+    # follows a log-smoothed displacement amplitude, averaged since the estimate last stepped by
+    # BLANK_BEYOND (the amplitude at the old input's frequency says nothing of the new one's) over
+    # up to SET_SMOOTH_S
     x_now = math.log(amp / (2.0 * math.pi * f) ** 2)
     if s[S_LOG_AMP] == 0.0:
         s[S_LOG_AMP] = x_now
-    x = s[S_LOG_AMP] + p[P_DT] / SET_SMOOTH_S * (x_now - s[S_LOG_AMP])
+    if not within_factor(f, s[S_F_STEP], BLANK_BEYOND):
+        s[S_F_STEP] = f
+        s[S_STEP_AT] = t
+    span = min(t - s[S_STEP_AT] + p[P_DT], SET_SMOOTH_S)
+    x = s[S_LOG_AMP] + p[P_DT] / span * (x_now - s[S_LOG_AMP])
     s[S_LOG_AMP] = x
+    if not may_change:
+        return False
     cur = int(s[S_SET])
     best = cur
     best_d = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]) - LOG_SET_HYSTERESIS
@@ -260,23 +277,51 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
             gate_open = True
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
-        if _choose_set(s, p, f, amp):
+        known = math.isfinite(f) and f > 0.0
+        steady = False
+        if known:
+            mean = s[S_F_MEAN]
+            if mean <= 0.0 or abs(f - mean) > STEADY_TOL * mean:
+                s[S_F_MEAN] = f
+                s[S_STEADY_SINCE] = t
+            else:
+                # the plain mean of the readings so far, then a running mean of the last periods
+                span = min(t - s[S_STEADY_SINCE] + dt, MEAN_PERIODS / f)
+                s[S_F_MEAN] = mean + dt / span * (f - mean)
+                steady = t - s[S_STEADY_SINCE] >= STEADY_PERIODS / f
+        # the set changes on a steady estimate only: after a step the amplitude read back through
+        # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
+        # from 7.06 to 1.734 Hz, which took the 2 mm set's band for 0.4 s)
+        if _choose_set(s, p, t, f, amp, steady or s[S_SET_CHOSEN] == 0.0):
             s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
+        if steady:
+            s[S_SET_CHOSEN] = 1.0
         q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:
             return _smooth_u(p, q, f) if gate_open else 0.0
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
         band = int(s[S_BAND])
-        known = math.isfinite(f) and f > 0.0
         frozen = t < s[S_FROZEN_UNTIL]
-        if frozen and known and s[S_F_AT_SWITCH] > 0.0 and not within_factor(f, s[S_F_AT_SWITCH], BLANK_BEYOND):
-            frozen = False  # a real step of the input, not the switch's few percent
+        if frozen and known and steady and s[S_F_AT_SWITCH] > 0.0 and not within_factor(
+                f, s[S_F_AT_SWITCH], BLANK_BEYOND):
+            # a real step of the input, not the switch's few percent: believed once steady (right
+            # after a step the readings can fall back to the old input's for a period)
+            frozen = False
         if known and not frozen:
             n = int(p[q + Q_N_POINTS])
-            while band < n and f > p[q + Q_POINTS + band] * (1.0 + p[q + Q_POINT_HYST + band]):
+            f_band = f
+            h_cap = 1.0
+            # the narrow margin decides once per steady value: a switch made on it is not taken back
+            # on it until the mean has moved by STEADY_TOL (an estimate scattering by 1 % around a
+            # point, where the switch itself moves the readings, went 6 times across it at 5 mm)
+            if steady and not within_factor(s[S_F_MEAN], s[S_F_NARROW], 1.0 + STEADY_TOL):
+                f_band = s[S_F_MEAN]
+                h_cap = p[P_SETTLED_HYST]
+            while band < n and f_band > p[q + Q_POINTS + band] * (1.0 + min(p[q + Q_POINT_HYST + band], h_cap)):
                 band += 1
-            while band > 0 and f < p[q + Q_POINTS + band - 1] * (1.0 - p[q + Q_POINT_HYST + band - 1]):
+            while band > 0 and f_band < p[q + Q_POINTS + band - 1] * (
+                    1.0 - min(p[q + Q_POINT_HYST + band - 1], h_cap)):
                 band -= 1
             s[S_BAND] = band
         target = _setting(p, q, band) if gate_open else 0.0
@@ -285,6 +330,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             u = target
             s[S_LAST_SWITCH] = t
             s[S_SWITCHES] += 1.0
+            if steady:
+                s[S_F_NARROW] = s[S_F_MEAN]
             if math.isfinite(f) and f > 0.0:
                 s[S_FROZEN_UNTIL] = t + BLANK_PERIODS / f + BLANK_S
                 s[S_F_AT_SWITCH] = f

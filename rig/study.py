@@ -33,6 +33,7 @@ from .strategies import linearised, make_damping
 
 # gain ratios within this of 1 mean "no preference" (friction can make min and max identical)
 EQUAL_TOLERANCE = 0.01
+REFINE_SPACING = 0.0075  # steps of calibrate's refinement around each crossover
 Progress = Callable[[str], None]
 
 
@@ -94,29 +95,66 @@ class Calibration:
     gains_max: list[StepGain]
     summaries: dict[str, SimSummary]
     amplitude_m: float  # the stepped sine's as configured (a step may be cut to what the vibrator can follow)
+    refined_hz: list[float] = dataclasses.field(default_factory=list)  # the refinement's steps
+
+
+def _fixed_gains(cfg: Config, sessions_dir: Path, name: str, progress: Progress | None,
+                 summaries: dict[str, SimSummary] | None = None) -> dict[str, list[StepGain]]:
+    """Stepped sines at min and max damping, each a session file, and their step gains."""
+    gains = {}
+    for setting in ("min", "max"):
+        if progress:
+            progress(f"stepped sine at {setting} damping ({len(cfg.profile.frequencies_hz)} steps{name})")
+        path = sessions_dir / f"{setting}{name.replace(' ', '_').replace(',', '')}.h5"
+        summary = run_lockstep(cfg, path, make_damping(cfg, setting))
+        if summaries is not None:
+            summaries[setting] = summary
+        gains[setting] = session_gains(path, cfg)
+    return gains
+
+
+def refinement_steps(freqs: list[float], points_hz: list[float], spacing: float = REFINE_SPACING) -> list[float]:
+    """Steps `spacing` apart strictly inside each grid interval that holds a point: where friction
+    makes the crossing a jump (the suspension at min damping leaving its stuck branch), a log-log
+    interpolation across a whole interval of the grid put it 0.9 % short at 2 mm."""
+    out = set()
+    for p in points_hz:
+        i = int(np.searchsorted(freqs, p))
+        if 0 < i < len(freqs):
+            a, b = freqs[i - 1], freqs[i]
+            n = int(math.ceil(math.log(b / a) / math.log1p(spacing)))
+            out.update(round(float(f), 4) for f in np.geomspace(a, b, n + 1)[1:-1])
+    return sorted(out)
 
 
 def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | None = None,
-              settle_s: float = 8.0, measure_s: float = 2.0, progress: Progress | None = None) -> Calibration:
-    """Stepped sines at minimum and maximum damping; the crossovers per criterion from their gains."""
+              settle_s: float = 8.0, measure_s: float = 2.0, progress: Progress | None = None,
+              refine: bool = True) -> Calibration:
+    """Stepped sines at minimum and maximum damping; the crossovers per criterion from their gains;
+    with `refine`, a second pair of stepped sines inside every grid interval that holds one, and the
+    crossovers again from both."""
     if frequencies_hz is None:
         frequencies_hz = calibration_grid(config)
     cfg = stepped_config(config, frequencies_hz, settle_s, measure_s)
-    gains = {}
     summaries = {}
-    for setting in ("min", "max"):
-        if progress:
-            progress(f"stepped sine at {setting} damping ({len(frequencies_hz)} steps)")
-        path = sessions_dir / f"{setting}.h5"
-        summaries[setting] = run_lockstep(cfg, path, make_damping(cfg, setting))
-        gains[setting] = session_gains(path, cfg)
-    points = {}
-    for criterion in CRITERION_OUTPUT:
-        out = CRITERION_SIGNAL[criterion]
-        pts, first = crossovers_from_gains(frequencies_hz, [abs(g.gains[out]) for g in gains["min"]],
-                                           [abs(g.gains[out]) for g in gains["max"]])
-        points[criterion] = SwitchingPoints(pts, first, "calibrated")
-    return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m)
+    gains = _fixed_gains(cfg, sessions_dir, "", progress, summaries)
+
+    def crossings(freqs, g_min, g_max):
+        return {c: crossovers_from_gains(freqs, [abs(g.gains[CRITERION_SIGNAL[c]]) for g in g_min],
+                                         [abs(g.gains[CRITERION_SIGNAL[c]]) for g in g_max])
+                for c in CRITERION_OUTPUT}
+
+    found = crossings(frequencies_hz, gains["min"], gains["max"])
+    fine = refinement_steps(list(frequencies_hz), sorted({p for pts, _ in found.values() for p in pts})) if refine else []
+    if fine:
+        fine_gains = _fixed_gains(stepped_config(config, fine, settle_s, measure_s), sessions_dir, ", refined",
+                                  progress)
+        merged = sorted(zip(list(frequencies_hz) + fine, gains["min"] + fine_gains["min"],
+                            gains["max"] + fine_gains["max"], strict=True), key=lambda x: x[0])
+        found = crossings([m[0] for m in merged], [m[1] for m in merged], [m[2] for m in merged])
+    points = {c: SwitchingPoints(pts, first, "calibrated") for c, (pts, first) in found.items()}
+    return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m,
+                       fine)
 
 
 Schedule = dict[str, list[tuple[float, list[float], str]]]

@@ -48,13 +48,14 @@ def test_holds_inside_the_hysteresis_and_switches_beyond():
 
 
 def test_respects_the_dwell_time():
-    p, s = policy.make("adaptive", FS, [2.0], "max", hysteresis=0.0, dwell_s=0.2)
-    # the estimate flips across the point every 50 ms: the command may change at most every 200 ms
-    freqs = np.where((np.arange(2000) // 50) % 2 == 0, 1.5, 2.5)
+    p, s = policy.make("adaptive", FS, [2.0], "max", hysteresis=0.0, dwell_s=1.0)
+    # the estimate steps across the point every 0.8 s (each time steady within a period, long enough
+    # to be believed after a switch): the command may change at most once a second
+    freqs = np.where((np.arange(8000) // 800) % 2 == 0, 1.5, 2.5)
     u = run(p, s, freqs)
     changes = np.nonzero(np.diff(u))[0]
     assert len(changes) >= 3
-    assert np.min(np.diff(changes)) >= 199
+    assert np.min(np.diff(changes)) >= 999
 
 
 def test_gate_falls_back_to_minimum_with_its_own_hysteresis():
