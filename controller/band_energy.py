@@ -163,11 +163,16 @@ def _interpolated(s, p, k, column):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def energy_at(s, p, f):
-    """The mean square (unweighted) of the band whose centre is nearest f."""
+    """The mean square of a sine at f, from the band whose centre is nearest f: its energy over the
+    band's power gain at f (two biquads of 1 / (1 + Q^2 (r - 1/r)^2) each, r = f / centre), which
+    half-way between two centres is 0.68 (the amplitude read 18 % short)."""
     n = int(p[P_N_BANDS])
     k = int(round(math.log2(f / p[P_BASE + PB_FC]) * BANDS_PER_OCTAVE))
     k = min(max(k, 0), n - 1)
-    return s[S_BASE + SB_SIZE * k + SB_E]
+    r = f / p[P_BASE + PB_SIZE * k + PB_FC]
+    d = Q * (r - 1.0 / r)
+    inv_gain = min(1.0 + d * d, 1.5)  # (beyond the bank's ends f is not this band's to correct)
+    return s[S_BASE + SB_SIZE * k + SB_E] * inv_gain * inv_gain
 
 
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
