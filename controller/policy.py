@@ -8,6 +8,12 @@ After a switch the band is frozen for BLANK_PERIODS periods of the estimate plus
 shifts the phase of the wheel's response (most near the wheel mode) and sets the wheel ringing, so
 the periods measured across it read several percent off, towards the other side of the point (at
 10.58 Hz, 7 %: each switch read as a reason for the switch back, 34 switches in 7 s).
+Once the estimate is steady (every reading within STEADY_TOL of their running mean for
+STEADY_PERIODS), the band is decided on that mean with the settled hysteresis (0.5 % by default):
+friction makes some crossovers nearly a jump (at 2 mm min damping leaves its stuck branch at
+1.755 Hz and is 5 % worse 1 % below it), so the wide margin left a band of the wrong setting on
+either side of a point, chosen by the side the input came from. The narrow margin decides once per
+steady value (see `decide`), so an estimate sitting on a point does not chatter on it.
 Below the amplitude gate (or with no valid estimate) the command falls back to minimum damping
 (paper, 3.2); the gate has its own hysteresis.
 
@@ -16,8 +22,8 @@ crossovers with the input's amplitude (comfort's narrow max band near the wheel 
 the linear model, is about 13.5-14.3 Hz at 2 mm and gone at 5 mm). The points may therefore come as
 sets, one per calibrated input amplitude (`rig calibrate --amplitudes`); the set whose amplitude is
 nearest (in ratio) to the input's displacement amplitude, estimated as the acceleration amplitude over
-(2 pi f)^2, is used, changed only when another is nearer by SET_HYSTERESIS; on a change the band is
-that of the estimate in the new set.
+(2 pi f)^2, is used, changed only when another is nearer by SET_HYSTERESIS and the estimate is
+steady; on a change the band is that of the estimate in the new set.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -312,10 +318,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             n = int(p[q + Q_N_POINTS])
             f_band = f
             h_cap = 1.0
-            # the narrow margin decides once per steady value: a switch made on it is not taken back
-            # on it until the mean has moved by STEADY_TOL (an estimate scattering by 1 % around a
-            # point, where the switch itself moves the readings, went 6 times across it at 5 mm)
-            if steady and not within_factor(s[S_F_MEAN], s[S_F_NARROW], 1.0 + STEADY_TOL):
+            # the narrow margin decides once per steady value: a switch made on a steady mean is not
+            # taken back on the narrow margin until the mean has moved by more than the wide one (a
+            # switch near the body mode sets off a transient that beats with the input and swings
+            # the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6 times across a point at
+            # 1.646 Hz)
+            if steady and not within_factor(s[S_F_MEAN], s[S_F_NARROW], 1.0 + p[P_HYST]):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
             while band < n and f_band > p[q + Q_POINTS + band] * (1.0 + min(p[q + Q_POINT_HYST + band], h_cap)):
