@@ -83,8 +83,9 @@ P_T_MAX = P_T_MIN + T_N
 N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
- S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN, S_F_NARROW, S_F_STEP, S_STEP_AT) = range(20)
-N_STATE = 20
+ S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT) = range(21)
+N_STATE = 21
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -229,9 +230,6 @@ def _choose_set(s, p, t, f, amp, may_change):
     x_now = math.log(amp / (2.0 * math.pi * f) ** 2)
     if s[S_LOG_AMP] == 0.0:
         s[S_LOG_AMP] = x_now
-    if not within_factor(f, s[S_F_STEP], BLANK_BEYOND):
-        s[S_F_STEP] = f
-        s[S_STEP_AT] = t
     span = min(t - s[S_STEP_AT] + p[P_DT], SET_SMOOTH_S)
     x = s[S_LOG_AMP] + p[P_DT] / span * (x_now - s[S_LOG_AMP])
     s[S_LOG_AMP] = x
@@ -284,6 +282,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             gate_open = True
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
         known = math.isfinite(f) and f > 0.0
+        if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
+            s[S_F_STEP] = f
+            s[S_STEP_AT] = t
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -318,12 +319,13 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             n = int(p[q + Q_N_POINTS])
             f_band = f
             h_cap = 1.0
-            # the narrow margin decides once per steady value: a switch made on a steady mean is not
-            # taken back on the narrow margin until the mean has moved by more than the wide one (a
-            # switch near the body mode sets off a transient that beats with the input and swings
-            # the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6 times across a point at
-            # 1.646 Hz)
-            if steady and not within_factor(s[S_F_MEAN], s[S_F_NARROW], 1.0 + p[P_HYST]):
+            # the narrow margin decides once per input: a switch made on a steady mean is not taken
+            # back on the narrow margin until the input steps (by BLANK_BEYOND) or the mean moves by
+            # twice the wide margin (a switch near the body mode sets off a transient that beats
+            # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
+            # times across a point at 1.646 Hz); the wide margin always applies
+            if steady and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
+                    s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
             while band < n and f_band > p[q + Q_POINTS + band] * (1.0 + min(p[q + Q_POINT_HYST + band], h_cap)):
@@ -340,6 +342,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_SWITCHES] += 1.0
             if steady:
                 s[S_F_NARROW] = s[S_F_MEAN]
+                s[S_NARROW_AT] = t
             if math.isfinite(f) and f > 0.0:
                 s[S_FROZEN_UNTIL] = t + BLANK_PERIODS / f + BLANK_S
                 s[S_F_AT_SWITCH] = f

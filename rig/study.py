@@ -145,7 +145,8 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
                 for c in CRITERION_OUTPUT}
 
     found = crossings(frequencies_hz, gains["min"], gains["max"])
-    fine = refinement_steps(list(frequencies_hz), sorted({p for pts, _ in found.values() for p in pts})) if refine else []
+    found_hz = sorted({p for pts, _ in found.values() for p in pts})
+    fine = refinement_steps(list(frequencies_hz), found_hz) if refine else []
     if fine:
         fine_gains = _fixed_gains(stepped_config(config, fine, settle_s, measure_s), sessions_dir, ", refined",
                                   progress)

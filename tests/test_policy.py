@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller import policy
 from controller.linear import LinearPlant, crossovers_hz, switching_table
@@ -150,3 +152,68 @@ def test_after_a_switch_the_policy_does_not_believe_what_the_switch_disturbed():
             f = 10.55  # ... then the true input, inside the hysteresis
         u_prev = u
     assert switches <= 1
+
+
+def _readings(rng, f_true, seconds, t0, scatter):
+    """An estimate as a period-based identifier gives it: a new reading every half period, each off
+    by a relative normal error of `scatter`, held in between."""
+    out = np.empty(int(seconds * FS))
+    f_read = f_true
+    next_at = 0.0
+    for i in range(out.size):
+        t = i / FS
+        if t >= next_at:
+            f_read = f_true * (1.0 + scatter * rng.standard_normal())
+            next_at = t + 0.5 / f_true
+        out[i] = f_read
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), offset=st.floats(0.007, 0.028), above=st.booleans(),
+       scatter=st.floats(0.0, 0.0015), seed=st.integers(0, 2**31 - 1))
+def test_an_input_settling_inside_the_wide_hysteresis_gets_its_own_sides_setting(point, offset, above, scatter,
+                                                                                  seed):
+    # the requirement: an input that settles 0.7-2.8 % from a point (inside the +-3 % hysteresis,
+    # where friction can make the better setting change within 1 %) gets the setting of its own side
+    # within 3 periods + 0.5 s of the step, whichever side the input came from, in one switch
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    f_from = point * (0.8 if above else 1.25)  # the other side, well beyond the hysteresis
+    f_to = point * (1.0 + offset if above else 1.0 - offset)
+    before = run(p, s, _readings(rng, f_from, 4.0, 0.0, scatter))
+    after = run(p, s, _readings(rng, f_to, 8.0, 4.0, scatter), t0=4.0)
+    expected = 0.0 if above else 1.0  # max below the point, min above
+    by = int((3.0 / f_to + 0.5) * FS)
+    assert np.all(after[by:] == expected), (f_to, np.nonzero(after != expected)[0][-1] / FS)
+    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) <= 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(point=st.floats(0.8, 15.0), where=st.floats(-0.003, 0.003), scatter=st.floats(0.0, 0.002),
+       from_above=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_an_input_sitting_on_a_point_does_not_chatter(point, where, scatter, from_above, seed):
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    run(p, s, _readings(rng, point * (1.25 if from_above else 0.8), 4.0, 0.0, scatter))
+    u = run(p, s, _readings(rng, point * (1.0 + where), 20.0, 4.0, scatter), t0=4.0)
+    assert np.count_nonzero(np.diff(u)) <= 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(point=st.floats(0.8, 4.0), swing=st.floats(0.005, 0.018), beat_hz=st.floats(0.2, 0.6),
+       seed=st.integers(0, 2**31 - 1))
+def test_a_slow_swing_of_the_readings_around_a_point_switches_once_at_most(point, swing, beat_hz, seed):
+    # after a switch near the body mode the suspension's free response beats with the input, and
+    # the readings swing slowly around the input's frequency for seconds: one input, one decision
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    run(p, s, _readings(rng, point * 0.8, 4.0, 0.0, 0.0))
+    t = np.arange(int(20.0 * FS)) / FS
+    phase = rng.uniform(0, 2 * np.pi)
+    f = point * (1.0 + swing * np.sin(2 * np.pi * beat_hz * t + phase))
+    u = run(p, s, f, t0=4.0)
+    assert np.count_nonzero(np.diff(u)) <= 1
