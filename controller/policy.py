@@ -57,6 +57,7 @@ BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value a
 STEADY_TOL = 0.02
 STEADY_PERIODS = 1.0
 MEAN_PERIODS = 2.0
+GATE_CLOSE_MAX_S = 1.0
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
@@ -84,8 +85,8 @@ N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
- S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT) = range(21)
-N_STATE = 21
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE) = range(22)
+N_STATE = 22
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -274,12 +275,21 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         gate_open = s[S_GATE_OPEN] != 0.0
         if input_amp > 0.0 and math.isfinite(f):
             amp = input_amp * (2.0 * math.pi * f) ** 2  # the fundamental's (see identifier.estimate_step)
-        if not valid or not math.isfinite(f):
-            gate_open = False
-        elif gate_open and amp < p[P_GATE]:
-            gate_open = False
-        elif not gate_open and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
+        below = not valid or not math.isfinite(f) or amp < p[P_GATE]
+        holding = False  # below the gate, not yet for a period: the command is held
+        if gate_open:
+            # closed after a period below the gate (the last steady estimate's, up to
+            # GATE_CLOSE_MAX_S): at 1 mm and 0.8 Hz the fundamental sits near the gate, and the
+            # smoothed band energy dipping under it for a moment made two switches a step
+            if not below:
+                s[S_GATE_LOW_SINCE] = t
+            elif s[S_F_MEAN] <= 0.0 or t - s[S_GATE_LOW_SINCE] >= min(1.0 / s[S_F_MEAN], GATE_CLOSE_MAX_S):
+                gate_open = False
+            else:
+                holding = True
+        elif not below and amp >= p[P_GATE] * (1.0 + p[P_GATE_HYST]):
             gate_open = True
+            s[S_GATE_LOW_SINCE] = t
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
         known = math.isfinite(f) and f > 0.0
         if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
@@ -305,7 +315,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_SET_CHOSEN] = 1.0
         q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:
-            return _smooth_u(p, q, f) if gate_open else 0.0
+            if not holding:
+                s[S_U] = _smooth_u(p, q, f) if gate_open else 0.0
+            return s[S_U]
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
         band = int(s[S_BAND])
@@ -334,8 +346,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                     1.0 - min(p[q + Q_POINT_HYST + band - 1], h_cap)):
                 band -= 1
             s[S_BAND] = band
-        target = _setting(p, q, band) if gate_open else 0.0
         u = s[S_U]
+        target = u if holding else (_setting(p, q, band) if gate_open else 0.0)
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
             u = target
             s[S_LAST_SWITCH] = t

@@ -62,11 +62,22 @@ def test_respects_the_dwell_time():
 
 def test_gate_falls_back_to_minimum_with_its_own_hysteresis():
     p, s = policy.make("adaptive", FS, [1.658, 10.633], "max", gate_m_s2=0.1, gate_hysteresis=0.25, dwell_s=0.0)
-    assert run(p, s, [1.0] * 100, amp=0.5)[-1] == 1.0           # low band, strong input: max
-    assert run(p, s, [1.0] * 100, amp=0.09)[-1] == 0.0          # below the gate: min
-    assert run(p, s, [1.0] * 100, amp=0.11)[-1] == 0.0          # not yet 25 % above it: still min
-    assert run(p, s, [1.0] * 100, amp=0.13)[-1] == 1.0
-    assert run(p, s, [1.0] * 100, amp=0.5, valid=False)[-1] == 0.0  # no valid estimate: min
+    t = 0.0
+
+    def hold(seconds, amp, valid=True):
+        nonlocal t
+        u = run(p, s, [1.0] * int(seconds * FS), amp=amp, valid=valid, t0=t)
+        t += seconds
+        return u
+
+    assert hold(2.0, 0.5)[-1] == 1.0                 # low band, strong input: max
+    u = hold(1.5, 0.09)                              # below the gate ...
+    assert u[int(0.9 * FS)] == 1.0 and u[-1] == 0.0  # ... for a period of the input: min
+    assert hold(0.1, 0.11)[-1] == 0.0                # not yet 25 % above it: still min
+    assert hold(0.1, 0.13)[-1] == 1.0
+    assert hold(0.5, 0.09)[-1] == 1.0                # a dip shorter than a period: still open
+    assert hold(0.1, 0.5)[-1] == 1.0
+    assert hold(1.5, 0.5, valid=False)[-1] == 0.0    # no valid estimate for a period: min
 
 
 def test_smooth_ramps_across_each_point():
