@@ -38,6 +38,8 @@ class SwitchingConfig:
     safety_first_by_amplitude: list[Setting] = field(default_factory=list)
     comfort_first_by_amplitude: list[Setting] = field(default_factory=list)
     travel_first_by_amplitude: list[Setting] = field(default_factory=list)
+    # what `rig calibrate` measured them on (rig.config.plant_fingerprint): another plant is warned of
+    calibrated_plant: str = ""
 
     def __post_init__(self) -> None:
         for name in ("safety_hz", "comfort_hz", "travel_hz"):

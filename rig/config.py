@@ -10,9 +10,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import hashlib
 import math
 import tomllib
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -318,7 +320,22 @@ def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
         key = "emulator.realtime_priority"
         raise ConfigError(_where(key, sources, source), key,
                           f"{emu_priority} must be below run.realtime_priority ({rt_priority})")
+    sw = built["controller"].switching
+    if sw.source == "config" and sw.calibrated_plant and sw.calibrated_plant != plant_fingerprint(built["plant"]):
+        key = "controller.switching.calibrated_plant"
+        warnings.warn(f"{_where(key, sources, source)}: the switching points were calibrated on another plant "
+                      f"(fingerprint {sw.calibrated_plant}, this one {plant_fingerprint(built['plant'])}): "
+                      "run rig calibrate on this one", CalibrationWarning, stacklevel=3)
     return Config(source=source, **built)
+
+
+class CalibrationWarning(UserWarning):
+    """Measured switching points used on a plant other than the one they were measured on."""
+
+
+def plant_fingerprint(plant: PlantConfig) -> str:
+    """A short hash of every plant parameter: what `rig calibrate` records its points were measured on."""
+    return hashlib.sha256(repr(dataclasses.asdict(plant)).encode()).hexdigest()[:12]
 
 
 # --- turning tables into dataclasses ------------------------------------------------------------

@@ -27,7 +27,7 @@ from hil.profiles import (
 )
 from viewer.gains import CRITERION_SIGNAL, GAIN_OUTPUTS, Step, StepGain, stepped_sine_gains
 
-from .config import Config
+from .config import Config, plant_fingerprint
 from .lockstep import SimSummary, run_lockstep
 from .strategies import linearised, make_damping
 
@@ -216,6 +216,7 @@ def calibration_toml(config: Config, calibration: Calibration, schedule: Schedul
         sw[f"{criterion}_first"] = pts.first
     if schedule:
         sw = schedule_switching(schedule)
+    sw["calibrated_plant"] = plant_fingerprint(config.plant)
     data["controller"]["switching"] = sw
     header = (f"# rig calibrate, {dt.datetime.now(dt.UTC).isoformat(timespec='seconds')}: crossovers of the\n"
               f"# min- and max-damping first-harmonic gains, stepped sine of {calibration.amplitude_m * 1000:g} mm at "
