@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.linear import crossovers_hz
+from controller.switching import switching_points
 from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import SteppedSineProfileConfig, make_profile
@@ -270,12 +271,13 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
                 plants[v] = cfg
         cases = []
         for criterion in spec.criteria:
-            # the pairs cross a point of the linear model or, calibrated, of any amplitude's set
+            # the pairs cross a point of the linear model or of the points each plant switches at
+            # (given or calibrated: any amplitude's set)
             pts = set(_points(config, criterion))
-            if spec.calibrate:
-                for cfg in plants.values():
-                    sw = cfg.controller.switching
-                    pts.update(f for sets in getattr(sw, f"{criterion}_by_amplitude_hz") for f in sets)
+            for cfg in plants.values():
+                sp = switching_points(cfg.controller, criterion, linearised(cfg.plant))
+                pts.update(sp.points_hz)
+                pts.update(f for _, sets, _ in sp.schedule for f in sets)
             for f1, f2 in crossing_pairs(freqs, sorted(pts)):
                 for amp in spec.amplitudes_m:
                     for variant in spec.variants:
