@@ -56,6 +56,7 @@ BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value a
 # only the readings' scatter, not their waveform, needs a margin)
 STEADY_TOL = 0.02
 STEADY_PERIODS = 1.0
+STEADY_MIN_S = 0.3  # ... and this long: at 10 Hz a period held two readings of a switch's own swing
 MEAN_PERIODS = 2.0
 GATE_CLOSE_MAX_S = 1.0
 MAX_POINTS = 8
@@ -85,8 +86,8 @@ N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
- S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE) = range(22)
-N_STATE = 22
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG) = range(23)
+N_STATE = 23
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -300,16 +301,20 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             mean = s[S_F_MEAN]
             if mean <= 0.0 or abs(f - mean) > STEADY_TOL * mean:
                 s[S_F_MEAN] = f
+                s[S_F_LAG] = f
                 s[S_STEADY_SINCE] = t
             else:
                 # the plain mean of the readings so far, then a running mean of the last periods
                 span = min(t - s[S_STEADY_SINCE] + dt, MEAN_PERIODS / f)
                 s[S_F_MEAN] = mean + dt / span * (f - mean)
-                steady = t - s[S_STEADY_SINCE] >= STEADY_PERIODS / f
+                s[S_F_LAG] += dt * f * (s[S_F_MEAN] - s[S_F_LAG])  # the mean a period ago, roughly
+                steady = t - s[S_STEADY_SINCE] >= max(STEADY_PERIODS / f, STEADY_MIN_S)
         # the set changes on a steady estimate only: after a step the amplitude read back through
         # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
         # from 7.06 to 1.734 Hz, which took the 2 mm set's band for 0.4 s)
-        if _choose_set(s, p, t, f, amp, steady or s[S_SET_CHOSEN] == 0.0):
+        frozen = t < s[S_FROZEN_UNTIL]
+        # (nor while the band is frozen after a switch: a new set's band is taken without hysteresis)
+        if _choose_set(s, p, t, f, amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
             s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
         if steady:
             s[S_SET_CHOSEN] = 1.0
@@ -321,7 +326,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
         band = int(s[S_BAND])
-        frozen = t < s[S_FROZEN_UNTIL]
         if frozen and known and steady and s[S_F_AT_SWITCH] > 0.0 and not within_factor(
                 f, s[S_F_AT_SWITCH], BLANK_BEYOND):
             # a real step of the input, not the switch's few percent: believed once steady (right
@@ -336,7 +340,11 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # twice the wide margin (a switch near the body mode sets off a transient that beats
             # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
             # times across a point at 1.646 Hz); the wide margin always applies
-            if steady and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
+            # It also waits for the mean to stop drifting (by the margin a period): the
+            # readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30 Hz into
+            # 2.294 Hz at 1 mm), and a decision on the way is then held
+            drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN]
+            if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
