@@ -9,13 +9,14 @@ import os
 import sys
 import time
 import tomllib
+import warnings
 from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .config import ConfigError, build_config, load_config
+from .config import CalibrationWarning, ConfigError, build_config, load_config
 
 IDENTIFIER_NAMES = ("zero_crossing", "sogi_fll", "notch", "sine_fit", "fft")
 
@@ -269,6 +270,16 @@ def _positive(name: str, value: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = warnings.showwarning
+
+    def plain_warning(message, category, filename, lineno, file=None, line=None):
+        # the project's own warnings are for the user: one line, not a source location
+        if issubclass(category, CalibrationWarning):
+            print(f"rig {args.command}: warning: {message}", file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = plain_warning
     try:
         return int(args.func(args) or 0)
     except (ConfigError, UsageError) as exc:
@@ -281,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rig {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = previous
 
 
 def _error(command: str, message) -> None:
@@ -587,6 +600,10 @@ def _robustness_spec(args, config):
         variants += (rb.PlantVariant(friction=0.0), rb.PlantVariant(friction=2.0),
                      rb.PlantVariant(sprung_mass=0.85, unsprung_mass=0.85),
                      rb.PlantVariant(sprung_mass=1.15, unsprung_mass=1.15))
+        if config.controller.switching.source == "config" and not args.calibrate:
+            print(f"rig {args.command}: note: every plant of the spread switches at the configuration's points "
+                  "(measured on the nominal plant, if calibrated): --calibrate measures each plant's own",
+                  file=sys.stderr)
     identifier = args.identifier or config.controller.identifier
     if identifier not in ESTIMATORS:
         raise UsageError(f"--identifier must be one of {', '.join(sorted(ESTIMATORS))}, got {identifier!r}")
