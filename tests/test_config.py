@@ -179,3 +179,16 @@ def test_a_switching_schedule_needs_one_set_per_amplitude(tmp_path):
                                                      for c in ("safety", "comfort", "travel")]
     cfg = load_config(None, ok)
     assert cfg.controller.switching.safety_by_amplitude_hz == [[1.7, 10.6], [1.6, 10.6]]
+
+
+def test_the_shipped_calibration_is_of_the_shipped_plant_and_another_plant_is_warned_of():
+    import warnings
+
+    from rig.config import CalibrationWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibrationWarning)  # the shipped points match the shipped plant
+        config = load_config(CONFIGS / "mock-calibrated.toml")
+    assert config.controller.switching.source == "config" and config.controller.switching.amplitudes_m
+    with pytest.warns(CalibrationWarning, match="calibrated on another plant"):
+        load_config(CONFIGS / "mock-calibrated.toml", ["plant.friction.coulomb_n=0"])

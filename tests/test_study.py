@@ -90,3 +90,16 @@ def test_short_study_puts_adaptive_on_the_lower_envelope(tmp_path, capsys):
     # and it is not simply one of the two: it takes max at the ends and min in between
     assert rows["adaptive_defl_tyre"][3] == pytest.approx(rows["min_defl_tyre"][3], rel=0.01)
     assert rows["adaptive_defl_tyre"][-1] == pytest.approx(rows["max_defl_tyre"][-1], rel=0.01)
+
+
+def test_refinement_steps_fill_the_interval_that_holds_each_point():
+    from rig.study import REFINE_SPACING, refinement_steps
+
+    grid = [1.0, 1.5, 1.62, 1.8, 10.0, 11.0]
+    steps = refinement_steps(grid, [1.7, 10.6])
+    inside = [f for f in steps if 1.62 < f < 1.8]
+    assert inside and all(10.0 < f < 11.0 for f in steps if f > 2.0)
+    assert not [f for f in steps if not (1.62 < f < 1.8 or 10.0 < f < 11.0)]
+    edges = [1.62, *inside, 1.8]
+    assert max(b / a for a, b in zip(edges, edges[1:], strict=False)) <= 1.0 + REFINE_SPACING + 1e-3
+    assert refinement_steps(grid, [0.5, 20.0]) == []  # outside the grid: nothing to refine
