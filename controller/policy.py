@@ -13,7 +13,7 @@ STEADY_PERIODS), the band is decided on that mean with the settled hysteresis (0
 friction makes some crossovers nearly a jump (at 2 mm min damping leaves its stuck branch at
 1.755 Hz and is 5 % worse 1 % below it), so the wide margin left a band of the wrong setting on
 either side of a point, chosen by the side the input came from. The narrow margin decides once per
-steady value (see `decide`), so an estimate sitting on a point does not chatter on it.
+input (see `decide`), so an estimate sitting on a point does not chatter on it.
 Below the amplitude gate (or with no valid estimate) the command falls back to minimum damping
 (paper, 3.2); the gate has its own hysteresis.
 
@@ -339,10 +339,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # back on the narrow margin until the input steps (by BLANK_BEYOND) or the mean moves by
             # twice the wide margin (a switch near the body mode sets off a transient that beats
             # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
-            # times across a point at 1.646 Hz); the wide margin always applies
-            # It also waits for the mean to stop drifting (by the margin a period): the
+            # times across a point at 1.646 Hz); otherwise the wide margin decides, on the reading.
+            # It also waits for the mean to stop drifting (by more than the margin a period): the
             # readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30 Hz into
-            # 2.294 Hz at 1 mm), and a decision on the way is then held
+            # 2.294 Hz at 1 mm), and a decision taken on the way is held
             drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN]
             if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
