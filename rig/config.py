@@ -321,11 +321,13 @@ def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
         raise ConfigError(_where(key, sources, source), key,
                           f"{emu_priority} must be below run.realtime_priority ({rt_priority})")
     sw = built["controller"].switching
-    if sw.source == "config" and sw.calibrated_plant and sw.calibrated_plant != plant_fingerprint(built["plant"]):
-        key = "controller.switching.calibrated_plant"
-        warnings.warn(f"{_where(key, sources, source)}: the switching points were calibrated on another plant "
-                      f"(fingerprint {sw.calibrated_plant}, this one {plant_fingerprint(built['plant'])}): "
-                      "run rig calibrate on this one", CalibrationWarning, stacklevel=3)
+    if sw.source == "config" and sw.calibrated_plant:
+        this_plant = plant_fingerprint(built["plant"])
+        if sw.calibrated_plant != this_plant:
+            key = "controller.switching.calibrated_plant"
+            warnings.warn(f"{_where(key, sources, source)}: the switching points were calibrated on another plant "
+                          f"(fingerprint {sw.calibrated_plant}, this one {this_plant}): run rig calibrate on this one",
+                          CalibrationWarning, stacklevel=3)
     return Config(source=source, **built)
 
 
