@@ -24,8 +24,9 @@ tracking low-pass that follows its own estimate follows it up onto a harmonic an
   until the next one confirms it (a glitch is one crossing, a real step repeats); no crossing for
   1 / f_min resets;
 - the output is the chosen channel's frequency while it agrees with the coarse opinion within a
-  factor AGREE, and the coarse opinion otherwise (a harmonic, an octave error or a stale period
-  cannot pass), NaN while neither has one.
+  factor AGREE and a crossing renewed it within STALE_PERIODS, and the coarse opinion otherwise (a
+  harmonic, an octave error or the old input's period after a step cannot pass), NaN while neither
+  has one.
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ N_PARAMS = P_ALPHA + MAX_CHANNELS
 S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW = range(7)
 S_CH = 7
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
- C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED) = range(17)
-C_SIZE = 17
+ C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT) = range(18)
+C_SIZE = 18
 N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
@@ -60,6 +61,11 @@ AGREE = 1.4  # the crossings' frequency is believed within this factor of the co
 # settling budget is 0.3 s, so the extra period of lag is affordable), if both agree within SAME
 AVERAGE_BELOW_S = 0.1
 SAME = 0.1
+# a channel's period is renewed at every crossing (each half period): held for longer than this many
+# periods (no crossing, or crossings whose period is held back as inconsistent), it is stale and the coarse opinion is given instead (after a step from 13.69 to 1.88 Hz the
+# crossings stopped and 13.35 Hz was held for 0.45 s, read as steady while the amplitude at it
+# decayed, which took the 1 mm switching points for a 2 mm input)
+STALE_PERIODS = 1.5
 
 
 def channel_corners_hz(f_min: float, f_max: float, fs: float) -> np.ndarray:
@@ -164,6 +170,7 @@ def _on_event(s, b, p, t):
                         if period < AVERAGE_BELOW_S and s[b + C_HALF4] > 0.0 and abs(older - period) <= SAME * period:
                             accepted = 0.5 * (period + older)
                         _set_period(s, b, p, accepted)
+                        s[b + C_PERIOD_AT] = tc
                     s[b + C_LAST_RAW] = period
                 s[b + C_HALF4] = s[b + C_HALF3]
                 s[b + C_HALF3] = last_half
@@ -230,7 +237,9 @@ def step(s, p, x):
         for c in range(n_ch):
             _on_event(s, S_CH + C_SIZE * c, p, t)
     fine = _channel_frequency(s, p, chosen)
-    if fine > 0.0:
+    # a period no crossing has renewed for STALE_PERIODS of it is the old input's, not a reading
+    stale = t - s[S_CH + C_SIZE * chosen + C_PERIOD_AT] > STALE_PERIODS / fine if fine > 0.0 else True
+    if fine > 0.0 and not (stale and coarse > 0.0):
         if not coarse > 0.0 or within_factor(fine, coarse, AGREE):
             return fine
     return coarse if coarse > 0.0 else np.nan

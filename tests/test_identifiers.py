@@ -159,3 +159,24 @@ def test_every_estimator_reacquires_after_any_step(f0, f1, seed):
         settle_s = (off[-1] + 1) / FS if off.size else 0.0
         assert settle_s < t1 - 2.0, f"{name} did not re-acquire {f0:.3f} -> {f1:.3f} Hz"
         assert np.median(err[int(settle_s * FS):]) <= 0.01, name
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f0=st.floats(math.log(5.0), math.log(20.0)).map(math.exp), ratio=st.floats(3.0, 12.0),
+       seed=st.integers(0, 2**31 - 1))
+def test_zero_crossing_does_not_hold_the_old_period_after_a_step_down(f0, ratio, seed):
+    """After a step down the old input's crossings stop: its period must not be given unchanged for
+    longer than STALE_PERIODS of it (a held 13.35 Hz read as a steady estimate for 0.45 s, while the
+    amplitude at it decayed, took a 2 mm input for 1 mm). Every reading is renewed within two of its
+    own periods, before and after the step."""
+    f1 = max(f0 / ratio, 0.5)
+    t0, t1 = 6.0, max(6.0, 8.0 / f1)
+    f, _, _ = Identifier("zero_crossing", FS, amplitude_gate_m_s2=0.0).update(harmonic_step(f0, f1, t0, t1, seed))
+    f = f[int(2.0 * FS):]
+    assert np.all(np.isfinite(f))
+    change = np.r_[0, np.nonzero(np.diff(f) != 0.0)[0] + 1, f.size]
+    held_s = np.diff(change) / FS
+    periods = held_s * f[change[:-1]]
+    worst = int(np.argmax(periods))
+    assert periods[worst] <= 2.0, (f"{f[change[worst]]:.3f} Hz held {held_s[worst]:.3f} s from "
+                                   f"{2.0 + change[worst] / FS:.3f} s (step at {t0} s)")
