@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 BANDS_PER_OCTAVE = 3
+LOW_MIN_SHARE = 0.1  # of the velocity peak's energy, for the steeper weighting's peak to count
 Q = 2.0  # of each of the two biquads of a band
 
 # parameters: the number of bands, whether the steeper opinion is wanted, then per band (b0, a1, a2,
@@ -115,7 +116,11 @@ def step(s, p, x):
     if p[P_WANT_LOW] == 0.0:
         return s[S_F]
     k_low = _strongest_peak(s, p, PB_W_LOW)
-    if k_low < 0:
+    # the steeper opinion is a candidate only with a share of the velocity peak's energy: it is for a
+    # weak low input beside a ringing (a 0.63 Hz input at 2.3 times the velocity energy of the stuck
+    # car's 4.25 Hz), not for the bank's own lowest bands ringing after a velocity jump (after a step
+    # up from 13.3 to 16.8 Hz at 1 mm, 0.39 Hz at a hundredth of 16.8 Hz's won the f^-3 weighting)
+    if k_low < 0 or _weighted(s, p, k_low, PB_W) < LOW_MIN_SHARE * _weighted(s, p, k, PB_W):
         k_low = k
     s[S_F_LOW] = _interpolated(s, p, k_low, PB_W_LOW)
     return s[S_F]

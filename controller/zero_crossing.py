@@ -219,8 +219,13 @@ def step(s, p, x):
     # the real, higher frequency
     low = s[S_GUIDE_LOW]
     if coarse > 0.0 and low > 0.0 and low * AGREE < coarse:
-        f_low = _channel_frequency(s, p, _channel_for(p, low, n_ch))
-        if f_low > 0.0 and within_factor(f_low, low, AGREE):
+        c_low = S_CH + C_SIZE * _channel_for(p, low, n_ch)
+        f_low = s[c_low + C_FREQ]
+        # confirmed by a period its crossings renewed within the last one: the lowest channel also
+        # times the sensor's noise, and a period of 0.426 Hz it had held for seconds "confirmed"
+        # the bank's ringing after a step from 13.3 to 3.49 Hz for 3 s
+        fresh = t - s[c_low + C_PERIOD_AT] <= 1.0 / f_low if f_low > 0.0 else False
+        if fresh and within_factor(f_low, low, AGREE):
             coarse = low
     s[S_COARSE] = coarse
     chosen = int(s[S_CHOSEN])
