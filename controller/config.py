@@ -85,10 +85,6 @@ class ControllerConfig:
     dwell_s: float = field(default=0.2, metadata={"unit": "s", "ge": 0.0, "le": 10.0})
     # ... narrowed to this once the estimate is steady (no reading off its mean by 1 % for 2 periods)
     settled_hysteresis: float = field(default=0.005, metadata={"ge": 0.0, "le": 0.5})
-    # below this peak-to-peak suspension deflection in a period, friction holds the suspension and
-    # minimum damping is kept (0: no deflection sensor, never held). 0.1 mm is four times the peak to
-    # peak of an LVDT chain's noise of 20 um RMS; moving, the suspension strokes 0.6 mm or more
-    stuck_stroke_m: float = field(default=1e-4, metadata={"unit": "m", "ge": 0.0, "le": 0.01})
     # smooth variant: u ramps across +- this fraction around each point
     smooth_width: float = field(default=0.15, metadata={"gt": 0.0, "lt": 1.0})
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)

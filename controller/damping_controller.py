@@ -112,7 +112,7 @@ class DampingController:
             config.amplitude_gate_m_s2, config.gate_hysteresis, config.smooth_width,
             [(a, list(pts), first) for a, pts, first in points.schedule] or None,
             wheel_transmissibility(linear_plant, n=policy.T_N) if linear_plant is not None else None,
-            config.settled_hysteresis, config.stuck_stroke_m)
+            config.settled_hysteresis)
         return cls(mode, sample_rate_hz, criterion=criterion, identifier=idf, points=points, pol=(pol_p, pol_s))
 
     # --- what a session logs of it ---------------------------------------------------------------

@@ -59,17 +59,6 @@ STEADY_PERIODS = 1.0
 STEADY_MIN_S = 0.3  # ... and this long: at 10 Hz a period held two readings of a switch's own swing
 MEAN_PERIODS = 2.0
 GATE_CLOSE_MAX_S = 1.0
-# the suspension strokes when its deflection (low-passed at STROKE_LP_HZ against the sensor's noise)
-# spans more than `stuck_stroke_m` peak to peak within a period (STROKE_MIN_S to STROKE_MAX_S). Below it,
-# friction holds the suspension and the damper cannot act: at minimum damping the command is then
-# held, since maximum damping would stick all the more (after a step from 13.3 to 0.70 Hz at 1 mm
-# the stuck car rings on its tyre at 4.25 Hz, ten times the input's acceleration, and the estimate
-# of that ringing switched the damper four times to no effect). At maximum damping a stuck
-# suspension may still switch: minimum damping can free it (2 mm at 1.8 Hz: 0.08 mm RMS at max,
-# 0.85 mm at min)
-STROKE_LP_HZ = 20.0
-STROKE_MIN_S = 0.3
-STROKE_MAX_S = 1.0
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
@@ -79,8 +68,8 @@ SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
 (P_MODE, P_N_SETS, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
- P_DERIV_ALPHA, P_SETTLED_HYST, P_STROKE_ALPHA, P_STUCK_STROKE) = range(14)
-P_SETS = 14
+ P_DERIV_ALPHA, P_SETTLED_HYST) = range(12)
+P_SETS = 12
 Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
 Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
@@ -97,9 +86,8 @@ N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
- S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_DEFL_LP, S_WIN_AT,
- S_WIN_MAX, S_WIN_MIN, S_LAST_STROKE) = range(28)
-N_STATE = 28
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG) = range(23)
+N_STATE = 23
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -121,14 +109,11 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
          hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
          smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None,
          transmissibility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-         settled_hysteresis: float | None = None, stuck_stroke_m: float | None = None
-         ) -> tuple[np.ndarray, np.ndarray]:
+         settled_hysteresis: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`schedule`: (input amplitude m, points Hz, first setting) per calibrated amplitude; without it
     the one set `points_hz`, `first_setting` serves every amplitude. `transmissibility`: (frequencies
     Hz on a log grid of T_N, |z_wheel/h| at min, at max damping), to take the wheel's amplitude back
-    to the input's (without it they are taken as equal). `stuck_stroke_m`: below this peak-to-peak
-    deflection the suspension is taken as held by friction and minimum damping is kept (None or 0:
-    no deflection is measured, never held)."""
+    to the input's (without it they are taken as equal)."""
     if mode not in MODES:
         raise ValueError(f"unknown damping mode {mode!r}; expected one of {sorted(MODES)}")
     sets = list(schedule) if schedule else [(0.0, list(points_hz), first_setting)]
@@ -150,10 +135,6 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
     p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
-    p[P_STROKE_ALPHA] = one_pole_alpha(STROKE_LP_HZ, sample_rate_hz)
-    if stuck_stroke_m is not None and stuck_stroke_m < 0:
-        raise ValueError(f"stuck_stroke_m must be >= 0, got {stuck_stroke_m}")
-    p[P_STUCK_STROKE] = stuck_stroke_m or 0.0
     for k, (amplitude, pts, first) in enumerate(sorted(sets, key=lambda x: x[0])):
         points = without_narrow_bands(sorted(pts), hysteresis)
         if len(points) > MAX_POINTS:
@@ -283,7 +264,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         s[S_DEFL_PREV] = defl_susp
         s[S_STARTED] = 1.0
     rate = (defl_susp - s[S_DEFL_PREV]) / dt
-    s[S_DEFL_LP] += p[P_STROKE_ALPHA] * (defl_susp - s[S_DEFL_LP])
     s[S_DEFL_PREV] = defl_susp
     v_rel = s[S_V_REL] + p[P_DERIV_ALPHA] * (rate - s[S_V_REL])  # z_m' - z_M'
     s[S_V_REL] = v_rel
@@ -313,19 +293,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_GATE_LOW_SINCE] = t
         s[S_GATE_OPEN] = 1.0 if gate_open else 0.0
         known = math.isfinite(f) and f > 0.0
-        # the stroke: the deflection's peak to peak over the last whole window and the current one
-        # (a suspension stuck off centre is still; a window forgets at once, where a decaying
-        # average of a 1.3 mm stroke took 7 s to fall below the threshold)
-        d = s[S_DEFL_LP]
-        s[S_WIN_MAX] = max(s[S_WIN_MAX], d)
-        s[S_WIN_MIN] = min(s[S_WIN_MIN], d)
-        window = min(max(1.0 / s[S_F_MEAN], STROKE_MIN_S), STROKE_MAX_S) if s[S_F_MEAN] > 0.0 else STROKE_MIN_S
-        if t - s[S_WIN_AT] >= window:
-            s[S_LAST_STROKE] = s[S_WIN_MAX] - s[S_WIN_MIN]
-            s[S_WIN_AT] = t
-            s[S_WIN_MAX] = d
-            s[S_WIN_MIN] = d
-        stuck = max(s[S_LAST_STROKE], s[S_WIN_MAX] - s[S_WIN_MIN]) < p[P_STUCK_STROKE]
         if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
             s[S_F_STEP] = f
             s[S_STEP_AT] = t
@@ -388,7 +355,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 band -= 1
             s[S_BAND] = band
         u = s[S_U]
-        target = u if holding or (stuck and u == 0.0) else (_setting(p, q, band) if gate_open else 0.0)
+        target = u if holding else (_setting(p, q, band) if gate_open else 0.0)
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
             u = target
             s[S_LAST_SWITCH] = t

@@ -64,17 +64,9 @@ def test_adaptive_sweep_writes_a_session_per_the_contract(tmp_path, capsys):
     settled = est["valid"] & (np.arange(len(est["valid"])) > 5000) & (truth["frequency_hz"] < 19.0)
     err = np.abs(est["frequency_hz"][settled] / truth["frequency_hz"][settled] - 1)
     assert np.median(err) < 0.05
-    # max damping below the first safety point where the suspension strokes (where friction holds
-    # it the damper cannot act and min is kept), min between the points, max above the second
+    # max damping below the first safety point, min between, max above the second
     f_true = truth["frequency_hz"]
-    n_blocks = len(f_true) // 500
-    blocks = slice(0, n_blocks * 500)
-    stroke = np.ptp((truth["z_wheel"] - truth["z_body"])[blocks].reshape(n_blocks, 500), axis=1)
-    f_block = f_true[blocks].reshape(n_blocks, 500).mean(axis=1)
-    u_block = control["damping"][blocks].reshape(n_blocks, 500).mean(axis=1)
-    low = (f_block > 0.8) & (f_block < 1.5)
-    assert np.any(low & (stroke > 3e-4)) and np.mean(u_block[low & (stroke > 3e-4)]) > 0.9
-    assert np.all(u_block[low & (stroke < 1e-5)] == 0.0)
+    assert np.mean(control["damping"][(f_true > 0.8) & (f_true < 1.5)]) > 0.9
     assert np.mean(control["damping"][(f_true > 2.5) & (f_true < 9.0)]) < 0.1
     assert np.mean(control["damping"][(f_true > 12.0) & (f_true < 19.0)]) > 0.9
     # the default sweep: 0.5 Hz rising to 20 Hz, log in time

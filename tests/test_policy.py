@@ -228,29 +228,3 @@ def test_a_slow_swing_of_the_readings_around_a_point_switches_once_at_most(point
     f = point * (1.0 + swing * np.sin(2 * np.pi * beat_hz * t + phase))
     u = run(p, s, f, t0=4.0)
     assert np.count_nonzero(np.diff(u)) <= 1
-
-
-@settings(max_examples=25, deadline=None)
-@given(point=st.floats(0.8, 10.0), stroke_mm=st.floats(0.6, 5.0), offset_mm=st.floats(-20.0, 20.0),
-       seed=st.integers(0, 2**31 - 1))
-def test_minimum_damping_is_held_while_the_suspension_does_not_stroke(point, stroke_mm, offset_mm, seed):
-    # friction can hold the suspension (at 1 mm below about 2 Hz it does not move at all): the damper
-    # cannot act then, and an estimate of whatever rings on the tyre must not switch it. Once the
-    # suspension strokes, the band's setting is taken; at maximum damping a still suspension may
-    # still be switched to minimum (which can free it)
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       stuck_stroke_m=1e-4)
-    n = int(6.0 * FS)
-    t = np.arange(n) / FS
-    noise = lambda: 2e-5 * rng.standard_normal(n)  # noqa: E731 - an LVDT chain's 20 um RMS
-    still = offset_mm * 1e-3 + noise()
-    u = run(p, s, np.full(n, point * 1.3), defl=still)  # above the point: min
-    assert u[-1] == 0.0
-    u = run(p, s, np.full(n, point * 0.7), defl=still, t0=6.0)  # the band says max: held at min
-    assert np.all(u == 0.0)
-    moving = offset_mm * 1e-3 + 0.5e-3 * stroke_mm * np.sin(2 * np.pi * point * 0.7 * t) + noise()
-    u = run(p, s, np.full(n, point * 0.7), defl=moving, t0=12.0)
-    assert u[-1] == 1.0 and np.count_nonzero(np.diff(u)) == 1
-    u = run(p, s, np.full(n, point * 1.3), defl=still, t0=18.0)  # at max, still: min is taken
-    assert u[-1] == 0.0
