@@ -61,10 +61,11 @@ AGREE = 1.4  # the crossings' frequency is believed within this factor of the co
 # settling budget is 0.3 s, so the extra period of lag is affordable), if both agree within SAME
 AVERAGE_BELOW_S = 0.1
 SAME = 0.1
-# a channel's period is renewed at every crossing (each half period): held for longer than this many
-# periods (no crossing, or crossings whose period is held back as inconsistent), it is stale and the coarse opinion is given instead (after a step from 13.69 to 1.88 Hz the
-# crossings stopped and 13.35 Hz was held for 0.45 s, read as steady while the amplitude at it
-# decayed, which took the 1 mm switching points for a 2 mm input)
+# a channel's period is renewed at every crossing (each half period): held for longer than this
+# many periods (no crossing, or crossings whose period is held back as inconsistent), it is stale
+# and the coarse opinion is given instead (after a step from 13.69 to 1.88 Hz the crossings
+# stopped and 13.35 Hz was held for 0.45 s, read as steady while the amplitude at it decayed,
+# which took the 1 mm switching points for a 2 mm input)
 STALE_PERIODS = 1.5
 
 
