@@ -60,7 +60,9 @@ def main(argv=None) -> int:
         print(e, file=sys.stderr)
         return 2
     path.write_text(json.dumps(results, indent=2))
-    full = "rig bench" + (" --quick" if results["quick"] else "") + f" --markdown {args.markdown_path}"
+    # the full run's own command, its seed included (its drawn grids are the rows' conditions)
+    full = ("rig bench" + (" --quick" if results["quick"] else "")
+            + (f" --seed {results['seed']}" if "seed" in results else "") + f" --markdown {args.markdown_path}")
     Path(args.markdown_path).write_text(runner.markdown(results, full))
     Console().print(runner.summary_table(results))
     print(f"wrote {path} and {args.markdown_path}")

@@ -87,7 +87,7 @@ def _plant_verdict(plant: dict) -> str:
 
 def run_all(config, quick: bool, console, seed: int = 0) -> dict:
     started = time.perf_counter()
-    results = {"machine": machine(), "quick": quick, "benchmarks": []}
+    results = {"machine": machine(), "quick": quick, "seed": seed, "benchmarks": []}
     console.print("plant lockstep vs a compiled LSODA and solve_ivp ...")
     plant = plant_lockstep.run(config, quick=quick)
     results["benchmarks"].append(plant)
