@@ -319,8 +319,11 @@ class RealTimeLoop:
                             f"(limit {self.config.run.max_consecutive_overruns})")
             if st["woke"] - self.last_warning > self.config.run.overrun_warning_interval_s:  # throttled
                 self.last_warning = st["woke"]
-                self.event("warning", f"overrun: tick took {1000 * (st['written'] - st['woke']):.2f} ms; "
-                           f"{self.clock.overruns} so far", time_s)
+                # an overrun is a tick that ended past the next one's deadline: most often it woke
+                # late, and its own work was short ("took 0.21 ms" alone read as no overrun at all)
+                self.event("warning", f"overrun: the tick woke {1000 * st['lateness']:.2f} ms late and worked "
+                           f"{1000 * (st['written'] - st['woke']):.2f} ms, ending past the next tick's deadline "
+                           f"(period {1000 * self.clock.period_s:.2f} ms); {self.clock.overruns} so far", time_s)
         if self.clock.ticks % STATUS_EVERY == 0 or time_s - self.published_at > STATUS_INTERVAL_S:
             self.publish_status(time_s)
 
