@@ -99,7 +99,10 @@ def test_a_session_of_the_default_sweep(tmp_path):
     # the ECU times one command per tick that read a new frame (a tick that caught up two frames
     # after a late wake-up sends one command, for the newer): every such tick's command is counted
     ticks_with_frames = int(np.isfinite(loop_latency).sum())
-    assert 0.99 * ticks_with_frames <= device["commands"] <= ticks_with_frames
+    # ... and a first tick that read no frame sends its command with frame_seq 0, which the ECU
+    # times against the board's frame 0 (written while arming): one command more, at most
+    before_any_frame = int(not np.isfinite(loop_latency[0]))
+    assert 0.99 * ticks_with_frames <= device["commands"] <= ticks_with_frames + before_any_frame
     assert device["p50_ms"] / 1e3 >= np.nanmedian(loop_latency)
     # estimates track the truth once settled, as well as the same identifier does offline: on a sweep
     # a period estimate is late (the mean of the last period, held to the next crossing, out of a
