@@ -219,12 +219,12 @@ def step(s, p, x):
     # the real, higher frequency
     low = s[S_GUIDE_LOW]
     if coarse > 0.0 and low > 0.0 and low * AGREE < coarse:
-        c_low = S_CH + C_SIZE * _channel_for(p, low, n_ch)
-        f_low = s[c_low + C_FREQ]
+        c_low = _channel_for(p, low, n_ch)
+        f_low = _channel_frequency(s, p, c_low)
         # confirmed by a period its crossings renewed within the last one: the lowest channel also
         # times the sensor's noise, and a period of 0.426 Hz it had held for seconds "confirmed"
         # the bank's ringing after a step from 13.3 to 3.49 Hz for 3 s
-        fresh = t - s[c_low + C_PERIOD_AT] <= 1.0 / f_low if f_low > 0.0 else False
+        fresh = t - s[S_CH + C_SIZE * c_low + C_PERIOD_AT] <= 1.0 / f_low if f_low > 0.0 else False
         if fresh and within_factor(f_low, low, AGREE):
             coarse = low
     s[S_COARSE] = coarse
