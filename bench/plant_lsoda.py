@@ -144,7 +144,7 @@ if lsoda is not None:
                 break
         last = ts.shape[0] - 1 if fired < 0 else fired - 1
         for k in range(1, last + 1):
-            _write(out, i + k - 1, sol[k], ts[k], d)
+            _write(out, ends, i + k - 1, sol[k], d)
             _keep(ends, i + k - 1, sol[k], d)
         if fired < 0:
             return sol[last].copy(), ts[last], j_end, not ok
@@ -170,7 +170,7 @@ if lsoda is not None:
             d[H_SLIP] = -d[H_SLIP]
         t, i = hi, i + fired - 1
         if ts[fired] - hi <= EVENT_TOL_S:  # the switch came at the sample's end: the sample is done
-            _write(out, i, y, ts[fired], d)
+            _write(out, ends, i, y, d)
             _keep(ends, i, y, d)
             t, i = ts[fired], i + 1
         return y, t, i, not ok
@@ -229,13 +229,13 @@ if lsoda is not None:
         return failures
 
     @njit(cache=True, inline="always")
-    def _write(out, j, y, t, d):
-        p, spring, damper, knots, u = _views(d)
-        r, _ = _inputs(t, d, knots, u)
-        ab, aw, _, _, _, _, _, _ = pk._derivatives(y[0], y[1], y[2], y[3], y[4], y[5], y[6], r,
-                                                   d[H_STUCK] != 0.0, d[H_SLIP], p, spring, damper)
-        out[j, 0] = ab
-        out[j, 1] = aw
+    def _write(out, ends, j, y, d):
+        # the accelerations as the kernel gives them: means over the sample, from the velocities at
+        # its end and at the previous sample's (kept in `ends`; the run starts at rest)
+        vb_prev = ends[j - 1, 1] if j > 0 else 0.0
+        vw_prev = ends[j - 1, 3] if j > 0 else 0.0
+        out[j, 0] = (y[1] - vb_prev) / d[H_DT]
+        out[j, 1] = (y[3] - vw_prev) / d[H_DT]
         out[j, 2] = y[2] - y[0]
         out[j, 3] = y[5] - y[2]
         out[j, 4] = y[5]

@@ -44,9 +44,10 @@ class ReferencePlant:
     def simulate(self, setpoint: np.ndarray, command: np.ndarray, method: str, rtol: float, atol: float,
                  per_sample: bool) -> np.ndarray:
         """Rows like the kernel's outputs (the first five: a_body, a_wheel, defl_susp, defl_tyre,
-        x_input) at the end of each sample. `per_sample` restarts the solver at every sample (exact
-        treatment of the set-point's kinks, slow); otherwise it runs across samples with t_eval.
-        `command` may be a callable (i, previous output row) -> u, per sample: a closed loop."""
+        x_input) at the end of each sample, the accelerations (as the kernel's) means over it.
+        `per_sample` restarts the solver at every sample (exact treatment of the set-point's kinks,
+        slow); otherwise it runs across samples with t_eval. `command` may be a callable
+        (i, previous output row) -> u, per sample: a closed loop."""
         dt = self.p[pk.P_DT]
         n = len(setpoint)
         t_knots = np.arange(-1, n) * dt
@@ -58,6 +59,9 @@ class ReferencePlant:
         y = np.zeros(7)
         stuck, slip_dir = True, 1.0
         out = np.zeros((n, 5))
+        # velocities (body, wheel) at the end of each sample, row 0 the start: the kernel's
+        # accelerations are their means over the sample
+        v_ends = np.zeros((n + 1, 2))
         # segments of constant command (the command is held per sample)
         closed_loop = callable(command)
         if closed_loop and not per_sample:
@@ -86,8 +90,8 @@ class ReferencePlant:
                 for k, tk in enumerate(sol.t):
                     j = int(round(tk / dt))
                     yk = sol.y[:, k]
-                    ab, aw, *_ = pk._derivatives(*yk, ramp(tk), stuck, slip_dir,
-                                                 self.p, self.spring, self.damper)
+                    v_ends[j + 1] = (yk[1], yk[3])
+                    ab, aw = (v_ends[j + 1] - v_ends[j]) / dt
                     out[j] = (ab, aw, yk[2] - yk[0], yk[5] - yk[2], yk[5])
                 if sol.status != 1:  # reached t_end
                     y = sol.y[:, -1] if sol.y.size else y

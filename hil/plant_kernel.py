@@ -16,6 +16,15 @@ gravity only shows where it matters: the tyre's contact force, which can never p
 Integration: classic RK4 with `substeps` steps per sample; the set-point is ramped linearly from the
 previous sample's value to this one's; stick/slip transitions are located inside the substep.
 The caller owns `state` (a small float64 array): copy it to replay from any point.
+
+Outputs are the values at the end of each sample, except the two accelerations: those are their
+means over the sample (the change of velocity over the sample period), which is what an
+accelerometer behind a converter's anti-aliasing filter delivers (the simplest such filter, a
+sample-long average, has its nulls at every multiple of the sample rate). The acceleration at the
+sample instant would alias: each stick/slip transition makes a kink in it, whose harmonics reach the
+sample rate, and near a multiple of it they fold down to tenths of a hertz (at 13.339 Hz, 1 mm, the
+75th harmonic came out at 0.43 Hz with 0.037 m/s^2, which a low band of the identifier took for an
+input; as a mean over the sample, 1.6e-5 m/s^2).
 """
 
 from __future__ import annotations
@@ -215,6 +224,8 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
         r_end = setpoint[i]
         r_slope = (r_end - r_prev) / dt
         u_cmd = command[i]
+        vb_start = vb  # for the accelerations' means over the sample
+        vw_start = vw
         if not u_cmd >= 0.0:  # also catches NaN
             u_cmd = 0.0
         elif u_cmd > 1.0:
@@ -277,8 +288,8 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
         xv = _flush(xv)
         vv = _flush(vv)
         valve = _flush(valve)
-        out[i, O_A_BODY] = ab
-        out[i, O_A_WHEEL] = aw
+        out[i, O_A_BODY] = (vb - vb_start) / dt
+        out[i, O_A_WHEEL] = (vw - vw_start) / dt
         out[i, O_DEFL_SUSP] = zw - zb
         out[i, O_DEFL_TYRE] = xv - zw
         out[i, O_X_INPUT] = xv

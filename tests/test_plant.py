@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from hil import plant_kernel as pk
 from hil.plant import Plant
@@ -166,3 +168,30 @@ def test_substeps_agree(substeps):
     out = Plant(dataclasses.replace(PlantConfig(), substeps=substeps), FS).step(x, np.zeros(2000))
     err = np.sqrt(np.mean((col(out, "defl_tyre") - col(base, "defl_tyre")) ** 2))
     assert err < 1e-3 * np.sqrt(np.mean(col(base, "defl_tyre") ** 2))
+
+
+@settings(max_examples=10, deadline=None)
+@given(freq_hz=st.floats(1.0, 20.0), amp_m=st.floats(0.001, 0.005))
+def test_the_measured_accelerations_carry_no_alias_of_frictions_harmonics(mock_config, freq_hz, amp_m):
+    """Friction's force jumps put harmonics up to the sample rate into both accelerations; an
+    accelerometer read through a converter's anti-aliasing filter does not fold them down. Required:
+    in steady state at minimum damping, with the tyre in contact, no line between 0.1 Hz and half the
+    input's frequency reaches a quarter of the channel's ADC step in configs/mock.toml (below it, a
+    line leaves no trace in the converter's output beyond its own quantisation). Sampled at the
+    sample instants, 13.339 Hz at 1 mm put 0.037 m/s^2 into the wheel's at 0.43 Hz (15 steps), and
+    9 Hz at 1 mm 3.1e-3 m/s^2 into the body's at 1 Hz."""
+    w = 2 * np.pi * freq_hz
+    amp_m = min(amp_m, 0.8 * 0.5 / w, 0.8 * 50.0 / w**2)  # inside the vibrator's limits
+    t = np.arange(int(30.0 * FS)) / FS
+    out = Plant(mock_config.plant, FS).step(amp_m * np.clip(t, 0.0, 1.0) * np.sin(w * t), np.zeros(len(t)))
+    steady = slice(int(10.0 * FS), None)
+    # a tyre that lifts off is a real nonlinearity with real content below the input (13 Hz at
+    # 3.9 mm: the body at 1.25 Hz, 4 % of its 13 Hz line, sampled either way)
+    assume(col(out, "tyre_force_n")[steady].min() > 0.0)
+    for channel, name in enumerate(("a_body", "a_wheel")):
+        x = col(out, name)[steady]
+        window = np.hanning(len(x))
+        line = 2 * np.abs(np.fft.rfft(x * window)) / window.sum()  # a sine's amplitude, per bin
+        f = np.fft.rfftfreq(len(x), 1 / FS)
+        below = line[(f > 0.1) & (f < 0.5 * freq_hz)]
+        assert below.max() < 0.25 * mock_config.sensors.resolution[channel], (name, below.max())

@@ -81,8 +81,14 @@ def test_friction_switches_are_located_not_stepped_over(mock_config):
 @given(f0=st.floats(0.8, 2.0), f1=st.floats(3.0, 15.0), amplitude_m=st.floats(0.002, 0.005))
 def test_the_closed_loop_on_the_peer_decides_as_lockstep_does(mock_config, f0, f1, amplitude_m):
     """The benchmark's closed-loop peer runs the lockstep loop's controller on its own integration:
-    with a tight tolerance it must switch the damper at the same samples (a step from below the first
-    switching point, at max damping, to above it) and read the same wheel acceleration."""
+    with a tight tolerance it must switch the damper as lockstep does (a step from below the first
+    switching point, at max damping, to above it) and read the same wheel acceleration while the
+    commands are the same.
+
+    "As lockstep does" is the same switches, each within one sample: the two integrations differ by
+    about 1e-5 m/s^2 (the kernel's RK4 at 1 ms), which moves the measured value across an ADC step
+    (2.4e-3 m/s^2) in about one sample of 200, and a decision resting on those samples may come a
+    sample earlier or later."""
     from hil.sensors import SensorChain
     from rig.closed_loop import PlantLoop
     from rig.strategies import make_damping
@@ -100,7 +106,12 @@ def test_the_closed_loop_on_the_peer_decides_as_lockstep_does(mock_config, f0, f
                                                make_damping(mock_config, "adaptive", "safety"),
                                                SensorChain(mock_config.sensors), setpoint, 1e-9, 1e-12)
     switches = np.flatnonzero(np.diff(u) != 0)
+    peer_switches = np.flatnonzero(np.diff(u_peer) != 0)
     assert len(switches) >= 1
-    np.testing.assert_array_equal(np.flatnonzero(np.diff(u_peer) != 0), switches)
-    rms = np.sqrt(np.mean(out[:, 1] ** 2))
-    assert np.max(np.abs(peer[:, 1] - out[:, 1])) < 0.01 * rms
+    assert len(peer_switches) == len(switches)
+    assert np.all(np.abs(peer_switches - switches) <= 1), (peer_switches, switches)
+    assert np.array_equal(u[switches + 1], u_peer[peer_switches + 1])  # to the same settings
+    differ = np.flatnonzero(u != u_peer)
+    until = differ[0] if len(differ) else len(u)  # the commands agree on every sample before this one
+    rms = np.sqrt(np.mean(out[:until, 1] ** 2))
+    assert np.max(np.abs(peer[:until, 1] - out[:until, 1])) < 0.01 * rms
