@@ -4,7 +4,8 @@ A real rig never delivers the plant's exact states, so neither does the mock: ev
 white noise, a constant offset and the quantisation of its ADC, in that order (the order a
 transducer, its conditioner and a converter apply them). The defaults in `configs/mock.toml` are
 those of a typical chain (figures and sources there); all zero gives the ideal sensors of a pure
-simulation.
+simulation. The accelerations reach the chain as the plant gives them, means over each sample: the
+converter's anti-aliasing is in the plant's outputs (see `hil.plant_kernel`).
 
 `SensorChain.draw(n)` draws a block of noise (n, 5) in the order of SENSOR_CHANNELS and
 `measure_one` applies it to one value inside a numba loop (the closed loop measures sample by
