@@ -1,7 +1,8 @@
 """Measure one benchmark again, alone, and put it into an existing `rig bench` JSON and its Markdown.
 
 After a change that touches one benchmark (the estimators, say) the full run (ten minutes) need not
-be repeated: `python -m bench.rerun estimators --seed 2026`. The JSON keeps every other benchmark as
+be repeated: `python -m bench.rerun estimators --seed 2026` (or the plant, the identifiers on the plant, the
+closed loop: the rows a change of the plant makes stale). The JSON keeps every other benchmark as
 the full run measured it, the summary table is rebuilt from it, and docs/benchmarks.md says which
 rows were measured again, when and why.
 """
@@ -16,10 +17,28 @@ from pathlib import Path
 
 from rich.console import Console
 
-from . import campaign_bench, estimators, runner
+from . import campaign_bench, closed_loop_bench, estimators, identifiers, plant_lockstep, runner
 
-RERUNNABLE = {"estimators": lambda quick, seed: estimators.run(quick=quick, seed=seed),
-              "campaign": lambda quick, seed: campaign_bench.run(quick=quick)}
+
+def _config():
+    from rig.config import load_config  # the configuration `rig bench` runs with by default
+    return load_config(None)
+
+
+def _closed_loop(quick: bool, seed: int, results: dict) -> dict:
+    # the peer at the tolerance the plant row found as accurate as the kernel (as the full run does)
+    plant = next((b for b in results["benchmarks"] if b["benchmark"] == "plant_lockstep"), {"rows": []})
+    peer_rtol = next((r["rtol"] for r in plant["rows"] if r["kind"] == "peer"), None)
+    return closed_loop_bench.run(_config(), quick=quick, peer_rtol=peer_rtol)
+
+
+# (quick, seed, the results so far) -> the benchmark's fresh entry; the plant row before the closed
+# loop, whose peer tolerance it takes
+RERUNNABLE = {"estimators": lambda quick, seed, results: estimators.run(quick=quick, seed=seed),
+              "campaign": lambda quick, seed, results: campaign_bench.run(quick=quick),
+              "plant_lockstep": lambda quick, seed, results: plant_lockstep.run(_config(), quick=quick),
+              "identifiers": lambda quick, seed, results: identifiers.run(_config(), quick=quick),
+              "closed_loop": _closed_loop}
 
 
 def rerun(results: dict, name: str, seed: int, why: str, command: str, quick: bool = False) -> dict:
@@ -28,7 +47,7 @@ def rerun(results: dict, name: str, seed: int, why: str, command: str, quick: bo
     if results.get("quick") != quick:
         raise ValueError("the JSON is a " + ("quick" if results.get("quick") else "full") + " run: re-run it "
                          + ("with" if results.get("quick") else "without") + " --quick")
-    fresh = RERUNNABLE[name](quick, seed)
+    fresh = RERUNNABLE[name](quick, seed, results)
     results["benchmarks"] = [fresh if b["benchmark"] == name else b for b in results["benchmarks"]]
     if not any(b["benchmark"] == name for b in results["benchmarks"]):
         results["benchmarks"].append(fresh)
