@@ -340,10 +340,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # twice the wide margin (a switch near the body mode sets off a transient that beats
             # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
             # times across a point at 1.646 Hz); otherwise the wide margin decides, on the reading.
-            # It also waits for the mean to stop drifting (by more than the margin a period): the
-            # readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30 Hz into
-            # 2.294 Hz at 1 mm), and a decision taken on the way is held
-            drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN]
+            # It also waits for the mean to stop drifting (by more than the margin a period) across
+            # a point: the readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30
+            # Hz into 2.294 Hz at 1 mm), and a decision taken on the way is held. A mean that
+            # drifts on one side of the point (now and a period ago) decides: into 2.231 Hz at 1 mm
+            # it drifted from 2.198 to 2.24 Hz for 2 s below the point at 2.263 Hz, and waiting for
+            # it to calm held minimum damping for 1.6 s where maximum was right
+            drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN] and (
+                _band_without_hysteresis(p, q, s[S_F_MEAN]) != _band_without_hysteresis(p, q, s[S_F_LAG]))
             if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
