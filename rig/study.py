@@ -332,7 +332,7 @@ def write_study(result: StudyResult, criterion: str, out_dir: Path) -> None:
     for name, worst in result.worst_ratio.items():
         md.append(f"| {name} | " + " | ".join(
             (f"**{worst[o]:.3f}**" if o == target else f"{worst[o]:.3f}") for o in GAIN_OUTPUTS) + " |")
-    md += ["", "The criterion's own output is in bold: the target is at most 1.05 at every step.", "",
+    md += ["", "The criterion's own output is in bold: the target is at most 1.03 at every step.", "",
            "## RMS over the whole stepped-sine run", "",
            "| strategy | body acceleration (m/s²) | dynamic tyre load (N) | suspension deflection (mm) |",
            "|---|---|---|---|"]
