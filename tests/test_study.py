@@ -86,7 +86,7 @@ def test_short_study_puts_adaptive_on_the_lower_envelope(tmp_path, capsys):
     assert "ISO 8608 class C" in summary and "multisine" in summary
     rows = np.genfromtxt(out / "gains.csv", delimiter=",", names=True)
     lower = np.minimum(rows["min_defl_tyre"], rows["max_defl_tyre"])
-    assert np.all(rows["adaptive_defl_tyre"] <= 1.05 * lower)
+    assert np.all(rows["adaptive_defl_tyre"] <= 1.03 * lower)  # issue 11: the study's worst ratio <= 1.03
     # and it is not simply one of the two: it takes max at the ends and min in between
     assert rows["adaptive_defl_tyre"][3] == pytest.approx(rows["min_defl_tyre"][3], rel=0.01)
     assert rows["adaptive_defl_tyre"][-1] == pytest.approx(rows["max_defl_tyre"][-1], rel=0.01)
