@@ -10,7 +10,7 @@ that weighting lets noise and the ringing of the lowest bands win).
 
 The bank: bandpass filters a third of an octave apart over [f_min / 1.26, f_max * 1.26], each two
 cascaded biquads (skirts of 12 dB per octave, so a strong line leaks little into distant bands),
-their outputs squared and smoothed over one period of the band's centre. The estimate is the
+their outputs squared and smoothed over half a period of the band's centre. The estimate is the
 strongest local maximum of the weighted energies among the inner bands (the outermost two only shape
 the interpolation at the ends; a velocity jump leaves a falling slope from the lowest band, which is
 no peak), refined by a parabola through the logarithms of the peak and its neighbours. A second,
@@ -28,14 +28,23 @@ import math
 import numpy as np
 from numba import njit
 
+from .dsp import within_factor
+
 BANDS_PER_OCTAVE = 3
 LOW_MIN_SHARE = 0.1  # of the velocity peak's energy, for the steeper weighting's peak to count
 Q = 2.0  # of each of the two biquads of a band
+# a band's energy is smoothed over this many periods of its centre: over one, the lowest bands held
+# what a velocity jump left in them for twice as long (after 15.44 -> 0.534 Hz the 0.32 Hz band led
+# for 6 s, and the zero crossing settled in 6.4 s against its 5.6 s); the price is twice the
+# ripple (16 % of a steady line's energy instead of 8 %), which moves the coarse opinion by less than
+# the factor of sqrt 2 the zero crossing's choice of channel allows
+SMOOTH_PERIODS = 0.5
+RIPPLE_BAND = 1.15  # a move of the opinion within this factor is ripple, smoothed (see _steadied)
 
 # parameters: the number of bands, whether the steeper opinion is wanted, then per band (b0, a1, a2,
 # smoothing alpha, centre Hz, the two weights of its energy, the centre's logarithm); b1 = 0, b2 = -b0
-P_N_BANDS, P_WANT_LOW = range(2)
-P_BASE = 2
+P_N_BANDS, P_WANT_LOW, P_DT = range(3)
+P_BASE = 3
 PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW, PB_LOG_FC = range(8)
 PB_SIZE = 8
 # state: the two opinions (Hz), then per band (two biquads of two delays each, energy)
@@ -63,6 +72,7 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
     p = np.zeros(P_BASE + PB_SIZE * n)
     p[P_N_BANDS] = n
     p[P_WANT_LOW] = weight_low is not None
+    p[P_DT] = 1.0 / fs
     for k, f in enumerate(fc):
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
@@ -71,7 +81,7 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
         p[base + PB_B0] = alpha / a0  # unit gain at the centre
         p[base + PB_A1] = -2.0 * math.cos(w0) / a0
         p[base + PB_A2] = (1.0 - alpha) / a0
-        p[base + PB_ALPHA] = 1.0 - math.exp(-f / fs)  # energy smoothed over one period of the centre
+        p[base + PB_ALPHA] = 1.0 - math.exp(-f / (SMOOTH_PERIODS * fs))
         p[base + PB_FC] = f
         p[base + PB_W] = (f / fc[0]) ** -weight
         p[base + PB_W_LOW] = (f / fc[0]) ** -(weight_low or 0.0)
@@ -112,7 +122,7 @@ def step(s, p, x):
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
-    s[S_F] = _interpolated(s, p, k, PB_W)
+    s[S_F] = _steadied(s[S_F], _interpolated(s, p, k, PB_W), p)
     if p[P_WANT_LOW] == 0.0:
         return s[S_F]
     k_low = _strongest_peak(s, p, PB_W_LOW)
@@ -122,8 +132,19 @@ def step(s, p, x):
     # up from 13.3 to 16.8 Hz at 1 mm, 0.39 Hz at a hundredth of 16.8 Hz's won the f^-3 weighting)
     if k_low < 0 or _weighted(s, p, k_low, PB_W) < LOW_MIN_SHARE * _weighted(s, p, k, PB_W):
         k_low = k
-    s[S_F_LOW] = _interpolated(s, p, k_low, PB_W_LOW)
+    s[S_F_LOW] = _steadied(s[S_F_LOW], _interpolated(s, p, k_low, PB_W_LOW), p)
     return s[S_F]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _steadied(previous, f, p):
+    """The opinion, its energies' ripple smoothed: a move within RIPPLE_BAND of the last opinion is
+    followed over a period of it (in logarithm), a larger one at once (a new input, or another peak).
+    Why: the estimators' guided low-passes follow the opinion, and its ripple modulated their phase
+    (sine fit's RMSE rose from 1.15 to 1.18 x its bound with the energies smoothed over half a period)."""
+    if not (previous > 0.0) or not within_factor(f, previous, RIPPLE_BAND):
+        return f
+    return previous * math.exp((1.0 - math.exp(-previous * p[P_DT])) * math.log(f / previous))
 
 
 @njit(cache=True, inline="always")
