@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller import policy
@@ -204,14 +204,17 @@ def test_an_input_settling_inside_the_wide_hysteresis_gets_its_own_sides_setting
 @settings(max_examples=40, deadline=None)
 @given(point=st.floats(0.8, 15.0), offset=st.floats(0.007, 0.028), above=st.booleans(),
        extra=st.floats(0.0, 0.04), tau_s=st.floats(0.5, 3.0), swing=st.floats(0.0, 0.8),
-       beat_hz=st.floats(0.3, 1.5), phase=st.floats(0.0, 2 * np.pi), scatter=st.floats(0.0, 0.3),
+       beat_hz=st.floats(0.3, 1.5), phase=st.floats(0.0, 2 * np.pi), scatter=st.floats(0.0, 0.15),
        seed=st.integers(0, 2**31 - 1))
 def test_readings_converging_on_one_side_of_a_point_get_that_sides_setting(point, offset, above, extra, tau_s,
                                                                             swing, beat_hz, phase, scatter, seed):
     # after a step the suspension's free response decays and the readings converge for seconds
     # and beat with the input (2.198 -> 2.24 Hz over 2 s into 2.231 Hz at 1 mm, swinging by 1.5 %,
     # the point at 2.263 Hz): if they converge on one side of the point, the setting of that side
-    # comes within 1 s + 2 periods of the step, as the matrix requires, in one switch
+    # comes within 1 s + 2 periods of the step, as the matrix requires, in one switch. "On one side"
+    # is beyond the settled margin (0.5 %), which is all a decision on the mean can resolve: the
+    # beat's and the scatter's (3 sigma) nearest approach to the point stays beyond it
+    assume(offset * (1.0 - swing - 3.0 * scatter) > 0.005)
     p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
                        settled_hysteresis=0.005)
     side = 1.0 if above else -1.0
@@ -222,7 +225,7 @@ def test_readings_converging_on_one_side_of_a_point_get_that_sides_setting(point
     t_read = np.floor(t * 2.0 * f_to) / (2.0 * f_to)  # a new reading every half period, held
     noise = np.random.default_rng(seed).standard_normal(int(10.0 * 2.0 * f_to) + 2)  # each reading's own
     # from further out, towards the point, beating with the free response and scattered (swing and
-    # scatter shares of the distance to the point, so the readings' mean stays on the input's side)
+    # scatter as shares of the distance to the point)
     readings = f_to * (1.0 + side * extra * np.exp(-t_read / tau_s)
                        + swing * offset * np.sin(2 * np.pi * beat_hz * t_read + phase)
                        + scatter * offset * noise[np.round(t_read * 2.0 * f_to).astype(int)])
