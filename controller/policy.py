@@ -59,6 +59,11 @@ STEADY_PERIODS = 1.0
 STEADY_MIN_S = 0.3  # ... and this long: at 10 Hz a period held two readings of a switch's own swing
 MEAN_PERIODS = 2.0
 GATE_CLOSE_MAX_S = 1.0
+# a narrow decision is taken again once the mean has held within the settled margin for this long:
+# the readings' beat after a switch (2-3 %, down to 0.2 Hz) moves it by more than that in any 3 s,
+# while an input that has moved is calm (after 0.94 -> 13.339 Hz a decision taken on the step's
+# transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz)
+CALM_S = 3.0
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
@@ -86,8 +91,8 @@ N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
- S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG) = range(23)
-N_STATE = 23
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE) = range(25)
+N_STATE = 25
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -309,6 +314,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 s[S_F_MEAN] = mean + dt / span * (f - mean)
                 s[S_F_LAG] += dt * f * (s[S_F_MEAN] - s[S_F_LAG])  # the mean a period ago, roughly
                 steady = t - s[S_STEADY_SINCE] >= max(STEADY_PERIODS / f, STEADY_MIN_S)
+            # since when the mean has stayed within half the settled margin of one value
+            if not within_factor(s[S_F_MEAN], s[S_CALM_REF], 1.0 + 0.5 * p[P_SETTLED_HYST]):
+                s[S_CALM_REF] = s[S_F_MEAN]
+                s[S_CALM_SINCE] = t
         # the set changes on a steady estimate only: after a step the amplitude read back through
         # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
         # from 7.06 to 1.734 Hz, which took the 2 mm set's band for 0.4 s)
@@ -348,7 +357,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # it to calm held minimum damping for 1.6 s where maximum was right
             drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN] and (
                 _band_without_hysteresis(p, q, s[S_F_MEAN]) != _band_without_hysteresis(p, q, s[S_F_LAG]))
-            if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or not within_factor(
+            calm = t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]
+            if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]

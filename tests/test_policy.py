@@ -237,6 +237,33 @@ def test_readings_converging_on_one_side_of_a_point_get_that_sides_setting(point
 
 
 @settings(max_examples=30, deadline=None)
+@given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
+       up=st.booleans(), scatter=st.floats(0.0, 0.001), seed=st.integers(0, 2**31 - 1))
+def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point, before_off, after_off, up,
+                                                                           scatter, seed):
+    # a narrow decision is held against the readings' beat after a switch (2-3 %), so a step of
+    # 1.6-5.6 % across a point from a settled input (10.4 -> 10.8 Hz across 10.63 Hz) found the
+    # damper held at the old side's setting for the whole step. Required: the new side's setting in
+    # one switch, within CALM_S + 1 s + 7 periods of the step (the running mean's time constant is
+    # MEAN_PERIODS periods, and 3.5 of them take a 5.6 % step to within the calm band's 0.25 %).
+    # The matrix's 1 s + 2 periods is not met for such steps: telling them from a beat takes the
+    # calm time.
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    f_a = point * (1.0 - before_off if up else 1.0 + before_off)
+    f_b = point * (1.0 + after_off if up else 1.0 - after_off)
+    # from far off on the other side: the first step is decided on the narrow margin, by a switch
+    run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
+    before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
+    assert before[-1] == (1.0 if up else 0.0)  # settled on the first side (max below the point)
+    after = run(p, s, _readings(rng, f_b, 16.0, 12.0, scatter), t0=12.0)
+    by = int((policy.CALM_S + 1.0 + 7.0 / f_b) * FS)
+    assert np.all(after[by:] == (0.0 if up else 1.0)), np.nonzero(after != (0.0 if up else 1.0))[0][-1] / FS
+    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) == 1
+
+
+@settings(max_examples=30, deadline=None)
 @given(point=st.floats(0.8, 15.0), where=st.floats(-0.003, 0.003), scatter=st.floats(0.0, 0.002),
        from_above=st.booleans(), seed=st.integers(0, 2**31 - 1))
 def test_an_input_sitting_on_a_point_does_not_chatter(point, where, scatter, from_above, seed):
