@@ -59,7 +59,8 @@ STEADY_PERIODS = 1.0
 STEADY_MIN_S = 0.3  # ... and this long: at 10 Hz a period held two readings of a switch's own swing
 MEAN_PERIODS = 2.0
 GATE_CLOSE_MAX_S = 1.0
-# a narrow decision is taken again once the mean has held within the settled margin for this long:
+# a narrow decision is taken again once the mean has held within half the settled margin of one
+# value for this long (see `decide`):
 # the readings' beat after a switch (2-3 %, down to 0.2 Hz) moves it by more than that in any 3 s,
 # while an input that has moved is calm (after 0.94 -> 13.339 Hz a decision taken on the step's
 # transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz)
@@ -348,7 +349,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # back on the narrow margin until the input steps (by BLANK_BEYOND) or the mean moves by
             # twice the wide margin (a switch near the body mode sets off a transient that beats
             # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
-            # times across a point at 1.646 Hz); otherwise the wide margin decides, on the reading.
+            # times across a point at 1.646 Hz), or until the mean has been calm for CALM_S since
+            # the decision (a small step across a point, 10.4 -> 10.8 Hz across 10.63 Hz, or a
+            # decision taken on a step's transient); otherwise the wide margin decides, on the reading.
             # It also waits for the mean to stop drifting (by more than the margin a period) across
             # a point: the readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30
             # Hz into 2.294 Hz at 1 mm), and a decision taken on the way is held. A mean that
