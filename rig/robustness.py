@@ -35,7 +35,7 @@ from controller.switching import switching_points
 from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import SteppedSineProfileConfig, make_profile
-from hil.sensors import N_SENSORS, SensorChain, SensorConfig
+from hil.sensors import N_SENSORS, SENSOR_CHANNELS, SensorChain, SensorConfig
 from viewer.gains import CRITERION_SIGNAL, Step, hann_gain, whole_periods
 
 from .closed_loop import PlantLoop
@@ -359,6 +359,11 @@ def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:
 
 
 def describe_sensors(sensors: SensorConfig) -> str:
+    """'sensor noise (RMS) a_body 5.5 mm/s^2, ..., defl_susp 20 um, ...': each channel by name, in
+    the unit its size reads in."""
     if sensors.ideal:
         return "ideal sensors"
-    return "sensor noise " + ", ".join(f"{v:g}" for v in sensors.noise_std)
+    parts = []
+    for name, v in zip(SENSOR_CHANNELS, sensors.noise_std, strict=True):
+        parts.append(f"{name} {v * 1e3:g} mm/s^2" if name.startswith("a_") else f"{name} {v * 1e6:g} um")
+    return "sensor noise (RMS) " + ", ".join(parts)
