@@ -32,6 +32,7 @@ import numpy as np
 
 from controller.linear import crossovers_hz
 from controller.switching import switching_points
+from daq.channels import GROUPS
 from hil import plant_kernel as pk
 from hil.plant import Plant
 from hil.profiles import SteppedSineProfileConfig, make_profile
@@ -363,7 +364,10 @@ def describe_sensors(sensors: SensorConfig) -> str:
     the unit its size reads in."""
     if sensors.ideal:
         return "ideal sensors"
+    si_unit = {c.name: c.unit for c in GROUPS["signals"]}  # the session file's units of the channels
+    shown = {"m/s^2": (1e3, "mm/s^2"), "m": (1e6, "um")}
     parts = []
     for name, v in zip(SENSOR_CHANNELS, sensors.noise_std, strict=True):
-        parts.append(f"{name} {v * 1e3:g} mm/s^2" if name.startswith("a_") else f"{name} {v * 1e6:g} um")
+        scale, unit = shown[si_unit[name]]
+        parts.append(f"{name} {v * scale:g} {unit}")
     return "sensor noise (RMS) " + ", ".join(parts)

@@ -132,9 +132,8 @@ def test_bad_arguments_are_refused_with_exit_2(argv, capsys):
 
 def test_the_sensor_description_names_each_channel_with_its_unit(mock_config):
     from hil.sensors import SENSOR_CHANNELS
-    from rig.robustness import describe_sensors
 
-    text = describe_sensors(mock_config.sensors)
+    text = rb.describe_sensors(mock_config.sensors)
     assert all(name in text for name in SENSOR_CHANNELS)
     # configs/mock.toml: 5.5e-3 m/s^2 on the accelerometers, 2e-5 m on the suspension's LVDT
     assert "a_wheel 5.5 mm/s^2" in text and "defl_susp 20 um" in text
