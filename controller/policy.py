@@ -65,6 +65,13 @@ GATE_CLOSE_MAX_S = 1.0
 # while an input that has moved is calm (after 0.94 -> 13.339 Hz a decision taken on the step's
 # transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz)
 CALM_S = 3.0
+# ... or once it has held within a tenth of the settled margin (TIGHT_CALM_SHARE) of one value for
+# TIGHT_CALM_S: a beat that can carry the mean across the margin (a swing at least as wide as the
+# margin, at 0.2 Hz or faster) stays that close to one value at its turning points for at most
+# 2 acos(0.8) / (2 pi 0.2 Hz) = 1.03 s, while an input that has moved is calmer still (13.339 Hz
+# above: +-0.004 % for 9 s, against +-0.05 % for the default margin of 0.5 %)
+TIGHT_CALM_SHARE = 0.1
+TIGHT_CALM_S = 1.2
 MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
@@ -92,8 +99,9 @@ N_PARAMS = P_T_MAX + T_N
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
- S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE) = range(25)
-N_STATE = 25
+ S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
+ S_TIGHT_REF, S_TIGHT_SINCE) = range(27)
+N_STATE = 27
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -319,6 +327,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             if not within_factor(s[S_F_MEAN], s[S_CALM_REF], 1.0 + 0.5 * p[P_SETTLED_HYST]):
                 s[S_CALM_REF] = s[S_F_MEAN]
                 s[S_CALM_SINCE] = t
+            if not within_factor(s[S_F_MEAN], s[S_TIGHT_REF], 1.0 + TIGHT_CALM_SHARE * p[P_SETTLED_HYST]):
+                s[S_TIGHT_REF] = s[S_F_MEAN]
+                s[S_TIGHT_SINCE] = t
         # the set changes on a steady estimate only: after a step the amplitude read back through
         # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
         # from 7.06 to 1.734 Hz, which took the 2 mm set's band for 0.4 s)
@@ -349,9 +360,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # back on the narrow margin until the input steps (by BLANK_BEYOND) or the mean moves by
             # twice the wide margin (a switch near the body mode sets off a transient that beats
             # with the input and swings the readings by 2-3 % for seconds: 1.643 Hz at 5 mm went 6
-            # times across a point at 1.646 Hz), or until the mean has been calm for CALM_S since
-            # the decision (a small step across a point, 10.4 -> 10.8 Hz across 10.63 Hz, or a
-            # decision taken on a step's transient); otherwise the wide margin decides, on the reading.
+            # times across a point at 1.646 Hz), or until the mean has been calm for CALM_S (or very
+            # calm for TIGHT_CALM_S) since the decision (a small step across a point, 10.4 -> 10.8 Hz
+            # across 10.63 Hz, or a decision taken on a step's transient); otherwise the wide margin
+            # decides, on the reading.
             # It also waits for the mean to stop drifting (by more than the margin a period) across
             # a point: the readings converge for a second or two after a step (2.36 -> 2.25 -> 2.30
             # Hz into 2.294 Hz at 1 mm), and a decision taken on the way is held. A mean that
@@ -360,7 +372,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # it to calm held minimum damping for 1.6 s where maximum was right
             drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN] and (
                 _band_without_hysteresis(p, q, s[S_F_MEAN]) != _band_without_hysteresis(p, q, s[S_F_LAG]))
-            calm = t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]
+            calm = (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]) or (
+                t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT])
             if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]

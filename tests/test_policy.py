@@ -264,6 +264,30 @@ def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point
 
 
 @settings(max_examples=30, deadline=None)
+@given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
+       up=st.booleans(), scatter=st.floats(0.0, 0.00005), seed=st.integers(0, 2**31 - 1))
+def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(point, before_off, after_off,
+                                                                                up, scatter, seed):
+    # the same small step, read as precisely as the zero crossing reads a steady input near the wheel
+    # mode (+-0.004 % at 13.339 Hz): the mean holds within a tenth of the settled margin, which no
+    # beat able to carry it across the margin does for more than 1.03 s, so the new side's setting
+    # must come within TIGHT_CALM_S after the mean has converged (3.5 of its MEAN_PERIODS time
+    # constants: 7 periods) and 1 s, in one switch
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    f_a = point * (1.0 - before_off if up else 1.0 + before_off)
+    f_b = point * (1.0 + after_off if up else 1.0 - after_off)
+    run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
+    before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
+    assert before[-1] == (1.0 if up else 0.0)
+    after = run(p, s, _readings(rng, f_b, 8.0, 12.0, scatter), t0=12.0)
+    by = int((policy.TIGHT_CALM_S + 1.0 + 7.0 / f_b) * FS)
+    assert np.all(after[by:] == (0.0 if up else 1.0)), np.nonzero(after != (0.0 if up else 1.0))[0][-1] / FS
+    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) == 1
+
+
+@settings(max_examples=30, deadline=None)
 @given(point=st.floats(0.8, 15.0), where=st.floats(-0.003, 0.003), scatter=st.floats(0.0, 0.002),
        from_above=st.booleans(), seed=st.integers(0, 2**31 - 1))
 def test_an_input_sitting_on_a_point_does_not_chatter(point, where, scatter, from_above, seed):
