@@ -59,17 +59,28 @@ STEADY_PERIODS = 1.0
 STEADY_MIN_S = 0.3  # ... and this long: at 10 Hz a period held two readings of a switch's own swing
 MEAN_PERIODS = 2.0
 GATE_CLOSE_MAX_S = 1.0
+# the first decision on the mean after a step takes this share of the settled margin: it is one
+# decision, not a repeat for the readings' scatter to take back, and the band the step's unsteady
+# readings led to through the wide margin says nothing of the input (after 1.41 -> 13.38 Hz they
+# passed 15.2 and 13.6 Hz, and the band of 13.444-14.29 Hz they left held maximum damping with the
+# mean 0.41 % below its point, where minimum is right; after 0.564 -> 1.176 Hz at 5 mm the mean sat
+# 0.44 % above the point at 1.1708 Hz and the setting below it was 4.5 % worse for the whole step);
+# later decisions on the same input take the whole margin
+FIRST_DECISION_SHARE = 0.5
 # a narrow decision is taken again once the mean has held within half the settled margin of one
 # value for this long (see `decide`):
 # the readings' beat after a switch (2-3 %, down to 0.2 Hz) moves it by more than that in any 3 s,
 # while an input that has moved is calm (after 0.94 -> 13.339 Hz a decision taken on the step's
 # transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz)
 CALM_S = 3.0
-# ... or once it has held within a tenth of the settled margin (TIGHT_CALM_SHARE) of one value for
-# TIGHT_CALM_S: a beat that can carry the mean across the margin (a swing at least as wide as the
-# margin, at 0.2 Hz or faster) stays that close to one value at its turning points for at most
-# 2 acos(0.8) / (2 pi 0.2 Hz) = 1.03 s, while an input that has moved is calmer still (13.339 Hz
-# above: +-0.004 % for 9 s, against +-0.05 % for the default margin of 0.5 %)
+# ... or once it has moved by less than a tenth of the settled margin (TIGHT_CALM_SHARE) against its
+# lag (a period, at least STEADY_MIN_S) for TIGHT_CALM_S: a beat that can carry the mean across the
+# margin (a swing at least as wide, at 0.2 Hz or faster) leads its lag by at least 0.35 of its swing
+# (omega tau >= 0.38), and is that still only near its turning points, for at most
+# 2 asin(0.28) / (2 pi 0.2 Hz) = 0.46 s, while an input that has moved is calmer still (13.339 Hz
+# above: within +-0.004 % for 9 s, against 0.05 % for the default margin of 0.5 %). A rate, not a
+# band about one value: a mean converging on its value crossed such a band's edges at times that
+# depended on where the last edge fell (one step in 300 drawn waited 3.5 s instead of 3.3 s)
 TIGHT_CALM_SHARE = 0.1
 TIGHT_CALM_S = 1.2
 MAX_POINTS = 8
@@ -77,6 +88,13 @@ MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
 LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
 SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this long
+# ... and while it is still rising (falling) by more than AMP_TREND against itself a period ago, no
+# smaller (larger) set is taken: the bank's band at 0.53 Hz fills for seconds after a step (a 4 mm
+# input read 2.4, then 3.1, 3.5 and 3.8 mm a second apart), and the 2 mm set taken on the way
+# switched twice in one step; a set in the direction the amplitude is heading is taken at once
+# (after 19.99 -> 1.68 Hz at 5 mm the reading rose from 1.4 to 5 mm in 2 s, and 5 mm's set is needed)
+AMP_TREND = 0.05
+LOG_AMP_TREND = math.log(1.0 + AMP_TREND)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -100,7 +118,7 @@ N_PARAMS = P_T_MAX + T_N
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_REF, S_TIGHT_SINCE) = range(27)
+ S_TIGHT_SINCE, S_LOG_AMP_LAG) = range(27)
 N_STATE = 27
 
 
@@ -216,6 +234,25 @@ def _band_without_hysteresis(p, q, f):
 
 
 @njit(cache=True, inline="always")
+def _band_keeping_the_setting(p, q, f, u):
+    """The band of f in the set at q, or, with f within a point's hysteresis, the band across that
+    point if its setting is the command's: a change of set is no reason to switch for an input on a
+    point (after 3.157 -> 1.172 Hz at 5 mm, 0.1 % above the 5 mm set's point at 1.1708 Hz, one
+    reading of 1.1693 Hz took the band below and minimum damping for the whole step, where maximum
+    was right; after 4.233 -> 1.734 Hz at 2 mm, 1.2 % below the point at 1.7548 Hz, the mean still
+    converging from above took the band above)"""
+    n = int(p[q + Q_N_POINTS])
+    b = _band_without_hysteresis(p, q, f)
+    if _setting(p, q, b) == u:
+        return b
+    if b > 0 and f < p[q + Q_POINTS + b - 1] * (1.0 + p[q + Q_POINT_HYST + b - 1]):
+        return b - 1
+    if b < n and f > p[q + Q_POINTS + b] * (1.0 - p[q + Q_POINT_HYST + b]):
+        return b + 1
+    return b
+
+
+@njit(cache=True, inline="always")
 def _smooth_u(p, q, f):
     n = int(p[q + Q_N_POINTS])
     w = p[P_WIDTH]
@@ -249,6 +286,10 @@ def _choose_set(s, p, t, f, amp, may_change):
     span = min(t - s[S_STEP_AT] + p[P_DT], SET_SMOOTH_S)
     x = s[S_LOG_AMP] + p[P_DT] / span * (x_now - s[S_LOG_AMP])
     s[S_LOG_AMP] = x
+    if s[S_LOG_AMP_LAG] == 0.0:
+        s[S_LOG_AMP_LAG] = x
+    s[S_LOG_AMP_LAG] += min(p[P_DT] * f, 1.0) * (x - s[S_LOG_AMP_LAG])  # the amplitude a period ago, roughly
+    trend = x - s[S_LOG_AMP_LAG]
     if not may_change:
         return False
     cur = int(s[S_SET])
@@ -260,6 +301,9 @@ def _choose_set(s, p, t, f, amp, may_change):
             best = k
             best_d = d
     if best != cur:
+        smaller = p[P_SETS + SET_SIZE * best + Q_LOG_AMPLITUDE] < p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]
+        if (smaller and trend > LOG_AMP_TREND) or (not smaller and trend < -LOG_AMP_TREND):
+            return False  # against the way the reading is still heading
         s[S_SET] = best
         return True
     return False
@@ -310,6 +354,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
             s[S_F_STEP] = f
             s[S_STEP_AT] = t
+            s[S_LOG_AMP_LAG] = 0.0  # the amplitude's trend starts again with its average (below)
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -317,18 +362,21 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 s[S_F_MEAN] = f
                 s[S_F_LAG] = f
                 s[S_STEADY_SINCE] = t
+                s[S_TIGHT_SINCE] = t
             else:
                 # the plain mean of the readings so far, then a running mean of the last periods
                 span = min(t - s[S_STEADY_SINCE] + dt, MEAN_PERIODS / f)
                 s[S_F_MEAN] = mean + dt / span * (f - mean)
-                s[S_F_LAG] += dt * f * (s[S_F_MEAN] - s[S_F_LAG])  # the mean a period ago, roughly
+                # the mean a period ago, roughly, and at least STEADY_MIN_S ago: above 3.3 Hz the
+                # readings converge over more than a period after a step (13.69 -> 13.54 -> 13.34 Hz in
+                # 0.8 s into 13.339 Hz), a drift of 0.3 % a period that a period's lag passed as calm
+                s[S_F_LAG] += dt * min(f, 1.0 / STEADY_MIN_S) * (s[S_F_MEAN] - s[S_F_LAG])
                 steady = t - s[S_STEADY_SINCE] >= max(STEADY_PERIODS / f, STEADY_MIN_S)
             # since when the mean has stayed within half the settled margin of one value
             if not within_factor(s[S_F_MEAN], s[S_CALM_REF], 1.0 + 0.5 * p[P_SETTLED_HYST]):
                 s[S_CALM_REF] = s[S_F_MEAN]
                 s[S_CALM_SINCE] = t
-            if not within_factor(s[S_F_MEAN], s[S_TIGHT_REF], 1.0 + TIGHT_CALM_SHARE * p[P_SETTLED_HYST]):
-                s[S_TIGHT_REF] = s[S_F_MEAN]
+            if abs(s[S_F_MEAN] - s[S_F_LAG]) > TIGHT_CALM_SHARE * p[P_SETTLED_HYST] * s[S_F_MEAN]:
                 s[S_TIGHT_SINCE] = t
         # the set changes on a steady estimate only: after a step the amplitude read back through
         # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
@@ -336,7 +384,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         frozen = t < s[S_FROZEN_UNTIL]
         # (nor while the band is frozen after a switch: a new set's band is taken without hysteresis)
         if _choose_set(s, p, t, f, amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
-            s[S_BAND] = _band_without_hysteresis(p, P_SETS + SET_SIZE * int(s[S_SET]), f)
+            s[S_BAND] = _band_keeping_the_setting(p, P_SETS + SET_SIZE * int(s[S_SET]), f, s[S_U])
         if steady:
             s[S_SET_CHOSEN] = 1.0
         q = P_SETS + SET_SIZE * int(s[S_SET])
@@ -370,14 +418,26 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # drifts on one side of the point (now and a period ago) decides: into 2.231 Hz at 1 mm
             # it drifted from 2.198 to 2.24 Hz for 2 s below the point at 2.263 Hz, and waiting for
             # it to calm held minimum damping for 1.6 s where maximum was right
-            drifting = abs(s[S_F_MEAN] - s[S_F_LAG]) > p[P_SETTLED_HYST] * s[S_F_MEAN] and (
-                _band_without_hysteresis(p, q, s[S_F_MEAN]) != _band_without_hysteresis(p, q, s[S_F_LAG]))
+            # (or would carry it across one in as long again: after 1.38 -> 13.339 Hz it came down
+            # from 13.68 to 13.54 Hz in 0.3 s above the point at 13.444 Hz, and maximum damping taken
+            # there was 2 s wrong)
+            # The readings themselves leaving the mean across a point by more than the margin say the
+            # same: the mean of a plain average since the step lags converging readings
+            band_now = _band_without_hysteresis(p, q, s[S_F_MEAN])
+            margin = p[P_SETTLED_HYST] * s[S_F_MEAN]
+            drifting = (abs(s[S_F_MEAN] - s[S_F_LAG]) > margin and (
+                band_now != _band_without_hysteresis(p, q, s[S_F_LAG])
+                or band_now != _band_without_hysteresis(p, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
+                abs(f - s[S_F_MEAN]) > margin and band_now != _band_without_hysteresis(p, q, f))
             calm = (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]) or (
                 t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT])
-            if steady and not drifting and (s[S_STEP_AT] > s[S_NARROW_AT] or calm or not within_factor(
+            first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
+            if steady and not drifting and (first_after_step or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
+                if first_after_step:
+                    h_cap *= FIRST_DECISION_SHARE
             while band < n and f_band > p[q + Q_POINTS + band] * (1.0 + min(p[q + Q_POINT_HYST + band], h_cap)):
                 band += 1
             while band > 0 and f_band < p[q + Q_POINTS + band - 1] * (

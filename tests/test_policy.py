@@ -236,6 +236,56 @@ def test_readings_converging_on_one_side_of_a_point_get_that_sides_setting(point
     assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) <= 1
 
 
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), start=st.floats(0.01, 0.025), end=st.floats(0.003, 0.02),
+       below=st.booleans(), tau_s=st.floats(0.02, 0.07), scatter=st.floats(0.0, 0.0005),
+       seed=st.integers(0, 2**31 - 1))
+def test_readings_converging_across_a_point_are_decided_where_they_settle(point, start, end, below, tau_s,
+                                                                         scatter, seed):
+    # after a step into the wheel mode the readings come down for half a second (13.69 -> 13.54 ->
+    # 13.34 Hz into 13.339 Hz, across the point at 13.444 Hz): a decision on the mean taken on the
+    # way holds the wrong side for seconds. Required: readings that converge across the point with
+    # a time constant of up to 0.07 s (held for up to half a period each, they have come 95 % of the
+    # way when the mean is first steady, after STEADY_MIN_S) get no decision on the side they leave:
+    # the damper keeps the setting of the side they settle on, which it had before, and never
+    # switches. Slower convergence is not met in every case (1 of 300 drawn at 0.02-0.1 s, 5 % at
+    # 0.1-0.16 s, 19 % at 0.16-0.25 s: the wheel's free response at minimum damping is ~0.16 s)
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    side = -1.0 if below else 1.0  # the side they settle on
+    before = run(p, s, _readings(rng, point * (1.0 + side * 0.2), 4.0, 0.0, scatter))
+    t = np.arange(int(8.0 * FS)) / FS
+    t_read = np.floor(t * 2.0 * point) / (2.0 * point)  # a new reading every half period, held
+    noise = rng.standard_normal(t_read.size) * scatter
+    readings = point * (1.0 + side * (end - (start + end) * np.exp(-t_read / tau_s)) + noise)
+    after = run(p, s, readings, t0=4.0)
+    expected = 1.0 if below else 0.0  # max below the point, min above
+    assert before[-1] == expected
+    assert np.all(after == expected), np.nonzero(after != expected)[0][0] / FS
+
+
+@settings(max_examples=40, deadline=None)
+@given(amp_m=st.floats(0.004, 0.0055), dip=st.floats(0.35, 0.55), tau_s=st.floats(1.0, 5.0))
+def test_an_amplitude_reading_still_filling_up_takes_no_smaller_set(amp_m, dip, tau_s):
+    # at 0.53 Hz the identifier's band fills for seconds after a step (a 4 mm input read 2.4, then
+    # 3.1, 3.5 and 3.8 mm a second apart): the set of a smaller amplitude taken on the way was left
+    # again, two switches in one step. Required: while the reading rises, no smaller set is taken;
+    # the input, nearest the 5 mm set, keeps its setting (min below 1 Hz) from the step on, in the
+    # one switch the step itself needs
+    schedule = [(0.002, [1.0], "max"), (0.005, [1.0], "min")]
+    p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.2, gate_m_s2=0.0, schedule=schedule,
+                       settled_hysteresis=0.005)
+    u = [policy.decide(s, p, i / FS, 2.5, 1.0, True, 0.0, 0.0, amp_m) for i in range(4000)]
+    assert u[-1] == 1.0 and s[policy.S_SET] == 1  # 5 mm set, above its point: max
+    t = np.arange(int(12.0 * FS)) / FS
+    reading = amp_m * (1.0 - (1.0 - dip) * np.exp(-t / tau_s))
+    after = np.array([policy.decide(s, p, 4.0 + t[i], 0.53, 1.0, True, 0.0, 0.0, reading[i])
+                      for i in range(t.size)])
+    assert np.count_nonzero(np.diff(np.concatenate([u[-1:], after]))) == 1
+    assert after[-1] == 0.0 and s[policy.S_SET] == 1
+
+
 @settings(max_examples=30, deadline=None)
 @given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
        up=st.booleans(), scatter=st.floats(0.0, 0.001), seed=st.integers(0, 2**31 - 1))
@@ -269,10 +319,12 @@ def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point
 def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(point, before_off, after_off,
                                                                                 up, scatter, seed):
     # the same small step, read as precisely as the zero crossing reads a steady input near the wheel
-    # mode (+-0.004 % at 13.339 Hz): the mean holds within a tenth of the settled margin, which no
-    # beat able to carry it across the margin does for more than 1.03 s, so the new side's setting
-    # must come within TIGHT_CALM_S after the mean has converged (3.5 of its MEAN_PERIODS time
-    # constants: 7 periods) and 1 s, in one switch
+    # mode (+-0.004 % at 13.339 Hz): the mean moves by less than a tenth of the settled margin
+    # against its lag, which no beat able to carry it across the margin does for more than 0.46 s,
+    # so the new side's setting must come within TIGHT_CALM_S and 1 s after the mean has converged
+    # that far, in one switch. Converging (time constant MEAN_PERIODS periods) on a step of up to
+    # 5.6 % with its lag (a period, at least 0.3 s) behind it, the mean leads the lag by at most
+    # 3 x the step x exp(-t / the slower of the two): below 0.05 % within 6 of their time constants
     rng = np.random.default_rng(seed)
     p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
                        settled_hysteresis=0.005)
@@ -281,8 +333,10 @@ def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(
     run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
     before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
     assert before[-1] == (1.0 if up else 0.0)
-    after = run(p, s, _readings(rng, f_b, 8.0, 12.0, scatter), t0=12.0)
-    by = int((policy.TIGHT_CALM_S + 1.0 + 7.0 / f_b) * FS)
+    converged_s = 6.0 * max(policy.MEAN_PERIODS / f_b, policy.STEADY_MIN_S)
+    by_s = policy.TIGHT_CALM_S + 1.0 + converged_s
+    after = run(p, s, _readings(rng, f_b, by_s + 2.0, 12.0, scatter), t0=12.0)
+    by = int(by_s * FS)
     assert np.all(after[by:] == (0.0 if up else 1.0)), np.nonzero(after != (0.0 if up else 1.0))[0][-1] / FS
     assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) == 1
 
