@@ -286,6 +286,27 @@ def test_an_amplitude_reading_still_filling_up_takes_no_smaller_set(amp_m, dip, 
     assert after[-1] == 0.0 and s[policy.S_SET] == 1
 
 
+def _small_step_across(point, before_off, after_off, up, scatter, seed, seconds_after):
+    """A settled input `before_off` on one side of a point (reached from far off on the other side,
+    decided there by one switch), then a step to `after_off` on the other: the commands after it,
+    with the first side's last command before them."""
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    f_a = point * (1.0 - before_off if up else 1.0 + before_off)
+    f_b = point * (1.0 + after_off if up else 1.0 - after_off)
+    run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
+    before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
+    assert before[-1] == (1.0 if up else 0.0)  # settled on the first side (max below the point)
+    return before[-1], run(p, s, _readings(rng, f_b, seconds_after, 12.0, scatter), t0=12.0)
+
+
+def _decided_once_by(last_before, after, by_s, up):
+    expected = 0.0 if up else 1.0
+    assert np.all(after[int(by_s * FS):] == expected), np.nonzero(after != expected)[0][-1] / FS
+    assert np.count_nonzero(np.diff(np.concatenate([[last_before], after]))) == 1
+
+
 @settings(max_examples=30, deadline=None)
 @given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
        up=st.booleans(), scatter=st.floats(0.0, 0.001), seed=st.integers(0, 2**31 - 1))
@@ -298,19 +319,9 @@ def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point
     # MEAN_PERIODS periods, and 3.5 of them take a 5.6 % step to within the calm band's 0.25 %).
     # The matrix's 1 s + 2 periods is not met for such steps: telling them from a beat takes the
     # calm time.
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       settled_hysteresis=0.005)
-    f_a = point * (1.0 - before_off if up else 1.0 + before_off)
     f_b = point * (1.0 + after_off if up else 1.0 - after_off)
-    # from far off on the other side: the first step is decided on the narrow margin, by a switch
-    run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
-    before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
-    assert before[-1] == (1.0 if up else 0.0)  # settled on the first side (max below the point)
-    after = run(p, s, _readings(rng, f_b, 16.0, 12.0, scatter), t0=12.0)
-    by = int((policy.CALM_S + 1.0 + 7.0 / f_b) * FS)
-    assert np.all(after[by:] == (0.0 if up else 1.0)), np.nonzero(after != (0.0 if up else 1.0))[0][-1] / FS
-    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) == 1
+    last, after = _small_step_across(point, before_off, after_off, up, scatter, seed, 16.0)
+    _decided_once_by(last, after, policy.CALM_S + 1.0 + 7.0 / f_b, up)
 
 
 @settings(max_examples=30, deadline=None)
@@ -325,20 +336,10 @@ def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(
     # that far, in one switch. Converging (time constant MEAN_PERIODS periods) on a step of up to
     # 5.6 % with its lag (a period, at least 0.3 s) behind it, the mean leads the lag by at most
     # 3 x the step x exp(-t / the slower of the two): below 0.05 % within 6 of their time constants
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       settled_hysteresis=0.005)
-    f_a = point * (1.0 - before_off if up else 1.0 + before_off)
     f_b = point * (1.0 + after_off if up else 1.0 - after_off)
-    run(p, s, _readings(rng, point * (1.25 if up else 0.8), 4.0, 0.0, scatter))
-    before = run(p, s, _readings(rng, f_a, 8.0, 4.0, scatter), t0=4.0)
-    assert before[-1] == (1.0 if up else 0.0)
-    converged_s = 6.0 * max(policy.MEAN_PERIODS / f_b, policy.STEADY_MIN_S)
-    by_s = policy.TIGHT_CALM_S + 1.0 + converged_s
-    after = run(p, s, _readings(rng, f_b, by_s + 2.0, 12.0, scatter), t0=12.0)
-    by = int(by_s * FS)
-    assert np.all(after[by:] == (0.0 if up else 1.0)), np.nonzero(after != (0.0 if up else 1.0))[0][-1] / FS
-    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) == 1
+    by_s = policy.TIGHT_CALM_S + 1.0 + 6.0 * max(policy.MEAN_PERIODS / f_b, policy.STEADY_MIN_S)
+    last, after = _small_step_across(point, before_off, after_off, up, scatter, seed, by_s + 2.0)
+    _decided_once_by(last, after, by_s, up)
 
 
 @settings(max_examples=30, deadline=None)
