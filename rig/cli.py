@@ -434,7 +434,30 @@ def cmd_invariants(args) -> int:
             hi = "inf" if math.isinf(band["to_hz"]) else f"{band['to_hz']:.3f}"
             table.add_row(crit, f"{band['from_hz']:.3f} - {hi}", band["setting"])
     console.print(table)
+    _print_configured_points(config.controller.switching)
     return 0
+
+
+def _print_configured_points(sw) -> None:
+    """With switching.source = "config" the loop switches at the configuration's own (measured)
+    points, not at the linearised ones above: say so, and list them."""
+    if sw.source != "config":
+        return
+    table = Table(title="this configuration switches at its own points (controller.switching.source = "
+                        "\"config\"), not at the ones above", show_header=True)
+    table.add_column("criterion")
+    table.add_column("input amplitude")
+    table.add_column("points (Hz)")
+    table.add_column("below the first")
+    for crit in ("safety", "comfort", "travel"):
+        if sw.amplitudes_m:
+            rows = zip((f"{a * 1e3:g} mm" for a in sw.amplitudes_m), getattr(sw, f"{crit}_by_amplitude_hz"),
+                       getattr(sw, f"{crit}_first_by_amplitude"), strict=False)
+        else:
+            rows = [("any", getattr(sw, f"{crit}_hz"), getattr(sw, f"{crit}_first"))]
+        for amplitude, pts, first in rows:
+            table.add_row(crit, amplitude, ", ".join(f"{f:.3f}" for f in pts) or "none", first)
+    console.print(table)
 
 
 # --- rig gains -----------------------------------------------------------------------------------

@@ -41,6 +41,16 @@ def test_invariants_table(capsys):
     assert "switching table" in out and "safety" in out and "1.658" in out
 
 
+def test_invariants_names_the_measured_points_a_calibrated_configuration_switches_at(capsys):
+    # the linearised points are not the ones such a configuration uses: a new user read them as if
+    assert main(["invariants", "--config", str(REPO / "configs" / "mock-calibrated.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "switches at its own points" in out
+    assert "1.755" in out and "2 mm" in out  # safety's measured 2 mm point (1.658 computed)
+    assert main(["invariants"]) == 0
+    assert "switches at its own points" not in capsys.readouterr().out  # computed: nothing to add
+
+
 def test_bad_config_exits_non_zero_with_one_line():
     proc = run_rig("invariants", "--set", "plant.tyre.stiffness_n_m=-1")
     assert proc.returncode == 2
