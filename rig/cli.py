@@ -402,7 +402,8 @@ def cmd_invariants(args) -> int:
     from .strategies import linearised
 
     config = load_config(args.config, args.overrides)
-    result = analysis(linearised(config.plant))
+    linear = linearised(config.plant)
+    result = analysis(linear)
     if args.json:
         def finite(x):
             return None if isinstance(x, float) and math.isinf(x) else x
@@ -434,30 +435,32 @@ def cmd_invariants(args) -> int:
             hi = "inf" if math.isinf(band["to_hz"]) else f"{band['to_hz']:.3f}"
             table.add_row(crit, f"{band['from_hz']:.3f} - {hi}", band["setting"])
     console.print(table)
-    _print_configured_points(config.controller.switching)
+    if config.controller.switching.source == "config":
+        # the loop switches at the configuration's own (measured) points, not at the linearised ones
+        from controller.switching import switching_points
+
+        points = {c: switching_points(config.controller, c, linear) for c in CRITERION_OUTPUT}
+        by_amplitude = bool(config.controller.switching.amplitudes_m)
+        rows = [(c, *row) for c, sp in points.items()
+                for row in (sp.schedule if by_amplitude else [(None, sp.points_hz, sp.first)])]
+        console.print(_switching_points_table("this configuration switches at its own points (controller."
+                                              "switching.source = \"config\"), not at the ones above",
+                                              rows, by_amplitude))
     return 0
 
 
-def _print_configured_points(sw) -> None:
-    """With switching.source = "config" the loop switches at the configuration's own (measured)
-    points, not at the linearised ones above: say so, and list them."""
-    if sw.source != "config":
-        return
-    table = Table(title="this configuration switches at its own points (controller.switching.source = "
-                        "\"config\"), not at the ones above", show_header=True)
+def _switching_points_table(title: str, rows, by_amplitude: bool) -> Table:
+    """rows: (criterion, input amplitude m or None, points Hz, setting below the first)."""
+    table = Table(title=title)
     table.add_column("criterion")
-    table.add_column("input amplitude")
+    if by_amplitude:
+        table.add_column("amplitude", justify="right")
     table.add_column("points (Hz)")
     table.add_column("below the first")
-    for crit in ("safety", "comfort", "travel"):
-        if sw.amplitudes_m:
-            rows = zip((f"{a * 1e3:g} mm" for a in sw.amplitudes_m), getattr(sw, f"{crit}_by_amplitude_hz"),
-                       getattr(sw, f"{crit}_first_by_amplitude"), strict=False)
-        else:
-            rows = [("any", getattr(sw, f"{crit}_hz"), getattr(sw, f"{crit}_first"))]
-        for amplitude, pts, first in rows:
-            table.add_row(crit, amplitude, ", ".join(f"{f:.3f}" for f in pts) or "none", first)
-    console.print(table)
+    for criterion, amplitude, pts, first in rows:
+        shown = ", ".join(f"{p:.3f}" for p in pts) or "none"
+        table.add_row(criterion, *([f"{amplitude * 1000:g} mm"] if by_amplitude else []), shown, first)
+    return table
 
 
 # --- rig gains -----------------------------------------------------------------------------------
@@ -560,20 +563,12 @@ def cmd_calibrate(args) -> int:
         result = calibrate(config, sessions, args.frequencies, args.settle, args.measure, _step_progress)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(calibration_toml(config, result, schedule))
-    table = Table(title="measured switching points (crossovers of min and max damping)")
-    table.add_column("criterion")
     if schedule:
-        table.add_column("amplitude", justify="right")
-    table.add_column("points (Hz)")
-    table.add_column("below the first")
-    if schedule:
-        for criterion, sets in schedule.items():
-            for a, pts, first in sets:
-                table.add_row(criterion, f"{a * 1000:g} mm", ", ".join(f"{p:.3f}" for p in pts) or "none", first)
+        rows = [(c, a, pts, first) for c, sets in schedule.items() for a, pts, first in sets]
     else:
-        for criterion, pts in result.points.items():
-            table.add_row(criterion, ", ".join(f"{p:.3f}" for p in pts.points_hz) or "none", pts.first)
-    console.print(table)
+        rows = [(c, None, pts.points_hz, pts.first) for c, pts in result.points.items()]
+    console.print(_switching_points_table("measured switching points (crossovers of min and max damping)",
+                                          rows, bool(schedule)))
     console.print(f"wrote {out} (sessions in {sessions})")
     return 0
 
