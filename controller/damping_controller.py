@@ -20,12 +20,16 @@ Returns a Decision:
                   amplitude above the gate; an invalid one makes the policy fall back to minimum
 
 State, as `scipy.signal.lfilter` keeps `zi`: everything the controller remembers is in
-`ctrl.state`, a tuple of float64 arrays (dispatcher and filter bank, estimator, amplitude, policy),
-and its constants in `ctrl.params` (the same four parts' parameters); the numba kernel `step(state,
-params, t, a_wheel, a_body, defl_susp) -> (u, f, amplitude, valid)` is what `update` calls and
-what the lockstep loop calls inside its own compiled loop, so both take the same decisions. A lost
-sample is bridged with `fill(a_wheel)`: the identifier counts time in samples and needs every one,
-the policy only the real ones.
+`ctrl.state`, a tuple of float64 arrays (dispatcher and filter bank, estimator, amplitude, policy,
+the input amplitude's lock-in), and its constants in `ctrl.params` (the same five parts'
+parameters); the numba kernel `step(state, params, t, a_wheel, a_body, defl_susp) -> (u, f,
+amplitude, valid)` is what `update` calls and what the lockstep loop calls inside its own compiled
+loop, so both take the same decisions. A lost sample is bridged with `fill(a_wheel, a_body)`: the
+identifier and the lock-in count time in samples and need every one, the policy only the real ones.
+
+The policy's amplitude schedule reads the input's displacement amplitude from the tyre force
+(`controller.input_amplitude`: the wheel and body accelerations, the masses and the tyre of the
+configured plant), and its gate the fundamental of the wheel acceleration (the identifier's bank).
 """
 
 from __future__ import annotations
@@ -36,11 +40,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from . import policy
+from . import input_amplitude, policy
 from .baselines import FixedDamping
 from .config import ControllerConfig
 from .identifier import D_INPUT_AMP, D_SINCE_FLUSH, Identifier, estimate_step, flush_subnormal
-from .linear import wheel_transmissibility
 from .switching import SwitchingPoints
 
 BAND_SWITCHING = ("adaptive", "smooth")  # the modes that switch by a criterion's points
@@ -55,20 +58,26 @@ class Decision(NamedTuple):
 
 @njit(cache=True, error_model="numpy")
 def step(state, params, t, a_wheel, a_body, defl_susp):
-    disp, core_s, amp_s, pol_s = state
-    common, core_p, amp_p, pol_p = params
+    disp, core_s, amp_s, pol_s, in_s = state
+    common, core_p, amp_p, pol_p, in_p = params
     f, amp, valid = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
     if disp[D_SINCE_FLUSH] == 0.0:  # when the identifier flushed its own (every FLUSH_EVERY samples)
         flush_subnormal(pol_s)
-    u = policy.decide(pol_s, pol_p, t, f, amp, valid, a_body, defl_susp, disp[D_INPUT_AMP])
+    input_amp = input_amplitude.step(in_s, in_p, f, a_wheel, a_body)
+    gate_amp = amp
+    if disp[D_INPUT_AMP] > 0.0 and math.isfinite(f):
+        # the fundamental's (the bank's band at the estimate, see identifier.estimate_step)
+        gate_amp = disp[D_INPUT_AMP] * (2.0 * math.pi * f) ** 2
+    u = policy.decide(pol_s, pol_p, t, f, gate_amp, valid, a_body, defl_susp, input_amp)
     return u, f, amp, valid
 
 
 @njit(cache=True, error_model="numpy")
-def fill(state, params, a_wheel):
-    disp, core_s, amp_s, _ = state
-    common, core_p, amp_p, _ = params
-    estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+def fill(state, params, a_wheel, a_body):
+    disp, core_s, amp_s, _, in_s = state
+    common, core_p, amp_p, _, in_p = params
+    f, _, _ = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+    input_amplitude.step(in_s, in_p, f, a_wheel, a_body)
 
 
 @njit(cache=True, error_model="numpy")
@@ -86,7 +95,8 @@ class DampingController:
 
     def __init__(self, mode: str, sample_rate_hz: float, *, level: float | None = None,
                  criterion: str | None = None, identifier: Identifier | None = None,
-                 points: SwitchingPoints | None = None, pol: tuple[np.ndarray, np.ndarray] | None = None):
+                 points: SwitchingPoints | None = None, pol: tuple[np.ndarray, np.ndarray] | None = None,
+                 lock_in: tuple[np.ndarray, np.ndarray] | None = None):
         self.mode = mode
         self.sample_rate_hz = float(sample_rate_hz)
         self.level = level  # a fixed command's u; None for a closed loop
@@ -95,8 +105,9 @@ class DampingController:
         self.points = points
         if identifier is not None:
             pol_p, pol_s = pol
-            self.state = (identifier.disp, identifier.core_s, identifier.amp_s, pol_s)
-            self.params = (identifier.common, identifier.core_p, identifier.amp_p, pol_p)
+            in_p, in_s = lock_in
+            self.state = (identifier.disp, identifier.core_s, identifier.amp_s, pol_s, in_s)
+            self.params = (identifier.common, identifier.core_p, identifier.amp_p, pol_p, in_p)
 
     @classmethod
     def fixed(cls, damping: FixedDamping, sample_rate_hz: float) -> DampingController:
@@ -111,9 +122,13 @@ class DampingController:
             mode, sample_rate_hz, points.points_hz, points.first, config.hysteresis, config.dwell_s,
             config.amplitude_gate_m_s2, config.gate_hysteresis, config.smooth_width,
             [(a, list(pts), first) for a, pts, first in points.schedule] or None,
-            wheel_transmissibility(linear_plant, n=policy.T_N) if linear_plant is not None else None,
             config.settled_hysteresis)
-        return cls(mode, sample_rate_hz, criterion=criterion, identifier=idf, points=points, pol=(pol_p, pol_s))
+        # without the plant's masses and tyre the lock-in reads the wheel's amplitude for the input's
+        lp = linear_plant
+        lock_in = input_amplitude.make(sample_rate_hz, config.min_frequency_hz, config.max_frequency_hz,
+                                       *((lp.M, lp.m, lp.k_m, lp.c_m) if lp is not None else ()))
+        return cls(mode, sample_rate_hz, criterion=criterion, identifier=idf, points=points, pol=(pol_p, pol_s),
+                   lock_in=lock_in)
 
     # --- what a session logs of it ---------------------------------------------------------------
     @property
@@ -142,10 +157,11 @@ class DampingController:
             return Decision(self.level, math.nan, math.nan, False)
         return Decision(*step(self.state, self.params, t, a_wheel, a_body, defl_susp))
 
-    def fill(self, a_wheel: float) -> None:
-        """A sample the link lost (interpolated by the caller): the identifier steps, the policy does not."""
+    def fill(self, a_wheel: float, a_body: float) -> None:
+        """A sample the link lost (interpolated by the caller): the identifier and the lock-in step,
+        the policy does not."""
         if not self.is_fixed:
-            fill(self.state, self.params, a_wheel)
+            fill(self.state, self.params, a_wheel, a_body)
 
     def update_block(self, t: np.ndarray, a_wheel: np.ndarray, a_body: np.ndarray, defl_susp: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -167,4 +183,4 @@ class DampingController:
         if not self.is_fixed:
             state = tuple(s.copy() for s in self.state)
             step(state, self.params, 0.0, 0.0, 0.0, 0.0)
-            fill(state, self.params, 0.0)
+            fill(state, self.params, 0.0, 0.0)

@@ -144,11 +144,3 @@ def analysis(lp: LinearPlant) -> dict:
         "crossovers_hz": {c: crossovers_hz(lp, c) for c in CRITERION_OUTPUT},
         "table": {c: switching_table(lp, c) for c in CRITERION_OUTPUT},
     }
-
-
-def wheel_transmissibility(lp: LinearPlant, f_lo: float = 0.2, f_hi: float = 50.0, n: int = 64
-                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """|z_wheel / h| at minimum and maximum damping on a log grid: how much the wheel moves per unit
-    input, so that an amplitude seen at the wheel can be taken back to the input's."""
-    f = np.geomspace(f_lo, f_hi, n)
-    return f, gain(lp, lp.c_min, f, "wheel_disp"), gain(lp, lp.c_max, f, "wheel_disp")

@@ -21,9 +21,9 @@ Amplitude schedule: friction, the digressive damper and the tyre leaving the gro
 crossovers with the input's amplitude (comfort's narrow max band near the wheel mode, 13.4-14.5 Hz in
 the linear model, is about 13.5-14.3 Hz at 2 mm and gone at 5 mm). The points may therefore come as
 sets, one per calibrated input amplitude (`rig calibrate --amplitudes`); the set whose amplitude is
-nearest (in ratio) to the input's displacement amplitude, estimated as the acceleration amplitude over
-(2 pi f)^2, is used, changed only when another is nearer by SET_HYSTERESIS and the estimate is
-steady; on a change the band is that of the estimate in the new set.
+nearest (in ratio) to the input's displacement amplitude (read from the tyre force,
+`controller.input_amplitude`) is used, changed only when another is nearer by SET_HYSTERESIS and the
+estimate is steady; on a change the band is that of the estimate in the new set.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -32,8 +32,9 @@ velocity by leaky integration of the body acceleration, the relative velocity by
 derivative of the suspension deflection, the wheel velocity as their sum.
 
 Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m) -> u`,
-one sample at a time; `input_amplitude_m` is the identifier's estimate of the input's displacement
-amplitude (its filter bank's strongest band, so a harmonic or a ringing does not count), 0 if none.
+one sample at a time; `amplitude` is what the gate judges (the wheel acceleration's fundamental, m/s^2),
+`input_amplitude_m` the input's displacement amplitude for the schedule (m), 0 while there is no
+reading of it.
 """
 
 from __future__ import annotations
@@ -87,14 +88,6 @@ MAX_POINTS = 8
 MAX_SETS = 6
 SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
 LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
-SET_SMOOTH_S = 1.0  # the amplitude a set is chosen by, smoothed (log) over this long
-# ... and while it is still rising (falling) by more than AMP_TREND against itself a period ago, no
-# smaller (larger) set is taken: the bank's band at 0.53 Hz fills for seconds after a step (a 4 mm
-# input read 2.4, then 3.1, 3.5 and 3.8 mm a second apart), and the 2 mm set taken on the way
-# switched twice in one step; a set in the direction the amplitude is heading is taken at once
-# (after 19.99 -> 1.68 Hz at 5 mm the reading rose from 1.4 to 5 mm in 2 s, and 5 mm's set is needed)
-AMP_TREND = 0.05
-LOG_AMP_TREND = math.log(1.0 + AMP_TREND)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -105,21 +98,13 @@ Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
 Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
 SET_SIZE = Q_POINT_HYST + MAX_POINTS
-# the wheel's transmissibility |z_wheel / h| at min and max damping on a log grid: the identifier sees
-# the wheel's amplitude, and near the wheel mode that is 3.4 x a 1 mm input at min damping and 0.6 x at
-# max, so a schedule by the wheel's amplitude would switch itself between sets
-T_N = 64
-P_T_LOGF0 = P_SETS + MAX_SETS * SET_SIZE
-P_T_DLOGF = P_T_LOGF0 + 1
-P_T_MIN = P_T_DLOGF + 1
-P_T_MAX = P_T_MIN + T_N
-N_PARAMS = P_T_MAX + T_N
+N_PARAMS = P_SETS + MAX_SETS * SET_SIZE
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE, S_LOG_AMP_LAG) = range(27)
-N_STATE = 27
+ S_TIGHT_SINCE) = range(26)
+N_STATE = 26
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -140,12 +125,9 @@ def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
          hysteresis: float = 0.03, dwell_s: float = 0.2, gate_m_s2: float = 0.02, gate_hysteresis: float = 0.25,
          smooth_width: float = 0.15, schedule: list[tuple[float, list[float], str]] | None = None,
-         transmissibility: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
          settled_hysteresis: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`schedule`: (input amplitude m, points Hz, first setting) per calibrated amplitude; without it
-    the one set `points_hz`, `first_setting` serves every amplitude. `transmissibility`: (frequencies
-    Hz on a log grid of T_N, |z_wheel/h| at min, at max damping), to take the wheel's amplitude back
-    to the input's (without it they are taken as equal)."""
+    the one set `points_hz`, `first_setting` serves every amplitude."""
     if mode not in MODES:
         raise ValueError(f"unknown damping mode {mode!r}; expected one of {sorted(MODES)}")
     sets = list(schedule) if schedule else [(0.0, list(points_hz), first_setting)]
@@ -191,30 +173,9 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
             if i + 1 < len(points):
                 h = min(h, 0.25 * math.log(points[i + 1] / f))
             p[q + Q_POINT_HYST + i] = h
-    if transmissibility is not None:
-        f_t, t_min, t_max = (np.asarray(a, dtype=float) for a in transmissibility)
-        if f_t.shape != (T_N,) or t_min.shape != (T_N,) or t_max.shape != (T_N,):
-            raise ValueError(f"transmissibility: needs {T_N} frequencies and gains each")
-        p[P_T_LOGF0] = math.log(f_t[0])
-        p[P_T_DLOGF] = math.log(f_t[1] / f_t[0])
-        p[P_T_MIN:P_T_MIN + T_N] = t_min
-        p[P_T_MAX:P_T_MAX + T_N] = t_max
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
     return p, s
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _transmissibility(p, f, u):
-    """|z_wheel / h| at f for the command u (1 without a table)."""
-    if p[P_T_DLOGF] <= 0.0:
-        return 1.0
-    x = (math.log(f) - p[P_T_LOGF0]) / p[P_T_DLOGF]
-    i = min(max(int(math.floor(x)), 0), T_N - 2)
-    w = min(max(x - i, 0.0), 1.0)
-    t_min = p[P_T_MIN + i] + w * (p[P_T_MIN + i + 1] - p[P_T_MIN + i])
-    t_max = p[P_T_MAX + i] + w * (p[P_T_MAX + i + 1] - p[P_T_MAX + i])
-    return (1.0 - u) * t_min + u * t_max
 
 
 @njit(cache=True, inline="always")
@@ -269,27 +230,15 @@ def _smooth_u(p, q, f):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _choose_set(s, p, t, f, amp, may_change):
-    """The set for the input's displacement amplitude, amp / (2 pi f)^2 taken back from the wheel to
-    the input; True if it changed (only when `may_change`)."""
+def _choose_set(s, p, input_amp, may_change):
+    """The set for the input's displacement amplitude (m; 0: no reading, the set stays); True if it
+    changed (only when `may_change`). The reading is a lock-in over two periods given only once it
+    is about one input (see controller.input_amplitude), so it is taken as it is."""
     n_sets = int(p[P_N_SETS])
-    if n_sets < 2 or not (math.isfinite(f) and f > 0.0 and amp > 0.0):
+    if n_sets < 2 or not input_amp > 0.0:
         return False
-    amp /= _transmissibility(p, f, s[S_U])  # the wheel's amplitude back to the input's
-    # the 0.5 s RMS swings by tens of percent below 1 Hz, and friction's harmonics add to it: the set
-    # follows a log-smoothed displacement amplitude, averaged since the estimate last stepped by
-    # BLANK_BEYOND (the amplitude at the old input's frequency says nothing of the new one's) over
-    # up to SET_SMOOTH_S
-    x_now = math.log(amp / (2.0 * math.pi * f) ** 2)
-    if s[S_LOG_AMP] == 0.0:
-        s[S_LOG_AMP] = x_now
-    span = min(t - s[S_STEP_AT] + p[P_DT], SET_SMOOTH_S)
-    x = s[S_LOG_AMP] + p[P_DT] / span * (x_now - s[S_LOG_AMP])
+    x = math.log(input_amp)
     s[S_LOG_AMP] = x
-    if s[S_LOG_AMP_LAG] == 0.0:
-        s[S_LOG_AMP_LAG] = x
-    s[S_LOG_AMP_LAG] += min(p[P_DT] * f, 1.0) * (x - s[S_LOG_AMP_LAG])  # the amplitude a period ago, roughly
-    trend = x - s[S_LOG_AMP_LAG]
     if not may_change:
         return False
     cur = int(s[S_SET])
@@ -301,9 +250,6 @@ def _choose_set(s, p, t, f, amp, may_change):
             best = k
             best_d = d
     if best != cur:
-        smaller = p[P_SETS + SET_SIZE * best + Q_LOG_AMPLITUDE] < p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]
-        if (smaller and trend > LOG_AMP_TREND) or (not smaller and trend < -LOG_AMP_TREND):
-            return False  # against the way the reading is still heading
         s[S_SET] = best
         return True
     return False
@@ -332,8 +278,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         u = 1.0 if vw * v_rel > 0.0 else 0.0
     else:
         gate_open = s[S_GATE_OPEN] != 0.0
-        if input_amp > 0.0 and math.isfinite(f):
-            amp = input_amp * (2.0 * math.pi * f) ** 2  # the fundamental's (see identifier.estimate_step)
         below = not valid or not math.isfinite(f) or amp < p[P_GATE]
         holding = False  # below the gate, not yet for a period: the command is held
         if gate_open:
@@ -354,7 +298,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
             s[S_F_STEP] = f
             s[S_STEP_AT] = t
-            s[S_LOG_AMP_LAG] = 0.0  # the amplitude's trend starts again with its average (below)
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -378,14 +321,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 s[S_CALM_SINCE] = t
             if abs(s[S_F_MEAN] - s[S_F_LAG]) > TIGHT_CALM_SHARE * p[P_SETTLED_HYST] * s[S_F_MEAN]:
                 s[S_TIGHT_SINCE] = t
-        # the set changes on a steady estimate only: after a step the amplitude read back through
-        # the wheel's transmissibility is off for a second or two (5 mm read as 2.7 mm after a step
-        # from 7.06 to 1.734 Hz, which took the 2 mm set's band for 0.4 s)
+        # the set changes on a steady estimate only (nor while the band is frozen after a switch: a
+        # new set's band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
-        # (nor while the band is frozen after a switch: a new set's band is taken without hysteresis)
-        if _choose_set(s, p, t, f, amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
+        if _choose_set(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
             s[S_BAND] = _band_keeping_the_setting(p, P_SETS + SET_SIZE * int(s[S_SET]), f, s[S_U])
-        if steady:
+        if input_amp > 0.0:
             s[S_SET_CHOSEN] = 1.0
         q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:

@@ -106,6 +106,7 @@ class RealTimeLoop:
         self.by_frames = False  # paced by the board's frames (run.pacing)
         self.last_seq: int | None = None  # the last frame the identifier saw, and its wheel acceleration
         self.last_a_wheel = 0.0
+        self.last_a_body = 0.0
         self.stamps = {}  # this tick's stage times (monotonic s)
 
     @property
@@ -230,7 +231,7 @@ class RealTimeLoop:
         for i in range(len(block.sequence)):
             values = block.values[i, :5] - self.tare
             a0 = time.perf_counter()
-            self.bridge_gap(int(block.sequence[i]), values[1])
+            self.bridge_gap(int(block.sequence[i]), values[1], values[0])
             self.decision = self.controller.update(float(block.board_time_s[i]) - self.board_t0, values[1],
                                                    values[0], values[2])
             t_control += time.perf_counter() - a0
@@ -244,15 +245,16 @@ class RealTimeLoop:
         self.safety.link(now, len(block.sequence), block.received_monotonic)
         self.decide_ending(k, time_s)
 
-    def bridge_gap(self, seq: int, a_wheel: float) -> None:
-        """Frames lost on the link: the identifier counts time in samples, so it gets the missing
-        ones interpolated (the file keeps only what was measured)."""
+    def bridge_gap(self, seq: int, a_wheel: float, a_body: float) -> None:
+        """Frames lost on the link: the identifier and the lock-in count time in samples, so they get
+        the missing ones interpolated (the file keeps only what was measured)."""
         gap = (seq - self.last_seq - 1) & 0xFFFFFFFF if self.last_seq is not None else 0
         if 0 < gap <= MAX_GAP_FILL:
             for j in range(1, gap + 1):
                 w = j / (gap + 1)
-                self.controller.fill((1.0 - w) * self.last_a_wheel + w * a_wheel)
-        self.last_seq, self.last_a_wheel = seq, a_wheel
+                self.controller.fill((1.0 - w) * self.last_a_wheel + w * a_wheel,
+                                     (1.0 - w) * self.last_a_body + w * a_body)
+        self.last_seq, self.last_a_wheel, self.last_a_body = seq, a_wheel, a_body
 
     def log_sample(self, i: int, values: np.ndarray, k: int) -> None:
         block, sp, d = self.block, self.setpoints, self.decision

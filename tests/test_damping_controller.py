@@ -83,7 +83,7 @@ def test_a_lost_sample_bridged_with_fill_keeps_the_identifier_on_time(mock_confi
     for i in range(len(t)):
         lost = i % 10 == 5
         if lost:
-            filled.fill(float(a[i]))
+            filled.fill(float(a[i]), 0.0)
         else:
             filled.update(float(t[i]), float(a[i]), 0.0, 0.0)
             last_skipped = skipped.update(float(t[i]), float(a[i]), 0.0, 0.0)

@@ -125,20 +125,6 @@ def test_a_schedule_takes_the_set_of_the_input_amplitude():
         assert u[-1] == expected, amp_m
 
 
-def test_the_schedule_uses_the_input_amplitude_not_the_wheels():
-    # at the wheel mode the wheel moves several times the input at min damping: with the
-    # transmissibility the same input amplitude keeps the same set whatever the setting
-    schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
-    f = np.geomspace(0.2, 50.0, policy.T_N)
-    t_min = np.full(policy.T_N, 4.0)  # the wheel moves 4 x the input at min damping
-    t_max = np.full(policy.T_N, 1.0)
-    p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule,
-                       transmissibility=(f, t_min, t_max))
-    # 1 mm input at min damping: the wheel shows 4 mm, which without the table would pick the 5 mm set
-    u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, 0.004) for i in range(5000)]
-    assert u[-1] == 0.0 and s[policy.S_SET] == 0
-
-
 def test_bands_narrower_than_the_hysteresis_are_dropped():
     assert policy.without_narrow_bands([1.7, 14.0, 14.2], 0.03) == [1.7]
     assert policy.without_narrow_bands([1.7, 13.5, 14.3], 0.03) == [1.7, 13.5, 14.3]
@@ -263,27 +249,6 @@ def test_readings_converging_across_a_point_are_decided_where_they_settle(point,
     expected = 1.0 if below else 0.0  # max below the point, min above
     assert before[-1] == expected
     assert np.all(after == expected), np.nonzero(after != expected)[0][0] / FS
-
-
-@settings(max_examples=40, deadline=None)
-@given(amp_m=st.floats(0.004, 0.0055), dip=st.floats(0.35, 0.55), tau_s=st.floats(1.0, 5.0))
-def test_an_amplitude_reading_still_filling_up_takes_no_smaller_set(amp_m, dip, tau_s):
-    # at 0.53 Hz the identifier's band fills for seconds after a step (a 4 mm input read 2.4, then
-    # 3.1, 3.5 and 3.8 mm a second apart): the set of a smaller amplitude taken on the way was left
-    # again, two switches in one step. Required: while the reading rises, no smaller set is taken;
-    # the input, nearest the 5 mm set, keeps its setting (min below 1 Hz) from the step on, in the
-    # one switch the step itself needs
-    schedule = [(0.002, [1.0], "max"), (0.005, [1.0], "min")]
-    p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.2, gate_m_s2=0.0, schedule=schedule,
-                       settled_hysteresis=0.005)
-    u = [policy.decide(s, p, i / FS, 2.5, 1.0, True, 0.0, 0.0, amp_m) for i in range(4000)]
-    assert u[-1] == 1.0 and s[policy.S_SET] == 1  # 5 mm set, above its point: max
-    t = np.arange(int(12.0 * FS)) / FS
-    reading = amp_m * (1.0 - (1.0 - dip) * np.exp(-t / tau_s))
-    after = np.array([policy.decide(s, p, 4.0 + t[i], 0.53, 1.0, True, 0.0, 0.0, reading[i])
-                      for i in range(t.size)])
-    assert np.count_nonzero(np.diff(np.concatenate([u[-1:], after]))) == 1
-    assert after[-1] == 0.0 and s[policy.S_SET] == 1
 
 
 def _small_step_across(point, before_off, after_off, up, scatter, seed, seconds_after):
