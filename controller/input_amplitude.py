@@ -13,9 +13,12 @@ so for the fundamental's phasors at w (Z_wheel = -A_wheel / w^2)
 
     H = -A_wheel / w^2 + (M A_body + m A_wheel) / (k_t + j w c_t)
 
-as long as the tyre touches the road (where it leaves it, the force is clipped and the reading is off:
-+11 % at 12.6 Hz and 5 mm at minimum damping). It needs the masses and the tyre's stiffness, which a
-rig has weighed and measured; without them (k_t = 0) it reads the wheel's displacement amplitude.
+as long as the tyre touches the road. Where it leaves it, the force is clipped and the reading is off
+(+11 % at 12.6 Hz and 5 mm at minimum damping, -31 % at 13.57 Hz and 3.4 mm, which took the 2 mm set
+and its maximum damping, where minimum was right): no reading is given while the window holds a
+sample whose dynamic force says the tyre was unloaded (M a_body + m a_wheel <= -LIFT_SHARE (M + m) g).
+It needs the masses and the tyre's stiffness, which a rig has weighed and measured; without them
+(k_t = 0) it reads the wheel's displacement amplitude.
 
 The lock-in: both accelerations are demodulated with the phase of the estimated frequency
 (integrated sample by sample) and averaged over one period of it, twice (a triangular window two
@@ -25,10 +28,20 @@ the reading at 0.5 Hz to about 1 %. Each average is a difference of running sums
 (O(1) a sample, any period up to 1 / f_min), the last sample weighted by the period's fraction.
 
 A reading is given (else 0) only when it can be about one input: the estimate has held within
-REF_TOL of its running mean for the whole window, and the one-period average now and a period ago
-agree within COHERENCE of the reading. Right after a step the estimate still reads the old input
-for a while, and the window then mixes the new input demodulated at the old frequency (up to
-several times the true amplitude); the two averages disagree by far more than COHERENCE there.
+REF_TOL of its running mean for the whole window, and the reading a period ago agrees with it, in
+size within COHERENCE and in phase within a turn of 2 pi TURN_TOL. The phase says whether the
+demodulation's frequency is the input's: a frequency off by a share e turns the phasor by 2 pi e a
+period, and costs the two-period reading only 1 - sinc^2(pi e) of its size (0.8 % at 5 %, 3 % at
+10 %). Right after a step the estimate still reads the old input for a while, and the window then
+holds the new input demodulated at the old frequency: at 30 % apart, a whole turn a period and a
+reading two thirds of the input's. The estimate may wander by a few percent and still read right
+(at 1.65 Hz and 1 mm at minimum damping the zero-crossing estimate swings within +-3.5 %), so the
+tolerances are looser than a step: REF_TOL 5 %, TURN_TOL 10 %.
+The two-period readings are compared, not the one-period averages: at minimum damping near 2.2 Hz
+stick/slip rings the wheel a little differently every cycle, and the one-period averages a period
+apart differed by 20 % of the reading half of the time at 1.5 mm (the readings were then within 1 %
+of the input, and they were withheld where the schedule's first point lies), against at most 5 %
+for the two-period readings.
 
 Kernel: `step(state, params, f_hz, a_wheel, a_body) -> amplitude_m` (0 when no reading is given).
 """
@@ -40,22 +53,33 @@ import math
 import numpy as np
 from numba import njit
 
-REF_TOL = 0.02  # the estimate held within this of its running mean for the window
-COHERENCE = 0.1  # the one-period averages a period apart agree within this share of the reading
+REF_TOL = 0.05  # the estimate held within this of its running mean for the window
+COHERENCE = 0.1  # the reading a period ago within this share of the reading's size
+TURN_TOL = 0.05  # ... and its phasor within a turn of 2 pi TURN_TOL of the reading's
+# the tyre unloaded: the dynamic force within a tenth of the static load of taking it all (sensor noise
+# and offsets are a few newtons against 4 kN)
+LIFT_SHARE = 0.9
 WINDOW_PERIODS = 2.0  # the triangular window's length
+# ... and the estimate held this much longer: a step sets the wheel mode ringing (tau ~ 0.16 s at
+# minimum damping), at 11-12 Hz near an input's frequency, and the lock-in cannot tell the two apart
+# within a window (after 0.555 -> 10.91 Hz at 2.7 mm it read 2.29 mm 0.35 s after the step, the
+# estimate following the ringing at 11.7 Hz)
+RING_S = 0.3
 N_CHANNELS = 4  # real and imaginary parts of the demodulated wheel and body accelerations
 
-P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT = range(8)
-N_PARAMS = 8
+P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N = range(9)
+N_PARAMS = 9
 # state: phase (rad), the frequency last demodulated at, the estimate's running mean and samples
-# since it was last reset, samples in, the ring's write index, the last reading; then the rings of
-# running sums: the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n)
-S_PHASE, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP = range(7)
-S_RINGS = 7
+# since it was last reset, samples in, the ring's write index, the last reading, the sample count when
+# the tyre was last unloaded; then the rings of running sums: the first average's (N_CHANNELS x n),
+# the second's (N_CHANNELS x n); then the rings of the reading's phasor (re, im: 2 x n)
+S_PHASE, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT = range(8)
+S_RINGS = 8
 
 
 def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, unsprung_mass_kg: float = 0.0,
-         tyre_stiffness_n_m: float = 0.0, tyre_damping_ns_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+         tyre_stiffness_n_m: float = 0.0, tyre_damping_ns_m: float = 0.0, gravity_m_s2: float = 9.81
+         ) -> tuple[np.ndarray, np.ndarray]:
     """Parameters and state for readings at fs from f_min up to f_max; without the tyre's stiffness
     the wheel's displacement amplitude is read instead of the input's."""
     if not 0.0 < f_min < f_max < 0.5 * fs:
@@ -63,9 +87,12 @@ def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, uns
     if min(sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m, tyre_damping_ns_m) < 0.0:
         raise ValueError("masses and tyre parameters must be >= 0")
     n = int(math.ceil(fs / f_min)) + 3  # a period at f_min, and the fraction's sample
+    # no lift-off test without the masses (the dynamic force is then unknown)
+    lift_n = LIFT_SHARE * (sprung_mass_kg + unsprung_mass_kg) * gravity_m_s2 if tyre_stiffness_n_m > 0 else math.inf
     p = np.array([fs, f_min, f_max, float(n), sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m,
-                  tyre_damping_ns_m])
-    s = np.zeros(S_RINGS + 2 * N_CHANNELS * n)
+                  tyre_damping_ns_m, lift_n])
+    s = np.zeros(S_RINGS + (2 * N_CHANNELS + 2) * n)
+    s[S_LIFT_AT] = -math.inf
     return p, s
 
 
@@ -84,20 +111,19 @@ def _window_average(s, base, n, idx, n0, frac, length):
 
 
 @njit(cache=True, inline="always")
-def _sample_of(s, base, n, idx, k):
-    """The value whose running sum is in the ring at base, k samples back."""
-    j = _back(idx, k, n)
-    return s[base + j] - s[base + _back(j, 1, n)]
+def _period_ago(s, base, n, idx, n0, frac):
+    """The value stored in the ring at base one period (n0 + frac samples) back, interpolated."""
+    j = _back(idx, n0, n)
+    return s[base + j] + frac * (s[base + _back(j, 1, n)] - s[base + j])
 
 
 @njit(cache=True, inline="always")
 def _channel(s, b1, b2, n, prev, idx, n0, frac, length, y):
-    """One demodulated channel's sample y into its two rings: (first average, the first average a
-    period ago, second average)."""
+    """One demodulated channel's sample y into its two rings: its second (triangular) average."""
     s[b1 + idx] = s[b1 + prev] + y
     avg1 = _window_average(s, b1, n, idx, n0, frac, length)
     s[b2 + idx] = s[b2 + prev] + avg1
-    return avg1, _sample_of(s, b2, n, idx, n0), _window_average(s, b2, n, idx, n0, frac, length)
+    return _window_average(s, b2, n, idx, n0, frac, length)
 
 
 @njit(cache=True, inline="always")
@@ -135,6 +161,8 @@ def step(s, p, f_hz, a_wheel, a_body):
     else:
         s[S_SINCE] += 1.0
         s[S_F_REF] = ref + (f - ref) / min(s[S_SINCE], window)
+    # demodulated at the running mean: the estimate's sample-to-sample scatter would turn the phase
+    f = s[S_F_REF]
     phase = s[S_PHASE] + 2.0 * math.pi * f / fs
     if phase > math.pi:
         phase -= 2.0 * math.pi
@@ -147,15 +175,17 @@ def step(s, p, f_hz, a_wheel, a_body):
         idx = 0
     s[S_IDX] = idx
     s[S_COUNT] += 1.0
+    if p[P_M] * a_body + p[P_MW] * a_wheel <= -p[P_LIFT_N]:
+        s[S_LIFT_AT] = s[S_COUNT]
     length = fs / f
     n0 = int(length)
     frac = length - n0
     first = S_RINGS
     second = S_RINGS + N_CHANNELS * n
-    w1, w1_lag, w2 = _channel(s, first, second, n, prev, idx, n0, frac, length, a_wheel * c)
-    x1, x1_lag, x2 = _channel(s, first + n, second + n, n, prev, idx, n0, frac, length, -a_wheel * sn)
-    b1, b1_lag, b2 = _channel(s, first + 2 * n, second + 2 * n, n, prev, idx, n0, frac, length, a_body * c)
-    y1, y1_lag, y2 = _channel(s, first + 3 * n, second + 3 * n, n, prev, idx, n0, frac, length, -a_body * sn)
+    w2 = _channel(s, first, second, n, prev, idx, n0, frac, length, a_wheel * c)
+    x2 = _channel(s, first + n, second + n, n, prev, idx, n0, frac, length, -a_wheel * sn)
+    b2 = _channel(s, first + 2 * n, second + 2 * n, n, prev, idx, n0, frac, length, a_body * c)
+    y2 = _channel(s, first + 3 * n, second + 3 * n, n, prev, idx, n0, frac, length, -a_body * sn)
     if idx == 0:
         # the running sums grow with time: rebased once a ring's length, so that their differences
         # keep the precision of the samples (every entry shifted alike: the differences stay)
@@ -167,11 +197,17 @@ def step(s, p, f_hz, a_wheel, a_body):
     w = 2.0 * math.pi * f
     # phasor = twice the average of the demodulated signal
     hr, hi = _input_phasor(p, w, 2.0 * w2, 2.0 * x2, 2.0 * b2, 2.0 * y2)
-    nr, ni = _input_phasor(p, w, 2.0 * w1, 2.0 * x1, 2.0 * b1, 2.0 * y1)
-    lr, li = _input_phasor(p, w, 2.0 * w1_lag, 2.0 * x1_lag, 2.0 * b1_lag, 2.0 * y1_lag)
+    history = second + N_CHANNELS * n
+    s[history + idx] = hr
+    s[history + n + idx] = hi
+    lr = _period_ago(s, history, n, idx, n0, frac)
+    li = _period_ago(s, history + n, n, idx, n0, frac)
     amp = math.sqrt(hr * hr + hi * hi)
-    held = s[S_SINCE] >= window and s[S_COUNT] > window + n0 + 2
-    coherent = math.sqrt((nr - lr) ** 2 + (ni - li) ** 2) <= COHERENCE * amp
+    # the readings a period apart both from whole windows of samples
+    held = s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2 and s[S_COUNT] - s[S_LIFT_AT] > window + 1
+    amp_lag = math.sqrt(lr * lr + li * li)
+    turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
+    coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL
     out = amp if held and coherent and amp > 0.0 else 0.0
     s[S_AMP] = out
     return out

@@ -243,7 +243,9 @@ def _choose_set(s, p, input_amp, may_change):
         return False
     cur = int(s[S_SET])
     best = cur
-    best_d = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]) - LOG_SET_HYSTERESIS
+    # the first choice is the nearest set (the one in force until then is only a default)
+    hysteresis = LOG_SET_HYSTERESIS if s[S_SET_CHOSEN] != 0.0 else 0.0
+    best_d = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]) - hysteresis
     for k in range(n_sets):
         d = abs(x - p[P_SETS + SET_SIZE * k + Q_LOG_AMPLITUDE])
         if d < best_d:
