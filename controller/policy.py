@@ -86,7 +86,9 @@ TIGHT_CALM_SHARE = 0.1
 TIGHT_CALM_S = 1.2
 MAX_POINTS = 8
 MAX_SETS = 6
-SET_HYSTERESIS = 1.3  # another set is taken when nearer by this ratio
+# another set is taken when nearer by this ratio: twice the settled reading's tolerance (5 %, see
+# controller.input_amplitude), and less than the closest sets' ratio (1.25 in mock-calibrated.toml)
+SET_HYSTERESIS = 1.1
 LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
