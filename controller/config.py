@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from .policy import MAX_SETS
+
 IdentifierName = Literal["zero_crossing", "sogi_fll", "notch", "sine_fit", "fft"]
 Criterion = Literal["safety", "comfort", "travel"]
 Setting = Literal["min", "max"]
@@ -53,8 +55,8 @@ class SwitchingConfig:
                     raise ValueError(f"{c}_by_amplitude_hz: needs amplitudes_m (the amplitudes they were measured at)")
             return
         _ascending_positive("amplitudes_m", self.amplitudes_m)
-        if len(self.amplitudes_m) > 6:
-            raise ValueError(f"amplitudes_m: at most 6 amplitudes, got {len(self.amplitudes_m)}")
+        if len(self.amplitudes_m) > MAX_SETS:
+            raise ValueError(f"amplitudes_m: at most {MAX_SETS} amplitudes, got {len(self.amplitudes_m)}")
         n = len(self.amplitudes_m)
         for c in ("safety", "comfort", "travel"):
             sets = getattr(self, f"{c}_by_amplitude_hz")

@@ -204,7 +204,8 @@ def step(s, p, f_hz, a_wheel, a_body):
     li = _period_ago(s, history + n, n, idx, n0, frac)
     amp = math.sqrt(hr * hr + hi * hi)
     # the readings a period apart both from whole windows of samples
-    held = s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2 and s[S_COUNT] - s[S_LIFT_AT] > window + 1
+    held = (s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2
+            and s[S_COUNT] - s[S_LIFT_AT] > window + 1)
     amp_lag = math.sqrt(lr * lr + li * li)
     turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
     coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL

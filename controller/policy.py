@@ -20,10 +20,18 @@ Below the amplitude gate (or with no valid estimate) the command falls back to m
 Amplitude schedule: friction, the digressive damper and the tyre leaving the ground move the
 crossovers with the input's amplitude (comfort's narrow max band near the wheel mode, 13.4-14.5 Hz in
 the linear model, is about 13.5-14.3 Hz at 2 mm and gone at 5 mm). The points may therefore come as
-sets, one per calibrated input amplitude (`rig calibrate --amplitudes`); the set whose amplitude is
-nearest (in ratio) to the input's displacement amplitude (read from the tyre force,
-`controller.input_amplitude`) is used, changed only when another is nearer by SET_HYSTERESIS and the
-estimate is steady; on a change the band is that of the estimate in the new set.
+sets, one per calibrated input amplitude (`rig calibrate --amplitudes`), and the points in force are
+those of the input's displacement amplitude (read from the tyre force, `controller.input_amplitude`),
+interpolated (linearly in log amplitude) between the two calibrated sets around it: the points move
+fast with the amplitude (safety's first: 2.263 Hz at 1 mm, 1.981 Hz at 1.5 mm), and the nearest set
+held maximum damping at 2.148 Hz for a 1.2 mm input, where minimum was 7 % better. Two sets
+interpolate when they start from the same setting and their points pair up in order, but for bands
+the one set has and the other has not: such a band closes to nothing at its centre on the way (comfort's
+narrow maximum band near 13.4-14.3 Hz at 2 mm, gone at 2.5 mm), and is dropped where it is narrower
+than the hysteresis. Sets that do not pair up (5 mm's minimum band below 1.17 Hz, which 3.5 mm has
+not) are not blended: the nearer is taken, changed only when the other is nearer by SET_HYSTERESIS.
+The points are rebuilt on a steady estimate only (nor while the band is frozen after a switch), when
+the reading has moved by REBUILD_SHARE; on a change the band is that of the estimate in the new set.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -84,12 +92,18 @@ CALM_S = 3.0
 # depended on where the last edge fell (one step in 300 drawn waited 3.5 s instead of 3.3 s)
 TIGHT_CALM_SHARE = 0.1
 TIGHT_CALM_S = 1.2
-MAX_POINTS = 8
-MAX_SETS = 6
-# another set is taken when nearer by this ratio: twice the settled reading's tolerance (5 %, see
-# controller.input_amplitude), and less than the closest sets' ratio (1.25 in mock-calibrated.toml)
-SET_HYSTERESIS = 1.1
+MAX_SET_POINTS = 8  # points per calibrated set
+MAX_POINTS = MAX_SET_POINTS + 2  # room for a band that closes between two sets
+MAX_SETS = 16
+# where two sets do not blend, the other is taken when nearer by this ratio: about twice the settled
+# reading's scatter (mostly within 2 %, see controller.input_amplitude), and less than the closest
+# sets' ratio (1.083 in mock-calibrated.toml)
+SET_HYSTERESIS = 1.04
 LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
+# the points are rebuilt when the amplitude reading has moved by this share: between 1 and 1.5 mm
+# safety's first point moves 0.7 % of itself per 1 % of amplitude
+REBUILD_SHARE = 0.01
+LOG_REBUILD = math.log(1.0 + REBUILD_SHARE)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -100,13 +114,23 @@ Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
 Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
 SET_SIZE = Q_POINT_HYST + MAX_POINTS
-N_PARAMS = P_SETS + MAX_SETS * SET_SIZE
+# then MAX_SETS - 1 pairs of neighbouring sets, as (number of points, first setting, the lower set's
+# points, the upper set's) padded to pair up; -1 points: they do not blend
+P_PAIRS = P_SETS + MAX_SETS * SET_SIZE
+R_N, R_FIRST = range(2)
+R_LO = 2
+R_HI = R_LO + MAX_POINTS
+PAIR_SIZE = R_HI + MAX_POINTS
+N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # state
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE) = range(26)
-N_STATE = 26
+ S_TIGHT_SINCE, S_WORK_LOG_AMP) = range(27)
+# then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
+# were built at (S_WORK_LOG_AMP, NaN before the first reading)
+S_WORK = 27
+N_STATE = S_WORK + SET_SIZE
 
 
 def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
@@ -121,6 +145,51 @@ def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
             del out[i:i + 2]
         else:
             i += 1
+    return out
+
+
+def paired_sets(lower: list[float], upper: list[float]) -> tuple[list[float], list[float]] | None:
+    """The two sets' points (same first setting) padded to the same length so that they pair up in
+    order: each band only one set has is given to the other as a band of no width at its centre
+    (geometric); of the ways to do that, the one whose paired points are closest (in log). None if
+    no way exists."""
+    if len(lower) == len(upper):
+        return list(lower), list(upper)
+    longer, shorter = (lower, upper) if len(lower) > len(upper) else (upper, lower)
+    extra = len(longer) - len(shorter)
+    if extra % 2:
+        return None
+    best: tuple[float, list[float]] | None = None
+
+    def search(i: int, j: int, bands_left: int, padded: list[float], cost: float) -> None:
+        nonlocal best
+        if i == len(longer):
+            if j == len(shorter) and bands_left == 0 and (best is None or cost < best[0]):
+                best = (cost, padded)
+            return
+        if bands_left and i + 1 < len(longer):  # longer's band (i, i + 1) closes in the shorter set
+            centre = math.sqrt(longer[i] * longer[i + 1])
+            search(i + 2, j, bands_left - 1, [*padded, centre, centre], cost)
+        if j < len(shorter):
+            search(i + 1, j + 1, bands_left, [*padded, shorter[j]], cost + abs(math.log(longer[i] / shorter[j])))
+
+    search(0, 0, extra // 2, [], 0.0)
+    if best is None:
+        return None
+    return (list(longer), best[1]) if longer is lower else (best[1], list(upper))
+
+
+def _point_hysteresis(points: list[float], hysteresis: float) -> list[float]:
+    """Each point's hysteresis: never wider than a quarter of the band on either side of it, so a
+    narrow band (comfort's 13.5-14.3 Hz) can still be entered."""
+    out = []
+    for i, f in enumerate(points):
+        h = hysteresis
+        if i > 0:
+            h = min(h, 0.25 * math.log(f / points[i - 1]))
+        if i + 1 < len(points):
+            h = min(h, 0.25 * math.log(points[i + 1] / f))
+        out.append(h)
     return out
 
 
@@ -151,10 +220,11 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
     p[P_DERIV_ALPHA] = one_pole_alpha(30.0, sample_rate_hz)  # deflection-rate filter
+    kept = []
     for k, (amplitude, pts, first) in enumerate(sorted(sets, key=lambda x: x[0])):
         points = without_narrow_bands(sorted(pts), hysteresis)
-        if len(points) > MAX_POINTS:
-            raise ValueError(f"at most {MAX_POINTS} switching points, got {len(points)}")
+        if len(points) > MAX_SET_POINTS:
+            raise ValueError(f"at most {MAX_SET_POINTS} switching points, got {len(points)}")
         if any(f <= 0 for f in points):
             raise ValueError(f"switching points must be positive frequencies, got {points}")
         if first not in ("min", "max"):
@@ -166,97 +236,155 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
         # the set is chosen every sample by log distance: the logarithms are taken once, here
         p[q + Q_LOG_AMPLITUDE] = math.log(amplitude) if amplitude > 0.0 else 0.0
         p[q + Q_POINTS:q + Q_POINTS + len(points)] = points
-        # hysteresis never wider than a quarter of the band on either side of a point, so a narrow
-        # band (comfort's 13.5-14.3 Hz) can still be entered
-        for i, f in enumerate(points):
-            h = hysteresis
-            if i > 0:
-                h = min(h, 0.25 * math.log(f / points[i - 1]))
-            if i + 1 < len(points):
-                h = min(h, 0.25 * math.log(points[i + 1] / f))
-            p[q + Q_POINT_HYST + i] = h
+        p[q + Q_POINT_HYST:q + Q_POINT_HYST + len(points)] = _point_hysteresis(points, hysteresis)
+        kept.append((points, first))
+    for k in range(len(kept) - 1):
+        r = P_PAIRS + PAIR_SIZE * k
+        (lo, lo_first), (hi, hi_first) = kept[k], kept[k + 1]
+        pair = paired_sets(lo, hi) if lo_first == hi_first else None
+        if pair is None or len(pair[0]) > MAX_POINTS:
+            p[r + R_N] = -1.0
+            continue
+        p[r + R_N] = len(pair[0])
+        p[r + R_FIRST] = 1.0 if lo_first == "max" else 0.0
+        p[r + R_LO:r + R_LO + len(pair[0])] = pair[0]
+        p[r + R_HI:r + R_HI + len(pair[1])] = pair[1]
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
+    # until the first reading, the smallest amplitude's set
+    s[S_WORK:S_WORK + SET_SIZE] = p[P_SETS:P_SETS + SET_SIZE]
+    s[S_WORK_LOG_AMP] = math.nan
     return p, s
 
 
 @njit(cache=True, inline="always")
-def _setting(p, q, band):
-    """0 or 1 for the band of the set at q (alternating from its first setting)."""
-    first = p[q + Q_FIRST]
+def _setting(ws, q, band):
+    """0 or 1 for the band of the set at q in ws (alternating from its first setting). ws: the
+    parameters (their calibrated sets) or the state (the points in force, at S_WORK)."""
+    first = ws[q + Q_FIRST]
     return first if band % 2 == 0 else 1.0 - first
 
 
 @njit(cache=True, inline="always")
-def _band_without_hysteresis(p, q, f):
-    n = int(p[q + Q_N_POINTS])
+def _band_without_hysteresis(ws, q, f):
+    n = int(ws[q + Q_N_POINTS])
     b = 0
-    while b < n and f >= p[q + Q_POINTS + b]:
+    while b < n and f >= ws[q + Q_POINTS + b]:
         b += 1
     return b
 
 
 @njit(cache=True, inline="always")
-def _band_keeping_the_setting(p, q, f, u):
+def _band_keeping_the_setting(ws, q, f, u):
     """The band of f in the set at q, or, with f within a point's hysteresis, the band across that
     point if its setting is the command's: a change of set is no reason to switch for an input on a
     point (after 3.157 -> 1.172 Hz at 5 mm, 0.1 % above the 5 mm set's point at 1.1708 Hz, one
     reading of 1.1693 Hz took the band below and minimum damping for the whole step, where maximum
     was right; after 4.233 -> 1.734 Hz at 2 mm, 1.2 % below the point at 1.7548 Hz, the mean still
     converging from above took the band above)"""
-    n = int(p[q + Q_N_POINTS])
-    b = _band_without_hysteresis(p, q, f)
-    if _setting(p, q, b) == u:
+    n = int(ws[q + Q_N_POINTS])
+    b = _band_without_hysteresis(ws, q, f)
+    if _setting(ws, q, b) == u:
         return b
-    if b > 0 and f < p[q + Q_POINTS + b - 1] * (1.0 + p[q + Q_POINT_HYST + b - 1]):
+    if b > 0 and f < ws[q + Q_POINTS + b - 1] * (1.0 + ws[q + Q_POINT_HYST + b - 1]):
         return b - 1
-    if b < n and f > p[q + Q_POINTS + b] * (1.0 - p[q + Q_POINT_HYST + b]):
+    if b < n and f > ws[q + Q_POINTS + b] * (1.0 - ws[q + Q_POINT_HYST + b]):
         return b + 1
     return b
 
 
 @njit(cache=True, inline="always")
-def _smooth_u(p, q, f):
-    n = int(p[q + Q_N_POINTS])
+def _smooth_u(p, ws, q, f):
+    n = int(ws[q + Q_N_POINTS])
     w = p[P_WIDTH]
-    b = _band_without_hysteresis(p, q, f)
-    u = _setting(p, q, b)
+    b = _band_without_hysteresis(ws, q, f)
+    u = _setting(ws, q, b)
     # inside a ramp around a point the command blends the settings on either side
     for i in range(n):
-        lo = p[q + Q_POINTS + i] * (1.0 - w)
-        hi = p[q + Q_POINTS + i] * (1.0 + w)
+        lo = ws[q + Q_POINTS + i] * (1.0 - w)
+        hi = ws[q + Q_POINTS + i] * (1.0 + w)
         if lo < f < hi:
             x = (f - lo) / (hi - lo)
-            u = (1.0 - x) * _setting(p, q, i) + x * _setting(p, q, i + 1)
+            u = (1.0 - x) * _setting(ws, q, i) + x * _setting(ws, q, i + 1)
     return u
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _choose_set(s, p, input_amp, may_change):
-    """The set for the input's displacement amplitude (m; 0: no reading, the set stays); True if it
-    changed (only when `may_change`). The reading is a lock-in over two periods given only once it
-    is about one input (see controller.input_amplitude), so it is taken as it is."""
+def _copy_set(s, p, k):
+    q = P_SETS + SET_SIZE * k
+    for i in range(SET_SIZE):
+        s[S_WORK + i] = p[q + i]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _blend(s, p, k, x):
+    """The points of log amplitude x between sets k and k + 1 (a pair that blends) into the state,
+    less the bands narrower than the hysteresis, with each point's hysteresis."""
+    r = P_PAIRS + PAIR_SIZE * k
+    la = p[P_SETS + SET_SIZE * k + Q_LOG_AMPLITUDE]
+    lb = p[P_SETS + SET_SIZE * (k + 1) + Q_LOG_AMPLITUDE]
+    w = (x - la) / (lb - la)
+    n = int(p[r + R_N])
+    h = p[P_HYST]
+    out = S_WORK + Q_POINTS
+    for i in range(n):
+        s[out + i] = p[r + R_LO + i] + w * (p[r + R_HI + i] - p[r + R_LO + i])
+    # as without_narrow_bands: a band narrower than the hysteresis goes, both its ends
+    m = n
+    i = 0
+    while i + 1 < m:
+        if s[out + i + 1] < s[out + i] * (1.0 + h):
+            for j in range(i, m - 2):
+                s[out + j] = s[out + j + 2]
+            m -= 2
+        else:
+            i += 1
+    s[S_WORK + Q_N_POINTS] = m
+    s[S_WORK + Q_FIRST] = p[r + R_FIRST]
+    for i in range(m):
+        hi = h
+        if i > 0:
+            hi = min(hi, 0.25 * math.log(s[out + i] / s[out + i - 1]))
+        if i + 1 < m:
+            hi = min(hi, 0.25 * math.log(s[out + i + 1] / s[out + i]))
+        s[S_WORK + Q_POINT_HYST + i] = hi
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _update_points(s, p, input_amp, may_change):
+    """The points in force for the input's displacement amplitude (m; 0: no reading, they stay);
+    True if they were rebuilt (only when `may_change`). The reading is a lock-in over two periods
+    given only once it is about one input (see controller.input_amplitude), so it is taken as it is."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not input_amp > 0.0:
         return False
     x = math.log(input_amp)
     s[S_LOG_AMP] = x
-    if not may_change:
+    built = s[S_WORK_LOG_AMP]
+    if not may_change or (math.isfinite(built) and abs(x - built) <= LOG_REBUILD):
         return False
-    cur = int(s[S_SET])
-    best = cur
-    # the first choice is the nearest set (the one in force until then is only a default)
-    hysteresis = LOG_SET_HYSTERESIS if s[S_SET_CHOSEN] != 0.0 else 0.0
-    best_d = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE]) - hysteresis
-    for k in range(n_sets):
-        d = abs(x - p[P_SETS + SET_SIZE * k + Q_LOG_AMPLITUDE])
-        if d < best_d:
-            best = k
-            best_d = d
-    if best != cur:
-        s[S_SET] = best
-        return True
-    return False
+    k = 0  # the pair around x
+    while k < n_sets - 2 and x >= p[P_SETS + SET_SIZE * (k + 1) + Q_LOG_AMPLITUDE]:
+        k += 1
+    la = p[P_SETS + SET_SIZE * k + Q_LOG_AMPLITUDE]
+    lb = p[P_SETS + SET_SIZE * (k + 1) + Q_LOG_AMPLITUDE]
+    if la < x < lb and p[P_PAIRS + PAIR_SIZE * k + R_N] >= 0.0:
+        _blend(s, p, k, x)
+        s[S_SET] = k if x - la < lb - x else k + 1
+    else:
+        # beyond the ends, or a pair that does not blend: the nearer set, the one in force kept
+        # until the other is nearer by SET_HYSTERESIS (the first choice: the nearer)
+        near = k if abs(x - la) <= abs(x - lb) else k + 1
+        cur = int(s[S_SET])
+        if s[S_SET_CHOSEN] != 0.0 and cur != near and (cur == k or cur == k + 1):
+            d_cur = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE])
+            d_near = abs(x - p[P_SETS + SET_SIZE * near + Q_LOG_AMPLITUDE])
+            if d_near >= d_cur - LOG_SET_HYSTERESIS:
+                near = cur
+        s[S_SET] = near
+        _copy_set(s, p, near)
+    s[S_WORK_LOG_AMP] = x
+    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -328,14 +456,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # the set changes on a steady estimate only (nor while the band is frozen after a switch: a
         # new set's band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
-        if _choose_set(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
-            s[S_BAND] = _band_keeping_the_setting(p, P_SETS + SET_SIZE * int(s[S_SET]), f, s[S_U])
+        q = S_WORK
+        if _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
+            s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if input_amp > 0.0:
             s[S_SET_CHOSEN] = 1.0
-        q = P_SETS + SET_SIZE * int(s[S_SET])
         if mode == 1:
             if not holding:
-                s[S_U] = _smooth_u(p, q, f) if gate_open else 0.0
+                s[S_U] = _smooth_u(p, s, q, f) if gate_open else 0.0
             return s[S_U]
         # the band follows the estimate even while the gate is closed, so that the gate opens onto
         # the input's band and not onto a stale one
@@ -346,7 +474,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # after a step the readings can fall back to the old input's for a period)
             frozen = False
         if known and not frozen:
-            n = int(p[q + Q_N_POINTS])
+            n = int(s[q + Q_N_POINTS])
             f_band = f
             h_cap = 1.0
             # the narrow margin decides once per input: a switch made on a steady mean is not taken
@@ -368,12 +496,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # there was 2 s wrong)
             # The readings themselves leaving the mean across a point by more than the margin say the
             # same: the mean of a plain average since the step lags converging readings
-            band_now = _band_without_hysteresis(p, q, s[S_F_MEAN])
+            band_now = _band_without_hysteresis(s, q, s[S_F_MEAN])
             margin = p[P_SETTLED_HYST] * s[S_F_MEAN]
             drifting = (abs(s[S_F_MEAN] - s[S_F_LAG]) > margin and (
-                band_now != _band_without_hysteresis(p, q, s[S_F_LAG])
-                or band_now != _band_without_hysteresis(p, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
-                abs(f - s[S_F_MEAN]) > margin and band_now != _band_without_hysteresis(p, q, f))
+                band_now != _band_without_hysteresis(s, q, s[S_F_LAG])
+                or band_now != _band_without_hysteresis(s, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
+                abs(f - s[S_F_MEAN]) > margin and band_now != _band_without_hysteresis(s, q, f))
             calm = (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]) or (
                 t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
@@ -383,14 +511,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step:
                     h_cap *= FIRST_DECISION_SHARE
-            while band < n and f_band > p[q + Q_POINTS + band] * (1.0 + min(p[q + Q_POINT_HYST + band], h_cap)):
+            while band < n and f_band > s[q + Q_POINTS + band] * (1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):
                 band += 1
-            while band > 0 and f_band < p[q + Q_POINTS + band - 1] * (
-                    1.0 - min(p[q + Q_POINT_HYST + band - 1], h_cap)):
+            while band > 0 and f_band < s[q + Q_POINTS + band - 1] * (
+                    1.0 - min(s[q + Q_POINT_HYST + band - 1], h_cap)):
                 band -= 1
             s[S_BAND] = band
         u = s[S_U]
-        target = u if holding else (_setting(p, q, band) if gate_open else 0.0)
+        target = u if holding else (_setting(s, q, band) if gate_open else 0.0)
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
             u = target
             s[S_LAST_SWITCH] = t

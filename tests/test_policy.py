@@ -117,12 +117,65 @@ def test_bad_policy_parameters():
 
 def test_a_schedule_takes_the_set_of_the_input_amplitude():
     # 1 mm: min everywhere above 10 Hz's point below it; 5 mm: max below 2 Hz. The set follows the
-    # input's amplitude (slowly, over about a second), and the band is that of the new set
+    # input's amplitude reading, and the band is that of the new set
     schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
     for amp_m, expected in ((0.001, 0.0), (0.005, 1.0)):
         p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
         u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m) for i in range(5000)]
         assert u[-1] == expected, amp_m
+
+
+def _points_in_force(schedule, amplitude_m, f=5.0, seconds=3.0):
+    p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
+    for i in range(int(seconds * FS)):
+        policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, amplitude_m)
+    n = int(s[policy.S_WORK + policy.Q_N_POINTS])
+    first = "max" if s[policy.S_WORK + policy.Q_FIRST] == 1.0 else "min"
+    return list(s[policy.S_WORK + policy.Q_POINTS:policy.S_WORK + policy.Q_POINTS + n]), first
+
+
+@settings(max_examples=40, deadline=None)
+@given(a_lo=st.floats(0.0005, 0.004), ratio=st.floats(1.05, 3.0), where=st.floats(0.0, 1.0),
+       lo=st.lists(st.floats(0.6, 18.0), min_size=1, max_size=4, unique=True),
+       moves=st.lists(st.floats(-0.1, 0.1), min_size=4, max_size=4), first=st.sampled_from(["min", "max"]))
+def test_between_two_sets_that_pair_up_the_points_lie_between_theirs(a_lo, ratio, where, lo, moves, first):
+    # the points move with the amplitude from one calibrated set to the next (friction moves them
+    # fast: 2.263 Hz at 1 mm, 1.981 Hz at 1.5 mm), so an input between takes points between
+    lo = sorted(lo)
+    assume(all(b > a * 1.1 for a, b in zip(lo, lo[1:], strict=False)))
+    hi = [f * (1.0 + m) for f, m in zip(lo, moves, strict=False)]
+    assume(all(b > a * 1.1 for a, b in zip(hi, hi[1:], strict=False)))
+    a_hi = a_lo * ratio
+    amplitude = a_lo * ratio ** where
+    pts, got_first = _points_in_force([(a_lo, lo, first), (a_hi, hi, first)], amplitude)
+    assert got_first == first and len(pts) == len(lo)
+    for f, a, b in zip(pts, lo, hi, strict=True):
+        assert min(a, b) - 1e-9 <= f <= max(a, b) + 1e-9
+    # at a calibrated amplitude, its own set
+    np.testing.assert_allclose(_points_in_force([(a_lo, lo, first), (a_hi, hi, first)], a_lo)[0], lo, rtol=1e-9)
+    np.testing.assert_allclose(_points_in_force([(a_lo, lo, first), (a_hi, hi, first)], a_hi)[0], hi, rtol=1e-9)
+
+
+def test_a_band_one_set_has_closes_on_the_way_to_the_other():
+    # comfort's narrow maximum band near the wheel mode: 13.44-14.29 Hz at 2 mm, gone at 2.5 mm
+    schedule = [(0.002, [1.759, 13.444, 14.287], "max"), (0.0025, [1.808], "max")]
+    assert policy.paired_sets([1.759, 13.444, 14.287], [1.808]) == (
+        [1.759, 13.444, 14.287], [1.808, pytest.approx(13.859, abs=1e-3), pytest.approx(13.859, abs=1e-3)])
+    pts, _ = _points_in_force(schedule, 0.002 * 1.25 ** 0.5)
+    assert len(pts) == 3 and 13.444 < pts[1] < pts[2] < 14.287
+    assert pts[2] - pts[1] == pytest.approx(0.5 * (14.287 - 13.444))  # half-way (in log amplitude): half as wide
+    # near the upper set the band is narrower than the hysteresis: dropped, as in a calibrated set
+    assert len(_points_in_force(schedule, 0.002 * 1.25 ** 0.97)[0]) == 1
+
+
+def test_sets_that_do_not_pair_up_are_not_blended():
+    # 5 mm's minimum band below 1.17 Hz, which 3.5 mm has not: a different first setting
+    schedule = [(0.0035, [1.659, 10.613], "max"), (0.005, [1.171, 1.646, 10.622], "min")]
+    assert policy.paired_sets([1.0], [2.0, 3.0]) is None
+    for amp, expected in ((0.0037, ([1.659, 10.613], "max")), (0.0048, ([1.171, 1.646, 10.622], "min"))):
+        pts, first = _points_in_force(schedule, amp)
+        assert first == expected[1]
+        np.testing.assert_allclose(pts, expected[0])
 
 
 def test_bands_narrower_than_the_hysteresis_are_dropped():
