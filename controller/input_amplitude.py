@@ -27,7 +27,8 @@ the wheel mode's ringing, which stick/slip sets off twice a period at low freque
 the reading at 0.5 Hz to about 1 %. Each average is a difference of running sums kept in a ring
 (O(1) a sample, any period up to 1 / f_min), the last sample weighted by the period's fraction.
 
-A reading is given (else 0) only when it can be about one input: the estimate has held within
+A reading is given (else 0) a period late, and only when it can be about one input and has kept
+passing these checks for that period: the estimate has held within
 REF_TOL of its running mean for the whole window, and the reading a period ago agrees with it, in
 size within COHERENCE and in phase within a turn of 2 pi TURN_TOL. The phase says whether the
 demodulation's frequency is the input's: a frequency off by a share e turns the phasor by 2 pi e a
@@ -55,6 +56,8 @@ from numba import njit
 
 REF_TOL = 0.05  # the estimate held within this of its running mean for the window
 COHERENCE = 0.1  # the reading a period ago within this share of the reading's size
+RATE_SLACK = 5.0
+FREE_SHARE = 0.1
 TURN_TOL = 0.05  # ... and its phasor within a turn of 2 pi TURN_TOL of the reading's
 # the tyre unloaded: the dynamic force within a tenth of the static load of taking it all (sensor noise
 # and offsets are a few newtons against 4 kN)
@@ -71,10 +74,11 @@ P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N = range(9)
 N_PARAMS = 9
 # state: phase (rad), the frequency last demodulated at, the estimate's running mean and samples
 # since it was last reset, samples in, the ring's write index, the last reading, the sample count when
-# the tyre was last unloaded; then the rings of running sums: the first average's (N_CHANNELS x n),
-# the second's (N_CHANNELS x n); then the rings of the reading's phasor (re, im: 2 x n)
-S_PHASE, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT = range(8)
-S_RINGS = 8
+# the tyre was last unloaded, samples since the checks last failed; then the rings of running sums:
+# the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then the rings of the
+# reading's phasor (re, im: 2 x n)
+S_PHASE, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING = range(9)
+S_RINGS = 9
 
 
 def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, unsprung_mass_kg: float = 0.0,
@@ -207,8 +211,27 @@ def step(s, p, f_hz, a_wheel, a_body):
     held = (s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2
             and s[S_COUNT] - s[S_LIFT_AT] > window + 1)
     amp_lag = math.sqrt(lr * lr + li * li)
+    # ... nor moving faster than RATE_SLACK x COHERENCE a period (sample to sample): the new input
+    # leaks in before the estimate moves (after 5.752 -> 13.555 Hz at 2.2 mm the reading rose
+    # 2.20 -> 2.31 mm in 10 ms, still within COHERENCE of a period ago)
+    prev = math.sqrt(s[history + _back(idx, 1, n)] ** 2 + s[history + n + _back(idx, 1, n)] ** 2)
+    calm = abs(amp - prev) * length <= RATE_SLACK * COHERENCE * amp
     turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
     coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL
-    out = amp if held and coherent and amp > 0.0 else 0.0
+    # the reading given is a period old, once it has passed every check since: the identifier notices
+    # a step a little after the window has begun to take the new input in (after 5.752 -> 13.555 Hz
+    # at 2.2 mm the reading went 2.20 -> 2.37 mm in the 20 ms before the estimate moved)
+    # ... nor a wheel ringing freely at the estimate: a free vibration has no input (Newton: H = 0),
+    # and an identifier locked onto it reads the input as nothing, steadily (after 4.154 -> 0.525 Hz
+    # at 1.9 mm the estimate held 4.13 Hz, the stuck suspension's mode on the tyre, and read
+    # 0.001 mm). A forced wheel moves at most about 3.4 x its input (at the wheel mode, minimum
+    # damping), so an input below FREE_SHARE of the wheel's motion is no reading
+    wheel = 2.0 * math.sqrt(w2 * w2 + x2 * x2) / (w * w)
+    forced = amp >= FREE_SHARE * wheel
+    if held and coherent and calm and forced and amp > 0.0:
+        s[S_PASSING] += 1.0
+    else:
+        s[S_PASSING] = 0.0
+    out = amp if s[S_PASSING] > 0.0 else 0.0
     s[S_AMP] = out
     return out

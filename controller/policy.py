@@ -351,18 +351,21 @@ def _blend(s, p, k, x):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _update_points(s, p, input_amp, may_change):
-    """The points in force for the input's displacement amplitude (m; 0: no reading, they stay);
-    True if they were rebuilt (only when `may_change`). The reading is a lock-in over two periods
-    given only once it is about one input (see controller.input_amplitude), so it is taken as it is."""
+def _update_points(s, p, input_amp, may_change, f_mean):
+    """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
+    when `may_change`: 0 if they stay, 1 if they were rebuilt, 2 if rebuilt and the setting at the
+    estimate's mean f_mean is another (or they were only the default). The reading is a lock-in over
+    two periods given only once it is about one input (see controller.input_amplitude), so it is
+    taken as it is."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not input_amp > 0.0:
-        return False
+        return 0
     x = math.log(input_amp)
     s[S_LOG_AMP] = x
     built = s[S_WORK_LOG_AMP]
     if not may_change or (math.isfinite(built) and abs(x - built) <= LOG_REBUILD):
-        return False
+        return 0
+    before = _setting(s, S_WORK, _band_without_hysteresis(s, S_WORK, f_mean))
     k = 0  # the pair around x
     while k < n_sets - 2 and x >= p[P_SETS + SET_SIZE * (k + 1) + Q_LOG_AMPLITUDE]:
         k += 1
@@ -384,7 +387,8 @@ def _update_points(s, p, input_amp, may_change):
         s[S_SET] = near
         _copy_set(s, p, near)
     s[S_WORK_LOG_AMP] = x
-    return True
+    after = _setting(s, S_WORK, _band_without_hysteresis(s, S_WORK, f_mean))
+    return 2 if after != before or not math.isfinite(built) else 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -457,8 +461,15 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # new set's band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
-        if _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0):
+        rebuilt = _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN])
+        if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
+        if rebuilt == 2:
+            # a decision on the mean is due, as after a step: the one in force was taken against
+            # other points (after 15.439 -> 1.734 Hz at 5 mm the first reading came 3 s after the
+            # step, the tyre having left the road at 15.4 Hz; the default set's maximum was kept,
+            # the mean 1.4 % above the 5 mm point, inside its wide hysteresis, for 4.5 s)
+            s[S_STEP_AT] = t
         if input_amp > 0.0:
             s[S_SET_CHOSEN] = 1.0
         if mode == 1:
