@@ -27,17 +27,20 @@ the wheel mode's ringing, which stick/slip sets off twice a period at low freque
 the reading at 0.5 Hz to about 1 %. Each average is a difference of running sums kept in a ring
 (O(1) a sample, any period up to 1 / f_min), the last sample weighted by the period's fraction.
 
-A reading is given (else 0) a period late, and only when it can be about one input and has kept
-passing these checks for that period: the estimate has held within
-REF_TOL of its running mean for the whole window, and the reading a period ago agrees with it, in
-size within COHERENCE and in phase within a turn of 2 pi TURN_TOL. The phase says whether the
-demodulation's frequency is the input's: a frequency off by a share e turns the phasor by 2 pi e a
-period, and costs the two-period reading only 1 - sinc^2(pi e) of its size (0.8 % at 5 %, 3 % at
-10 %). Right after a step the estimate still reads the old input for a while, and the window then
-holds the new input demodulated at the old frequency: at 30 % apart, a whole turn a period and a
-reading two thirds of the input's. The estimate may wander by a few percent and still read right
-(at 1.65 Hz and 1 mm at minimum damping the zero-crossing estimate swings within +-3.5 %), so the
-tolerances are looser than a step: REF_TOL 5 %, TURN_TOL 10 %.
+A reading is given (else 0) only when it can be about one input, and once these checks have held
+for PASSING_S:
+- the estimate has held within REF_TOL of its running mean for the window and RING_S more;
+- the reading a period ago agrees with it, in size within COHERENCE and in phase within a turn of
+  2 pi TURN_TOL, and it moves by less than RATE_SLACK x COHERENCE a period from sample to sample;
+- the tyre stayed on the road over the window, and the wheel is not ringing freely at the
+  estimate (FREE_SHARE).
+The phase says whether the demodulation's frequency is the input's: a frequency off by a share e
+turns the phasor by 2 pi e a period, and costs the two-period reading only 1 - sinc^2(pi e) of its
+size (0.8 % at 5 %). Right after a step the estimate still reads the old input for a while, and the
+window then holds the new input demodulated at the old frequency: at 30 % apart, a whole turn a
+period and a reading two thirds of the input's. The estimate may wander by a few percent and still
+read right (at 1.65 Hz and 1 mm at minimum damping the zero-crossing estimate swings within
++-3.5 %), so the tolerances are looser than a step: REF_TOL and TURN_TOL 5 %.
 The two-period readings are compared, not the one-period averages: at minimum damping near 2.2 Hz
 stick/slip rings the wheel a little differently every cycle, and the one-period averages a period
 apart differed by 20 % of the reading half of the time at 1.5 mm (the readings were then within 1 %
@@ -57,6 +60,10 @@ from numba import njit
 REF_TOL = 0.05  # the estimate held within this of its running mean for the window
 COHERENCE = 0.1  # the reading a period ago within this share of the reading's size
 RATE_SLACK = 5.0
+# a reading is given once the checks have held this long: the window takes a new input in before
+# the identifier moves, and a lone sample can pass every check (after 1.017 -> 13.555 Hz at 2.2 mm,
+# one reading of 2.37 mm 70 ms after the step, 30 ms before the estimate moved)
+PASSING_S = 0.03
 FREE_SHARE = 0.1
 TURN_TOL = 0.05  # ... and its phasor within a turn of 2 pi TURN_TOL of the reading's
 # the tyre unloaded: the dynamic force within a tenth of the static load of taking it all (sensor noise
@@ -218,9 +225,6 @@ def step(s, p, f_hz, a_wheel, a_body):
     calm = abs(amp - prev) * length <= RATE_SLACK * COHERENCE * amp
     turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
     coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL
-    # the reading given is a period old, once it has passed every check since: the identifier notices
-    # a step a little after the window has begun to take the new input in (after 5.752 -> 13.555 Hz
-    # at 2.2 mm the reading went 2.20 -> 2.37 mm in the 20 ms before the estimate moved)
     # ... nor a wheel ringing freely at the estimate: a free vibration has no input (Newton: H = 0),
     # and an identifier locked onto it reads the input as nothing, steadily (after 4.154 -> 0.525 Hz
     # at 1.9 mm the estimate held 4.13 Hz, the stuck suspension's mode on the tyre, and read
@@ -232,6 +236,6 @@ def step(s, p, f_hz, a_wheel, a_body):
         s[S_PASSING] += 1.0
     else:
         s[S_PASSING] = 0.0
-    out = amp if s[S_PASSING] > 0.0 else 0.0
+    out = amp if s[S_PASSING] >= PASSING_S * fs else 0.0
     s[S_AMP] = out
     return out
