@@ -218,14 +218,15 @@ def step(s, p, f_hz, a_wheel, a_body):
     held = (s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2
             and s[S_COUNT] - s[S_LIFT_AT] > window + 1)
     amp_lag = math.sqrt(lr * lr + li * li)
-    # ... nor moving faster than RATE_SLACK x COHERENCE a period (sample to sample): the new input
-    # leaks in before the estimate moves (after 5.752 -> 13.555 Hz at 2.2 mm the reading rose
-    # 2.20 -> 2.31 mm in 10 ms, still within COHERENCE of a period ago)
-    prev = math.sqrt(s[history + _back(idx, 1, n)] ** 2 + s[history + n + _back(idx, 1, n)] ** 2)
-    calm = abs(amp - prev) * length <= RATE_SLACK * COHERENCE * amp
     turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
     coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL
-    # ... nor a wheel ringing freely at the estimate: a free vibration has no input (Newton: H = 0),
+    # nor moving faster than RATE_SLACK x COHERENCE a period (sample to sample): the new input leaks
+    # in before the estimate moves (after 5.752 -> 13.555 Hz at 2.2 mm the reading rose 2.20 ->
+    # 2.31 mm in 10 ms, still within COHERENCE of a period ago)
+    last = _back(idx, 1, n)
+    amp_last = math.sqrt(s[history + last] ** 2 + s[history + n + last] ** 2)
+    calm = abs(amp - amp_last) * length <= RATE_SLACK * COHERENCE * amp
+    # nor a wheel ringing freely at the estimate: a free vibration has no input (Newton: H = 0),
     # and an identifier locked onto it reads the input as nothing, steadily (after 4.154 -> 0.525 Hz
     # at 1.9 mm the estimate held 4.13 Hz, the stuck suspension's mode on the tyre, and read
     # 0.001 mm). A forced wheel moves at most about 3.4 x its input (at the wheel mode, minimum
