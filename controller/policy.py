@@ -138,14 +138,36 @@ def without_narrow_bands(points: list[float], hysteresis: float) -> list[float]:
     ripple would cross it both ways (a calibrated 14.01-14.18 Hz comfort band at 1 mm made 10
     switches in 8 s), and a band that narrow is worth little gain. Dropping a pair keeps the
     alternation of the settings around it."""
-    out = list(points)
+    out = np.array(points, dtype=float)
+    return [float(f) for f in out[:_drop_narrow_bands(out, 0, len(out), hysteresis)]]
+
+
+@njit(cache=True, inline="always")
+def _drop_narrow_bands(a, base, m, hysteresis):
+    """without_narrow_bands in place on the m points at a[base:]; the number left."""
     i = 0
-    while i + 1 < len(out):
-        if out[i + 1] < out[i] * (1.0 + hysteresis):
-            del out[i:i + 2]
+    while i + 1 < m:
+        if a[base + i + 1] < a[base + i] * (1.0 + hysteresis):
+            for j in range(i, m - 2):
+                a[base + j] = a[base + j + 2]
+            m -= 2
         else:
             i += 1
-    return out
+    return m
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _fill_point_hysteresis(a, q, hysteresis):
+    """Each point's hysteresis of the set at a[q:]: never wider than a quarter of the band on either
+    side of it, so a narrow band (comfort's 13.5-14.3 Hz) can still be entered."""
+    m = int(a[q + Q_N_POINTS])
+    for i in range(m):
+        h = hysteresis
+        if i > 0:
+            h = min(h, 0.25 * math.log(a[q + Q_POINTS + i] / a[q + Q_POINTS + i - 1]))
+        if i + 1 < m:
+            h = min(h, 0.25 * math.log(a[q + Q_POINTS + i + 1] / a[q + Q_POINTS + i]))
+        a[q + Q_POINT_HYST + i] = h
 
 
 def paired_sets(lower: list[float], upper: list[float]) -> tuple[list[float], list[float]] | None:
@@ -177,20 +199,6 @@ def paired_sets(lower: list[float], upper: list[float]) -> tuple[list[float], li
     if best is None:
         return None
     return (list(longer), best[1]) if longer is lower else (best[1], list(upper))
-
-
-def _point_hysteresis(points: list[float], hysteresis: float) -> list[float]:
-    """Each point's hysteresis: never wider than a quarter of the band on either side of it, so a
-    narrow band (comfort's 13.5-14.3 Hz) can still be entered."""
-    out = []
-    for i, f in enumerate(points):
-        h = hysteresis
-        if i > 0:
-            h = min(h, 0.25 * math.log(f / points[i - 1]))
-        if i + 1 < len(points):
-            h = min(h, 0.25 * math.log(points[i + 1] / f))
-        out.append(h)
-    return out
 
 
 def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting: str = "max",
@@ -233,10 +241,10 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
         p[q + Q_AMPLITUDE] = amplitude
         p[q + Q_N_POINTS] = len(points)
         p[q + Q_FIRST] = 1.0 if first == "max" else 0.0
-        # the set is chosen every sample by log distance: the logarithms are taken once, here
+        # the points in force are found by log amplitude: the logarithms are taken once, here
         p[q + Q_LOG_AMPLITUDE] = math.log(amplitude) if amplitude > 0.0 else 0.0
         p[q + Q_POINTS:q + Q_POINTS + len(points)] = points
-        p[q + Q_POINT_HYST:q + Q_POINT_HYST + len(points)] = _point_hysteresis(points, hysteresis)
+        _fill_point_hysteresis(p, q, hysteresis)
         kept.append((points, first))
     for k in range(len(kept) - 1):
         r = P_PAIRS + PAIR_SIZE * k
@@ -329,25 +337,9 @@ def _blend(s, p, k, x):
     out = S_WORK + Q_POINTS
     for i in range(n):
         s[out + i] = p[r + R_LO + i] + w * (p[r + R_HI + i] - p[r + R_LO + i])
-    # as without_narrow_bands: a band narrower than the hysteresis goes, both its ends
-    m = n
-    i = 0
-    while i + 1 < m:
-        if s[out + i + 1] < s[out + i] * (1.0 + h):
-            for j in range(i, m - 2):
-                s[out + j] = s[out + j + 2]
-            m -= 2
-        else:
-            i += 1
-    s[S_WORK + Q_N_POINTS] = m
+    s[S_WORK + Q_N_POINTS] = _drop_narrow_bands(s, out, n, h)
     s[S_WORK + Q_FIRST] = p[r + R_FIRST]
-    for i in range(m):
-        hi = h
-        if i > 0:
-            hi = min(hi, 0.25 * math.log(s[out + i] / s[out + i - 1]))
-        if i + 1 < m:
-            hi = min(hi, 0.25 * math.log(s[out + i + 1] / s[out + i]))
-        s[S_WORK + Q_POINT_HYST + i] = hi
+    _fill_point_hysteresis(s, S_WORK, h)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -457,8 +449,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 s[S_CALM_SINCE] = t
             if abs(s[S_F_MEAN] - s[S_F_LAG]) > TIGHT_CALM_SHARE * p[P_SETTLED_HYST] * s[S_F_MEAN]:
                 s[S_TIGHT_SINCE] = t
-        # the set changes on a steady estimate only (nor while the band is frozen after a switch: a
-        # new set's band is taken without hysteresis); the first reading chooses at once
+        # the points change on a steady estimate only (nor while the band is frozen after a switch:
+        # new points' band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
         rebuilt = _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN])

@@ -22,10 +22,11 @@ from .conftest import CONFIGS
 
 pytestmark = pytest.mark.timeout(300)
 
-# a settled reading within 5 % of the input (the schedule's sets are 1.25-2.5 x apart); while the modes
-# ring after the fade-in or a step, within 15 %: the lock-in takes a transient near the input's
-# frequency for the input (a free response's displacement is not -a / w^2), and the ringing of the
-# wheel mode at minimum damping (tau ~ 0.16 s) lasts a few tenths of a second
+# a settled reading within 5 % of the input, the accuracy the lock-in is specified to (its docstring);
+# while the modes ring after the fade-in or a step, within 15 %, a bound on gross errors (the tyre
+# leaving the road read -31 %, a window mixing two inputs several times the input): the lock-in
+# takes a transient near the input's frequency for the input (a free response's displacement is not
+# -a / w^2), and the wheel mode at minimum damping rings for a few tenths of a second (tau ~ 0.16 s)
 TOLERANCE = 0.05
 TRANSIENT_TOLERANCE = 0.15
 LOG_FREQUENCY = st.floats(math.log(0.5), math.log(20.0)).map(lambda x: round(math.exp(x), 4))
