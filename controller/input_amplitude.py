@@ -47,6 +47,9 @@ apart differed by 20 % of the reading half of the time at 1.5 mm (the readings w
 of the input, and they were withheld where the schedule's first point lies), against at most 5 %
 for the two-period readings.
 
+What a reading promises (tests/test_input_amplitude.py): within 5 % of the input once the modes
+have stopped ringing, within 15 % while they ring after a start or a step.
+
 Kernel: `step(state, params, f_hz, a_wheel, a_body) -> amplitude_m` (0 when no reading is given).
 """
 
