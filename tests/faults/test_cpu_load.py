@@ -107,14 +107,15 @@ def test_starved_loop_trips_the_consecutive_overrun_fault(tmp_path):
            safe_s=safe, kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])
 
 
-def test_a_starved_loop_with_the_default_overrun_limit_trips_on_its_missed_ticks(tmp_path):
-    # the default limit of 50 in a row: a starved loop's overruns are each followed by a tick on
-    # time (it skips what it missed), so that count stays low while the ticks come hundreds of ms
-    # apart; what trips is the share of the last second's ticks it skipped. Stale data, silent
-    # devices and the sensor link's loss only after a second or not at all (the starved host fills
-    # the board's buffer too), so it is the missed share that trips
+def test_a_starved_loop_trips_on_its_missed_ticks_however_high_the_overrun_limit(tmp_path):
+    # a starved loop's overruns are each followed by a tick on time (it skips what it missed), so
+    # the count in a row can stay low while the ticks come hundreds of ms apart; the share of the last
+    # second's ticks it skipped catches it. The default limit of 50 in a row is sometimes reached
+    # first (51 in one CI run), so the count is set out of reach here: this test is of the missed
+    # share alone. Stale data, silent devices and the sensor link's loss only after a second or not
+    # at all (the starved host fills the board's buffer too)
     s = start_session(tmp_path, "run.realtime_priority=0", "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0",
-                      "run.max_frame_loss=1.0", duration_s=20.0)
+                      "run.max_frame_loss=1.0", "run.max_consecutive_overruns=1000000", duration_s=20.0)
     s.injected_at = time.monotonic()
     with hogs(os.cpu_count() or 2, -20) as unload:
         s.watch(before_finish=unload)
@@ -124,5 +125,5 @@ def test_a_starved_loop_with_the_default_overrun_limit_trips_on_its_missed_ticks
     detected = t_fault - s.injected_session_time
     safe = s.bus.safe_after(s.injected_at)
     assert safe is not None and safe < detected + 3.0
-    record("2 hogs at nice -20, loop at normal priority, default overrun limit", detected_s=detected, safe_s=safe,
+    record("2 hogs at nice -20, loop at normal priority, no overrun limit", detected_s=detected, safe_s=safe,
            kept=f"{len(f.signals['time'])} rows to the fault", outcome=message[:48])
