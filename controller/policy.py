@@ -97,7 +97,7 @@ MAX_POINTS = MAX_SET_POINTS + 2  # room for a band that closes between two sets
 MAX_SETS = 16
 # where two sets do not blend, the other is taken when nearer by this ratio: about twice the settled
 # reading's scatter (mostly within 2 %, see controller.input_amplitude), and less than the closest
-# sets' ratio (1.083 in mock-calibrated.toml)
+# sets' ratio (1.083 in configs/mock-points.toml)
 SET_HYSTERESIS = 1.04
 LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
 # the points are rebuilt when the amplitude reading has moved by this share: between 1 and 1.5 mm

@@ -24,6 +24,7 @@ import json
 import math
 import multiprocessing
 import tomllib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ import numpy as np
 
 from . import campaign_matrix
 from .campaign_matrix import MatrixSettings
-from .config import ConfigError, load_config
+from .config import CalibrationWarning, ConfigError, load_config
 from .lockstep import software_version
 
 # what viewer.metrics.session_metrics gives of a session (ISO 2631-1 W_k: weighted_rms, MTVV, VDV)
@@ -208,10 +209,14 @@ def load_spec(path: str | Path) -> Spec:
                 strategies, identifiers, metrics, int(c.get("seed", 0)), matrix)
     resolved: dict[tuple, object] = {}  # each set of axis values, resolved once
     tasks = []
+    drifted = 0  # axis values whose plant is not the one the base's points were calibrated on
     for combo in itertools.product(*(a.values for a in axes)):
         overrides = tuple(zip((a.key for a in axes), combo, strict=True))
         try:  # every resolved configuration must load: unknown keys, values out of range
-            resolved[overrides] = resolve(spec, Task(overrides, "", ""))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", CalibrationWarning)
+                resolved[overrides] = resolve(spec, Task(overrides, "", ""), quiet=False)
+            drifted += any(issubclass(w.category, CalibrationWarning) for w in caught)
         except ConfigError as exc:
             axis = next((k for k, _ in overrides if k == exc.key), exc.key)
             where = (f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}" if exc.key
@@ -226,6 +231,10 @@ def load_spec(path: str | Path) -> Spec:
         tasks += [Task(overrides + case, s, ident) for case in cases for s in strategies for ident in identifiers]
     if not tasks:
         raise SpecError(path, "[campaign.matrix]", "no pair of its frequencies crosses a switching point")
+    if drifted:  # once for the campaign, not once per task: plant axes drift the plant on purpose
+        warnings.warn(f"{path}: {drifted} of {len(resolved)} axis combinations switch at points calibrated on "
+                      f"another plant (the base's calibration, kept while the plant axes drift it)",
+                      CalibrationWarning, stacklevel=2)
     version = code_version()
     tomls = {k: cfg.to_toml() for k, cfg in resolved.items()}
     keys = tuple(task_key(tomls[_axes_only(t.overrides)], t, version, matrix) for t in tasks)
@@ -236,12 +245,16 @@ def _axes_only(overrides: tuple) -> tuple:
     return tuple((k, v) for k, v in overrides if not k.startswith(campaign_matrix.PREFIX))
 
 
-def resolve(spec: Spec, task: Task):
+def resolve(spec: Spec, task: Task, quiet: bool = True):
     """The task's configuration: the base, the spec's `set`, the task's axis values (a matrix case's
-    own entries are not configuration keys)."""
+    own entries are not configuration keys). `quiet`: no calibration warning (the spec's loading
+    gave one for the campaign)."""
     axes = Task(_axes_only(task.overrides), task.strategy, task.identifier)
-    return load_config(spec.base, list(spec.sets) + axes.override_texts(), profile=spec.profile,
-                       duration_s=spec.duration_s)
+    with warnings.catch_warnings():
+        if quiet:
+            warnings.simplefilter("ignore", CalibrationWarning)
+        return load_config(spec.base, list(spec.sets) + axes.override_texts(), profile=spec.profile,
+                           duration_s=spec.duration_s)
 
 
 def task_key(config_toml: str, task: Task, version: str, matrix: MatrixSettings | None = None) -> str:

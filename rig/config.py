@@ -326,7 +326,8 @@ def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
         if sw.calibrated_plant != this_plant:
             key = "controller.switching.calibrated_plant"
             warnings.warn(f"{_where(key, sources, source)}: the switching points were calibrated on another plant "
-                          f"(fingerprint {sw.calibrated_plant}, this one {this_plant}): run rig calibrate on this one",
+                          f"(fingerprint {sw.calibrated_plant}, this one {this_plant}): run rig calibrate on this one, "
+                          f"or switch at its linearised points with --set controller.switching.source=\"computed\"",
                           CalibrationWarning, stacklevel=3)
     return Config(source=source, **built)
 

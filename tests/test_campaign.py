@@ -144,9 +144,23 @@ def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expe
 
 
 def test_the_shipped_specs_load():
+    import warnings
+
+    from rig.config import CalibrationWarning
+
     for name in ("sensitivity", "road", "robustness"):
-        spec = load_spec(CONFIGS / "campaigns" / f"{name}.toml")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CalibrationWarning)
+            spec = load_spec(CONFIGS / "campaigns" / f"{name}.toml")
         assert spec.tasks
+        calibration = [str(w.message) for w in caught if issubclass(w.category, CalibrationWarning)]
+        # sensitivity and robustness drift the plant on purpose under the nominal plant's measured
+        # points: said once for the campaign (not per task); the road campaign keeps the nominal plant
+        drifted = {"sensitivity": "44 of 90", "robustness": "2 of 3"}.get(name)
+        if drifted:
+            assert len(calibration) == 1 and f"{drifted} axis combinations" in calibration[0], calibration
+        else:
+            assert not calibration, calibration
     assert len(set(spec.keys)) == len(spec.keys)  # every case of the matrix has a cache key of its own
 
 

@@ -42,12 +42,13 @@ def test_invariants_table(capsys):
 
 
 def test_invariants_names_the_measured_points_a_calibrated_configuration_switches_at(capsys):
-    # the linearised points are not the ones such a configuration uses: a new user read them as if
-    assert main(["invariants", "--config", str(REPO / "configs" / "mock-calibrated.toml")]) == 0
+    # the linearised points are not the ones such a configuration uses: a new user read them as if.
+    # The default configuration switches at its plant's measured points (configs/mock-points.toml)
+    assert main(["invariants"]) == 0
     out = capsys.readouterr().out
     assert "switches at its own points" in out
     assert "1.755" in out and "2 mm" in out  # safety's measured 2 mm point (1.658 computed)
-    assert main(["invariants"]) == 0
+    assert main(["invariants", "--set", 'controller.switching.source="computed"']) == 0
     assert "switches at its own points" not in capsys.readouterr().out  # computed: nothing to add
 
 

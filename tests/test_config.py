@@ -188,7 +188,7 @@ def test_the_shipped_calibration_is_of_the_shipped_plant_and_another_plant_is_wa
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibrationWarning)  # the shipped points match the shipped plant
-        config = load_config(CONFIGS / "mock-calibrated.toml")
+        config = load_config(CONFIGS / "mock.toml")
     assert config.controller.switching.source == "config" and config.controller.switching.amplitudes_m
     with pytest.warns(CalibrationWarning, match="calibrated on another plant"):
-        load_config(CONFIGS / "mock-calibrated.toml", ["plant.friction.coulomb_n=0"])
+        load_config(CONFIGS / "mock.toml", ["plant.friction.coulomb_n=0"])

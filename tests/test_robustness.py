@@ -41,9 +41,8 @@ def test_the_issue_case_is_right_after_the_step(config):
 @given(f1=st.floats(0.7, 1.45), f2=st.floats(2.5, 4.0), amplitude_mm=st.floats(1.0, 2.0))
 def test_steps_across_the_first_point_at_small_amplitudes(config, f1, f2, amplitude_mm):
     # where the lock appeared (the issue's range): from below the first safety point (max) into
-    # 2.5-4 Hz (min) at 1-2 mm. Closer above the point the friction of the nonlinear plant moves the
-    # real crossover above the computed one at 1 mm (max is 7 % better at 2.22 Hz): `rig robustness`
-    # reports those cases as misses
+    # 2.5-4 Hz (min) at 1-2 mm. Closer above the point, between 1 and 1.2 mm near 2.1-2.3 Hz, minimum
+    # damping has two responses (the README's known limit): `rig robustness` reports such misses
     r = _case(config, round(f1, 3), round(f2, 3), amplitude_mm / 1000.0)
     assert r.right_fraction >= rb.RIGHT_TARGET, r
     assert r.switches <= rb.SWITCH_TARGET, r
@@ -110,8 +109,10 @@ def test_calibrate_writes_a_schedule_the_loader_takes(tmp_path, capsys):
 
 
 def test_a_criterion_without_a_crossing_says_so_and_fails(tmp_path, capsys):
-    # travel: max damping everywhere in the linear model, no point, so no pair crosses one
-    code = main(["robustness", "--criterion", "travel", "--frequencies", "3", "--jobs", "1", "--out", str(tmp_path)])
+    # travel: max damping everywhere in the linear model, no point, so no pair crosses one (the
+    # measured points have a few narrow travel bands)
+    code = main(["robustness", "--criterion", "travel", "--frequencies", "3", "--jobs", "1", "--out", str(tmp_path),
+                 "--set", 'controller.switching.source="computed"'])
     text = capsys.readouterr()
     assert code == 1 and "no case" in text.out and "no case to run" in text.err
     assert not (tmp_path / "heatmap-travel.png").exists()
