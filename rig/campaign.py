@@ -291,7 +291,7 @@ def run_task(args: tuple) -> dict:
         if spec.matrix is not None:
             m = campaign_matrix.run(config, task.overrides, task.identifier, spec.matrix)
             return {"metrics": {k: float(m[k]) for k in spec.metrics}, "error": ""}
-        signals = rb._simulate(config, make_damping(config, task.strategy, identifier=task.identifier))
+        signals = rb.simulate(config, make_damping(config, task.strategy, identifier=task.identifier))
         fs = config.session.sample_rate_hz
         sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
         m = session_metrics(sig, None, {"damping": signals["u"]}, None, fs, config.plant.tyre.stiffness_n_m)

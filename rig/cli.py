@@ -85,6 +85,18 @@ def _add_analysis_commands(sub) -> None:
     p.add_argument("--out", metavar="FILE.csv", help="write the gains as CSV")
     p.set_defaults(func=cmd_gains)
 
+    p = sub.add_parser("score", help="was the damper right after each step of a stepped-sine session? "
+                                     "(the robustness matrix's judgement; exit 1 if a step misses)")
+    p.add_argument("session", metavar="SESSION.h5", help="a rig sim or rig run session of a stepped sine")
+    p.add_argument("--criterion", choices=("safety", "comfort", "travel"),
+                   help="default: the criterion the session's commands followed, else the configuration's")
+    p.add_argument("--reference-min", metavar="MIN.h5",
+                   help="the same profile recorded at fixed minimum damping (default: simulated on the "
+                        "session's configured plant; give both references for a real rig)")
+    p.add_argument("--reference-max", metavar="MAX.h5", help="the same at fixed maximum damping")
+    p.add_argument("--out", metavar="FILE.csv", help="write the steps' scores as CSV")
+    p.set_defaults(func=cmd_score)
+
     p = sub.add_parser("identify", help="run an identifier offline over a recorded a_wheel")
     _common(p)
     p.add_argument("session", metavar="SESSION.h5")
@@ -515,6 +527,47 @@ def cmd_gains(args) -> int:
     if skipped:
         console.print(f"{skipped} step(s) not measured: the session ended before their window closed")
     return 0
+
+
+def cmd_score(args) -> int:
+    import csv
+
+    from . import robustness as rb
+    from .score import ScoreError, score_session
+
+    try:
+        with console.status("simulating the fixed-damping references" if args.reference_min is None
+                            else "reading the references"):
+            result = score_session(args.session, session_config, args.criterion, args.reference_min,
+                                   args.reference_max)
+    except ScoreError as exc:
+        raise UsageError(str(exc)) from None
+    table = Table(title=f"{result.criterion}: right damping state after each step: {args.session}")
+    for col in ("step", "f (Hz)", "x (mm)", "gain min", "gain max", "right", "session / envelope",
+                "right state", "switches", "targets"):
+        table.add_column(col, justify="left" if col in ("right", "targets") else "right")
+    for s in result.steps:
+        table.add_row(str(s.index), f"{s.frequency_hz:.4g}", f"{1000 * s.amplitude_m:.3g}", f"{s.gain_min:.4g}",
+                      f"{s.gain_max:.4g}", " and ".join(s.right_settings), f"{s.gain_ratio:.3f}",
+                      f"{100 * s.right_fraction:.1f} %", str(s.switches), "met" if s.passed else "[red]missed[/]")
+    console.print(table)
+    console.print(f"reference: {result.reference}; judged from 1 s + 2 periods after each step to its end; "
+                  f"targets: right >= {100 * rb.RIGHT_TARGET:g} %, <= {rb.SWITCH_TARGET} switch, gain <= "
+                  f"{rb.GAIN_TARGET:g} x the envelope")
+    if result.unmeasured:
+        console.print(f"{result.unmeasured} step(s) not scored: the session ended before their window closed")
+    console.print(f"{sum(s.passed for s in result.steps)} of {len(result.steps)} steps meet every target")
+    if args.out:
+        with open(args.out, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["step", "frequency_hz", "amplitude_m", "criterion", "gain_min", "gain_max", "gain_session",
+                        "right_settings", "gain_ratio", "right_fraction", "switches", "passed"])
+            for s in result.steps:
+                w.writerow([s.index, s.frequency_hz, s.amplitude_m, result.criterion, f"{s.gain_min:.6g}",
+                            f"{s.gain_max:.6g}", f"{s.gain_session:.6g}", "+".join(s.right_settings),
+                            f"{s.gain_ratio:.4f}", f"{s.right_fraction:.4f}", s.switches, int(s.passed)])
+        console.print(f"wrote {args.out}")
+    return 0 if result.passed else 1
 
 
 # --- rig identify, calibrate, study ------------------------------------------------------------

@@ -135,7 +135,7 @@ def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s
     return dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
 
 
-def _simulate(config: Config, damping) -> dict[str, np.ndarray]:
+def simulate(config: Config, damping) -> dict[str, np.ndarray]:
     """The whole session in memory (the profile's length, or session.duration_s if shorter): true
     signals, command, estimate."""
     fs = config.session.sample_rate_hz
@@ -170,13 +170,24 @@ def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str)
                          s.frequency_hz))
 
 
+def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
+    """The commands of a judging window: the fraction at a right setting (0 = min, 1 = max; NaN for
+    an empty window) and how often the command changed."""
+    if not u.size:
+        return math.nan, 0
+    right = np.zeros(u.shape, dtype=bool)
+    for level in right_levels:
+        right |= np.abs(u - level) < 0.5
+    return float(np.mean(right)), int(np.count_nonzero(np.diff(u) != 0))
+
+
 def fixed_gains(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float
                 ) -> dict[str, dict[str, float]]:
     """Second-step gains of every criterion's output at fixed min and max damping."""
     cfg = _two_step(config, f1, f2, amplitude_m, settle_s, measure_s)
     gains = {}
     for setting in ("min", "max"):
-        signals = _simulate(cfg, make_damping(cfg, setting))
+        signals = simulate(cfg, make_damping(cfg, setting))
         gains[setting] = {c: _second_step_gain(cfg, signals, name) for c, name in CRITERION_SIGNAL.items()}
     return gains
 
@@ -187,7 +198,7 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     cfg = _two_step(config, case.f1_hz, case.f2_hz, case.amplitude_m, settle_s, measure_s)
     fs = cfg.session.sample_rate_hz
     damping = make_damping(cfg, "adaptive", case.criterion, case.identifier)
-    signals = _simulate(cfg, damping)
+    signals = simulate(cfg, damping)
     name = CRITERION_SIGNAL[case.criterion]
     g_min = gains["min"][case.criterion]
     g_max = gains["max"][case.criterion]
@@ -197,17 +208,14 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     step_start = settle_s + measure_window_s(case.f1_hz, case.f2_hz, measure_s)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
-    u = signals["u"][i0:i1]
-    right = np.zeros(u.shape, dtype=bool)
-    for level in right_states:
-        right |= np.abs(u - level) < 0.5
+    right, switches = judge_window(signals["u"][i0:i1], right_states)
     f_est = signals["f_est"]
     err = np.abs(f_est / case.f2_hz - 1.0)
     after = err[int(round(step_start * fs)):i1]
     off = np.nonzero(~(after <= SETTLE_TOLERANCE))[0]
     settle = (off[-1] + 1) / fs if off.size else 0.0
     window_err = err[i0:i1]
-    return CaseResult(case, float(np.mean(right)) if u.size else math.nan, int(np.count_nonzero(np.diff(u) != 0)),
+    return CaseResult(case, right, switches,
                       float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
                       settle, settle * case.f2_hz, g_ad / lower if lower > 0 else (1.0 if g_ad == 0 else math.inf),
                       g_min, g_max, g_ad)

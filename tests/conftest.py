@@ -60,7 +60,7 @@ def offline_identifier_lag_periods(t0_s: float, t1_s: float, duration_s: float) 
     config = load_config(CONFIGS / "mock.toml")
     config = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=duration_s))
     fs = config.session.sample_rate_hz
-    sim = rb._simulate(config, make_damping(config, "adaptive"))
+    sim = rb.simulate(config, make_damping(config, "adaptive"))
     truth = make_profile(config.profile, fs, config.plant.vibrator).generate(0, len(sim["time"])).frequency_hz
     t = sim["time"]
     m = (t > t0_s) & (t < t1_s) & np.isfinite(sim["f_est"])

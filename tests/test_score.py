@@ -1,0 +1,76 @@
+"""`rig score`: a stepped-sine session judged step by step as the robustness matrix judges a case."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from rig.cli import main
+
+# two steps at 2 mm: 1.0 Hz (below safety's first point, ~1.76 Hz: maximum is right) and 4.0 Hz
+# (between the points: minimum is right by a wide margin)
+STEPS = ["--profile", "stepped", "--set", "profile.frequencies_hz=[1.0, 4.0]", "--set", "profile.amplitude_m=0.002",
+         "--set", "profile.settle_s=4.0", "--set", "profile.measure_s=3.0"]
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    d = tmp_path_factory.mktemp("score")
+    paths = {}
+    for damping in ("min", "max"):
+        paths[damping] = d / f"{damping}.h5"
+        assert main(["sim", *STEPS, "--damping", damping, "--out", str(paths[damping])]) == 0
+    return paths
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_a_fixed_setting_is_scored_right_where_it_is_and_wrong_where_the_other_is(sessions, tmp_path, capsys):
+    out = tmp_path / "max.csv"
+    # fixed maximum: right at 1 Hz, wrong at 4 Hz, so the session misses a target (exit 1)
+    assert main(["score", str(sessions["max"]), "--criterion", "safety", "--out", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "simulated in lockstep" in text and "1 of 2 steps meet every target" in text
+    first, second = _rows(out)
+    assert "max" in first["right_settings"].split("+") and float(first["right_fraction"]) == 1.0
+    assert second["right_settings"] == "min" and float(second["right_fraction"]) == 0.0
+    assert second["passed"] == "0" and float(second["gain_ratio"]) > 1.03
+    # the session is its own reference here (the same plant, profile and setting): its gain is the
+    # envelope's own, which only holds if the session's samples are lined up with the reference's
+    assert float(first["gain_ratio"]) == pytest.approx(1.0, abs=0.01)
+
+
+def test_recorded_references_give_the_same_judgement_as_simulated_ones(sessions, tmp_path):
+    simulated, recorded = tmp_path / "sim.csv", tmp_path / "rec.csv"
+    assert main(["score", str(sessions["min"]), "--criterion", "safety", "--out", str(simulated)]) == 1
+    assert main(["score", str(sessions["min"]), "--criterion", "safety", "--reference-min", str(sessions["min"]),
+                 "--reference-max", str(sessions["max"]), "--out", str(recorded)]) == 1
+    for a, b in zip(_rows(simulated), _rows(recorded), strict=True):
+        assert a["right_settings"] == b["right_settings"] and a["right_fraction"] == b["right_fraction"]
+        assert float(a["gain_ratio"]) == pytest.approx(float(b["gain_ratio"]), rel=0.01)
+    second = _rows(recorded)[1]
+    assert float(second["gain_ratio"]) == pytest.approx(1.0, abs=1e-9)  # its own reference, exactly
+    assert second["right_settings"] == "min" and float(second["right_fraction"]) == 1.0
+
+
+def test_what_cannot_be_scored_is_refused_with_one_line(sessions, tmp_path, capsys):
+    sweep = tmp_path / "sweep.h5"
+    assert main(["sim", "--duration", "2", "--damping", "min", "--out", str(sweep)]) == 0
+    capsys.readouterr()
+    assert main(["score", str(sweep)]) == 2
+    assert "stepped-sine" in capsys.readouterr().err
+    # a reference of another profile: its steps are not the session's
+    other = tmp_path / "other.h5"
+    assert main(["sim", "--profile", "stepped", "--set", "profile.frequencies_hz=[1.0, 5.0]", "--set",
+                 "profile.settle_s=1.0", "--set", "profile.measure_s=1.0", "--damping", "max", "--out",
+                 str(other)]) == 0
+    capsys.readouterr()
+    assert main(["score", str(sessions["min"]), "--reference-min", str(sessions["min"]), "--reference-max",
+                 str(other)]) == 2
+    assert "the session's profile" in capsys.readouterr().err
+    assert main(["score", str(sessions["min"]), "--reference-min", str(sessions["min"])]) == 2
+    assert "both" in capsys.readouterr().err
