@@ -85,7 +85,7 @@ def _per_sample_costs(cfg, setpoint, repeats: int) -> dict:
     n = len(setpoint)
     t = np.arange(n) / FS
     aw, ab, ds = (np.ascontiguousarray(measured[:, i]) for i in (1, 0, 2))
-    bufs = (np.empty(n), np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+    bufs = (np.empty(n), np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n))
 
     def controller():
         c = make_damping(cfg, "adaptive", "safety")

@@ -81,13 +81,16 @@ def fill(state, params, a_wheel, a_body):
 
 
 @njit(cache=True, error_model="numpy")
-def step_block(state, params, t, a_wheel, a_body, defl_susp, u_out, f_out, amp_out, valid_out):
+def step_block(state, params, t, a_wheel, a_body, defl_susp, u_out, f_out, amp_out, valid_out, log_points_amp_out):
+    """`step` over a block; log_points_amp_out: the log of the input amplitude whose points are in
+    force after each sample (exp of it is `DampingController.points_amplitude_m`)."""
     for i in range(a_wheel.shape[0]):
         u, f, a, v = step(state, params, t[i], a_wheel[i], a_body[i], defl_susp[i])
         u_out[i] = u
         f_out[i] = f
         amp_out[i] = a
         valid_out[i] = v
+        log_points_amp_out[i] = state[3][policy.S_WORK_LOG_AMP]
 
 
 class DampingController:
@@ -141,6 +144,12 @@ class DampingController:
         return self.criterion if self.mode in BAND_SWITCHING else "none"
 
     @property
+    def points_amplitude_m(self) -> float:
+        """The input amplitude (m) whose switching points are in force: the schedule's position,
+        the policy's last reading of the input amplitude; NaN before it, and without a schedule."""
+        return math.nan if self.is_fixed else math.exp(self.state[3][policy.S_WORK_LOG_AMP])
+
+    @property
     def switches(self) -> int:
         return 0 if self.is_fixed else int(self.state[3][policy.S_SWITCHES])
 
@@ -164,19 +173,21 @@ class DampingController:
             fill(self.state, self.params, a_wheel, a_body)
 
     def update_block(self, t: np.ndarray, a_wheel: np.ndarray, a_body: np.ndarray, defl_susp: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """`update` over a block of samples at times t (offline): u, frequency, amplitude, valid."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`update` over a block of samples at times t (offline): u, frequency, amplitude, valid, and
+        the input amplitude whose points are in force (`points_amplitude_m`) after each sample."""
         n = len(a_wheel)
         if self.is_fixed:
-            return np.full(n, self.level), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.bool_)
-        u, f, a = np.empty(n), np.empty(n), np.empty(n)
+            nan = np.full(n, np.nan)
+            return np.full(n, self.level), nan, nan.copy(), np.zeros(n, dtype=np.bool_), nan.copy()
+        u, f, a, log_pa = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         v = np.empty(n, dtype=np.bool_)
 
         def c(x):
             return np.ascontiguousarray(x, dtype=np.float64)
 
-        step_block(self.state, self.params, c(t), c(a_wheel), c(a_body), c(defl_susp), u, f, a, v)
-        return u, f, a, v
+        step_block(self.state, self.params, c(t), c(a_wheel), c(a_body), c(defl_susp), u, f, a, v, log_pa)
+        return u, f, a, v, np.exp(log_pa)
 
     def warm_up(self) -> None:
         """Compile the kernels now, on copies of the state (not on a session's first sample)."""

@@ -259,8 +259,13 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
         p[r + R_HI:r + R_HI + len(pair[1])] = pair[1]
     s = np.zeros(N_STATE)
     s[S_LAST_SWITCH] = -1e9
-    # until the first reading, the smallest amplitude's set
-    s[S_WORK:S_WORK + SET_SIZE] = p[P_SETS:P_SETS + SET_SIZE]
+    # until the first reading, the middle amplitude's set (the one switching.scheduled_points names):
+    # an input whose frequency never holds still gives no reading (a sweep: the lock-in needs the
+    # estimate steady for two periods and 0.3 s), and the smallest's kept maximum damping to 2.4 Hz
+    # in the default 5 -> 2 mm sweep, where the 2 mm set's point is 1.755 Hz (4 mm's 1.649 Hz)
+    middle = P_SETS + SET_SIZE * (len(sets) // 2)
+    s[S_WORK:S_WORK + SET_SIZE] = p[middle:middle + SET_SIZE]
+    s[S_SET] = len(sets) // 2
     s[S_WORK_LOG_AMP] = math.nan
     return p, s
 

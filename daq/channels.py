@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 
 FORMAT = "rig-session"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: /estimates/points_amplitude_m
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,9 @@ GROUPS: dict[str, tuple[Column, ...]] = {
         Column("frequency_hz", "Hz", "identified input frequency"),
         Column("amplitude", "m/s^2", "identified amplitude of the wheel acceleration"),
         Column("valid", "1", "estimate usable (amplitude above the gate, identifier locked)", np.bool_),
+        Column("points_amplitude_m", "m", "input displacement amplitude the switching points in force are "
+                                          "for: the policy's last reading of it from the tyre force (NaN "
+                                          "before the first, and without an amplitude schedule)"),
     ),
     "control": (
         Column("time", "s", "time of the command"),

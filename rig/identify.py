@@ -69,8 +69,9 @@ def identify(source: str | Path, out: str | Path, identifier: str, config: Confi
                 t = time_ds[start:stop]
                 a_body, defl_susp = (others[name][start:stop] if name in others else np.zeros(stop - start)
                                      for name in ("a_body", "defl_susp"))
-                u, freq, amp, valid = ctrl.update_block(t, a_ds[start:stop], a_body, defl_susp)
-                writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
+                u, freq, amp, valid, points_amp = ctrl.update_block(t, a_ds[start:stop], a_body, defl_susp)
+                writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid,
+                              points_amplitude_m=points_amp)
                 writer.append("control", time=t, damping=u, criterion=np.full(len(t), criterion_code, np.uint8),
                               mode=np.full(len(t), mode_code, np.uint8))
                 valid_count += int(valid.sum())

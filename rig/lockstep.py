@@ -136,6 +136,7 @@ def run_lockstep(config: Config, out_path: str | Path, damping: DampingControlle
     codes = {"criterion": CRITERIA.index(damping.criterion_in_force), "mode": MODES.index(damping.mode)}
     out = np.empty((BLOCK_SAMPLES, pk.N_OUT))
     measured = np.empty((BLOCK_SAMPLES, N_SENSORS))
+    points_amp = np.empty(BLOCK_SAMPLES)
     sensors = SensorChain(config.sensors)
     with SessionWriter(out_path, mode="lockstep", backend=config.session.backend, sample_rate_hz=fs,
                        config_toml=config.to_toml(), software_version=software_version(),
@@ -147,9 +148,11 @@ def run_lockstep(config: Config, out_path: str | Path, damping: DampingControlle
             block = profile.generate(start, n)
             t = (start + np.arange(n)) / fs
             rows, meas = out[:n], measured[:n]
-            command, freq, amp, valid = loop.run(plant, block.setpoint_m, start / fs, rows, sensors, meas)
+            command, freq, amp, valid = loop.run(plant, block.setpoint_m, start / fs, rows, sensors, meas,
+                                                 points_amp[:n])
             # (a fixed command runs no identifier: its estimates are NaN and invalid, as in real time)
-            writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid)
+            writer.append("estimates", time=t, frequency_hz=freq, amplitude=amp, valid=valid,
+                          points_amplitude_m=points_amp[:n].copy())
             cols = {name: rows[:, i].copy() for i, name in enumerate(pk.OUTPUTS)}
             # /signals as the sensors read them (as in a real-time session); the plant's own states under /truth
             writer.append("signals", time=t, **{name: meas[:, i].copy() for i, name in enumerate(SIGNAL_COLUMNS)})

@@ -164,7 +164,7 @@ class SessionLogger:
         if est.size:
             c = by_name(est, "estimates")
             w.append("estimates", time=c["time"], frequency_hz=c["frequency_hz"], amplitude=c["amplitude"],
-                     valid=c["valid"] > 0.5)
+                     valid=c["valid"] > 0.5, points_amplitude_m=c["points_amplitude_m"])
         ctl = self.consumers["control"].pop_rows()
         if ctl.size:
             c = by_name(ctl, "control")

@@ -263,7 +263,8 @@ class RealTimeLoop:
         w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
         self.blocks["signals"].add((t_sample, *values, sp.frequency_hz[truth_i], w * sp.amplitude_m[truth_i],
                                     w * sp.setpoint_m[truth_i], float(block.sequence[i])))
-        self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid)))
+        self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid),
+                                      self.controller.points_amplitude_m))
 
     def decide_ending(self, k: int, time_s: float) -> None:
         if self.action == "tapered_stop" and self.ending.request_stop(k):

@@ -15,7 +15,7 @@ BLOCK_ROWS = 100
 RING_BLOCKS = 256  # 25.6 s of history at 1 kHz: a slow disk loses its own frames, never the loop
 SIGNAL_RING = ("time", "a_body", "a_wheel", "defl_susp", "defl_tyre", "x_input",
                "truth_frequency_hz", "truth_amplitude_m", "setpoint_m", "sequence")
-ESTIMATE_RING = ("time", "frequency_hz", "amplitude", "valid")
+ESTIMATE_RING = ("time", "frequency_hz", "amplitude", "valid", "points_amplitude_m")
 CONTROL_RING = ("time", "damping", "criterion", "mode")
 TIMING_RING = ("time", "latency_s", "overrun", "lateness_s", "read_s", "identify_s", "decide_s", "write_s")
 # every CAN frame sent or received while running (direction 0 sent, 1 received), for the CAN log

@@ -22,7 +22,7 @@ def lockstep_demo_arguments(out):
 def check_contract(path, duration_s, fs=1000.0):
     with open_session(path) as f:
         a = f.attrs
-        assert a["format"] == "rig-session" and a["format_version"] == 1
+        assert a["format"] == "rig-session" and a["format_version"] == 2
         assert a["mode"] == "lockstep" and a["backend"] == "mock"
         assert a["sample_rate_hz"] == fs
         assert a["software_version"]

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from daq.session import read_group
+from rig.cli import main
 from rig.config import load_config
 from rig.supervisor import Supervisor
 
@@ -37,7 +38,7 @@ def finished_session(proc, out, timeout_s):
             proc.kill()
     assert proc.returncode == 0, stderr
     with h5py.File(out / "session.h5", "r") as f:
-        groups = {name: read_group(f, name) for name in ("signals", "truth", "control")}
+        groups = {name: read_group(f, name) for name in ("signals", "truth", "control", "estimates")}
         groups["events"] = [e["message"].decode() for e in f["events"][()]]
     return groups
 
@@ -144,6 +145,16 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
         window = (ct >= start + 1.0 + 2.0 / f_step) & (ct <= end)
         right = np.mean(np.abs(control["damping"][window] - setting) < 0.5)
         assert right >= 0.97, (f_step, right)
+        # the input amplitude the points in force are for, in the file: the policy's reading (5 %)
+        est = g["estimates"]  # (to the profile's end at 6 s a step: the taper after it lowers the input)
+        in_window = (est["time"] >= start + 1.0 + 2.0 / f_step) & (est["time"] <= min(end, 18.0))
+        read = est["points_amplitude_m"][in_window]
+        # the first step's first reading takes the lock-in's two periods and 0.3 s of a steady estimate
+        assert np.mean(np.isfinite(read)) >= 0.5, f_step
+        read = read[np.isfinite(read)]
+        assert np.all(np.abs(read / 0.003 - 1.0) <= 0.05), (f_step, read.min(), read.max())
+    # and judged as the robustness matrix judges a case: against fixed min and max on the same steps
+    assert main(["score", str(out / "session.h5"), "--criterion", "safety"]) == 0
 
 
 def test_ctrl_c_is_a_tapered_stop(tmp_path):

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import csv
 
+import numpy as np
 import pytest
 
+from daq.session import open_session, read_group
 from rig.cli import main
 
-# two steps at 2 mm: 1.0 Hz (below safety's first point, ~1.76 Hz: maximum is right) and 4.0 Hz
-# (between the points: minimum is right by a wide margin)
-STEPS = ["--profile", "stepped", "--set", "profile.frequencies_hz=[1.0, 4.0]", "--set", "profile.amplitude_m=0.002",
+# two steps at 2 mm: 1.4 Hz (below safety's first point, ~1.76 Hz: maximum is right; friction holds
+# the suspension there, so minimum may be as good) and 4.0 Hz (between the points: minimum is right by
+# a wide margin)
+STEPS = ["--profile", "stepped", "--set", "profile.frequencies_hz=[1.4, 4.0]", "--set", "profile.amplitude_m=0.002",
          "--set", "profile.settle_s=4.0", "--set", "profile.measure_s=3.0"]
 
 
@@ -18,7 +21,7 @@ STEPS = ["--profile", "stepped", "--set", "profile.frequencies_hz=[1.0, 4.0]", "
 def sessions(tmp_path_factory):
     d = tmp_path_factory.mktemp("score")
     paths = {}
-    for damping in ("min", "max"):
+    for damping in ("min", "max", "adaptive"):
         paths[damping] = d / f"{damping}.h5"
         assert main(["sim", *STEPS, "--damping", damping, "--out", str(paths[damping])]) == 0
     return paths
@@ -46,15 +49,34 @@ def test_a_fixed_setting_is_scored_right_where_it_is_and_wrong_where_the_other_i
 
 def test_recorded_references_give_the_same_judgement_as_simulated_ones(sessions, tmp_path):
     simulated, recorded = tmp_path / "sim.csv", tmp_path / "rec.csv"
-    assert main(["score", str(sessions["min"]), "--criterion", "safety", "--out", str(simulated)]) == 1
+    code = main(["score", str(sessions["min"]), "--criterion", "safety", "--out", str(simulated)])
     assert main(["score", str(sessions["min"]), "--criterion", "safety", "--reference-min", str(sessions["min"]),
-                 "--reference-max", str(sessions["max"]), "--out", str(recorded)]) == 1
+                 "--reference-max", str(sessions["max"]), "--out", str(recorded)]) == code
     for a, b in zip(_rows(simulated), _rows(recorded), strict=True):
         assert a["right_settings"] == b["right_settings"] and a["right_fraction"] == b["right_fraction"]
         assert float(a["gain_ratio"]) == pytest.approx(float(b["gain_ratio"]), rel=0.01)
     second = _rows(recorded)[1]
     assert float(second["gain_ratio"]) == pytest.approx(1.0, abs=1e-9)  # its own reference, exactly
     assert second["right_settings"] == "min" and float(second["right_fraction"]) == 1.0
+
+
+def test_an_adaptive_session_is_right_in_both_steps_and_logs_the_amplitude_it_switched_for(sessions, tmp_path):
+    out = tmp_path / "adaptive.csv"
+    assert main(["score", str(sessions["adaptive"]), "--out", str(out)]) == 0  # safety: the session's criterion
+    assert all(r["passed"] == "1" and r["criterion"] == "safety" for r in _rows(out))
+    # the input amplitude whose switching points were in force, in the file: the policy's reading of
+    # the 2 mm input from the tyre force (5 %), in each step's judged window
+    with open_session(sessions["adaptive"]) as f:
+        est = read_group(f, "estimates")
+    for start, f_step in ((0.0, 1.4), (7.0, 4.0)):
+        window = (est["time"] >= start + 1.0 + 2.0 / f_step) & (est["time"] < start + 7.0)
+        read = est["points_amplitude_m"][window]
+        # the first step's first reading takes the lock-in's two periods and 0.3 s of a steady estimate
+        assert np.mean(np.isfinite(read)) >= 0.5, f_step
+        read = read[np.isfinite(read)]
+        assert np.all(np.abs(read / 0.002 - 1.0) <= 0.05), (f_step, read.min(), read.max())
+    with open_session(sessions["max"]) as f:  # a fixed command has no points: NaN
+        assert np.all(np.isnan(read_group(f, "estimates")["points_amplitude_m"]))
 
 
 def test_what_cannot_be_scored_is_refused_with_one_line(sessions, tmp_path, capsys):
