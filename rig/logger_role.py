@@ -4,9 +4,14 @@ status and in /events), never delays a command."""
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import io
 import json
 import math
+import os
 import re
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -229,16 +234,30 @@ def main(ctx: LoggerContext) -> None:
         logger.run()
     except (OSError, RuntimeError) as exc:  # disk full, file too large, I/O error (h5py raises either)
         ctx.status[rs.S_LOGGER_ERRNO] = write_errno(exc)  # the supervisor says it and stops the session
-        raise SystemExit(1) from None
     finally:
         if logger.orphaned_at is not None:
             _status_after_orphaned(ctx.out_path, ctx.status)
+        if not ctx.status[rs.S_LOGGER_ERRNO]:
+            logger.close()
+    if ctx.status[rs.S_LOGGER_ERRNO]:
+        _exit_after_a_failed_write(logger)
+
+
+def _exit_after_a_failed_write(logger: SessionLogger) -> None:
+    """After a failed write HDF5 cannot release its handles: each close and each finaliser printed a
+    "Can't decrement id ref count" traceback (twenty on a file-size limit), and the interpreter's
+    teardown then crashed in free(). The file holds what its last flush wrote (SWMR, at least once a
+    second; `rig recover` makes a clean copy) and the supervisor gives the one clear message, so the
+    closes are tried quietly and the process ends (exit status 1) without finalisers."""
+    sys.stdout.flush()
+    with contextlib.redirect_stderr(io.StringIO()):
         try:
             logger.close()
-        except Exception:
-            if not ctx.status[rs.S_LOGGER_ERRNO]:
-                raise
-            # after a failed write the file holds what its last flush wrote
+        except Exception:  # noqa: BLE001 - the failed write is the error reported
+            pass
+        gc.collect()
+    sys.stderr.flush()
+    os._exit(1)
 
 
 def write_errno(exc: Exception) -> int:
