@@ -82,13 +82,16 @@ N_CHANNELS = 4  # real and imaginary parts of the demodulated wheel and body acc
 
 P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N = range(9)
 N_PARAMS = 9
-# state: phase (rad), the frequency last demodulated at, the estimate's running mean and samples
-# since it was last reset, samples in, the ring's write index, the last reading, the sample count when
-# the tyre was last unloaded, samples since the checks last failed; then the rings of running sums:
+# state: the reference's phasor (cos, sin), the frequency last demodulated at, the estimate's running
+# mean and samples since it was last reset, samples in, the ring's write index, the last reading, the
+# sample count when the tyre was last unloaded, samples since the checks last failed, the last
+# sample's amplitude (checked or not); then the rings of running sums:
 # the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then the rings of the
 # reading's phasor (re, im: 2 x n)
-S_PHASE, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING = range(9)
-S_RINGS = 9
+S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST = range(11)
+S_RINGS = 11
+TAN_TURN = math.tan(2.0 * math.pi * TURN_TOL)  # the phase check without an atan2 (a turn below pi / 2)
+SMALL_STEP = 0.5  # rad a sample: below it the reference turns by a series, not cos and sin
 
 
 def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, unsprung_mass_kg: float = 0.0,
@@ -106,6 +109,7 @@ def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, uns
     p = np.array([fs, f_min, f_max, float(n), sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m,
                   tyre_damping_ns_m, lift_n])
     s = np.zeros(S_RINGS + (2 * N_CHANNELS + 2) * n)
+    s[S_COS] = 1.0
     s[S_LIFT_AT] = -math.inf
     return p, s
 
@@ -156,6 +160,26 @@ def _input_phasor(p, w, aw_re, aw_im, ab_re, ab_im):
     return zr + (fr * dr + fi * di) / d2, zi + (fi * dr - fr * di) / d2
 
 
+@njit(cache=True, inline="always")
+def _turn_reference(s, step_rad):
+    """The reference phasor turned by step_rad: a product of phasors, not a cos and a sin a sample
+    (their series to the 7th power below SMALL_STEP; its error turns the phase by < 1e-8 rad a
+    sample, a frequency error of < 2e-6 Hz at 1 kHz), kept on the unit circle by one Newton step."""
+    if step_rad < SMALL_STEP:
+        x2 = step_rad * step_rad
+        cd = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 / 720.0))
+        sd = step_rad * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 / 5040.0)))
+    else:
+        cd = math.cos(step_rad)
+        sd = math.sin(step_rad)
+    c0, s0 = s[S_COS], s[S_SIN]
+    c = c0 * cd - s0 * sd
+    sn = s0 * cd + c0 * sd
+    g = 1.5 - 0.5 * (c * c + sn * sn)
+    s[S_COS] = c * g
+    s[S_SIN] = sn * g
+
+
 @njit(cache=True, error_model="numpy")
 def step(s, p, f_hz, a_wheel, a_body):
     fs = p[P_FS]
@@ -177,12 +201,9 @@ def step(s, p, f_hz, a_wheel, a_body):
         s[S_F_REF] = ref + (f - ref) / min(s[S_SINCE], window)
     # demodulated at the running mean: the estimate's sample-to-sample scatter would turn the phase
     f = s[S_F_REF]
-    phase = s[S_PHASE] + 2.0 * math.pi * f / fs
-    if phase > math.pi:
-        phase -= 2.0 * math.pi
-    s[S_PHASE] = phase
-    c = math.cos(phase)
-    sn = math.sin(phase)
+    _turn_reference(s, 2.0 * math.pi * f / fs)
+    c = s[S_COS]
+    sn = s[S_SIN]
     prev = int(s[S_IDX])
     idx = prev + 1
     if idx == n:
@@ -221,21 +242,21 @@ def step(s, p, f_hz, a_wheel, a_body):
     held = (s[S_SINCE] >= window + RING_S * fs and s[S_COUNT] > window + n0 + 2
             and s[S_COUNT] - s[S_LIFT_AT] > window + 1)
     amp_lag = math.sqrt(lr * lr + li * li)
-    turn = abs(math.atan2(hi * lr - hr * li, hr * lr + hi * li))
-    coherent = abs(amp - amp_lag) <= COHERENCE * amp and turn <= 2.0 * math.pi * TURN_TOL
+    dot = hr * lr + hi * li  # the angle between the two within 2 pi TURN_TOL: cross / dot within its tan
+    coherent = abs(amp - amp_lag) <= COHERENCE * amp and dot > 0.0 and abs(hi * lr - hr * li) <= TAN_TURN * dot
     # nor moving faster than RATE_SLACK x COHERENCE a period (sample to sample): the new input leaks
     # in before the estimate moves (after 5.752 -> 13.555 Hz at 2.2 mm the reading rose 2.20 ->
     # 2.31 mm in 10 ms, still within COHERENCE of a period ago)
-    last = _back(idx, 1, n)
-    amp_last = math.sqrt(s[history + last] ** 2 + s[history + n + last] ** 2)
-    calm = abs(amp - amp_last) * length <= RATE_SLACK * COHERENCE * amp
+    calm = abs(amp - s[S_RAW_LAST]) * length <= RATE_SLACK * COHERENCE * amp
+    s[S_RAW_LAST] = amp
     # nor a wheel ringing freely at the estimate: a free vibration has no input (Newton: H = 0),
     # and an identifier locked onto it reads the input as nothing, steadily (after 4.154 -> 0.525 Hz
     # at 1.9 mm the estimate held 4.13 Hz, the stuck suspension's mode on the tyre, and read
     # 0.001 mm). A forced wheel moves at most about 3.4 x its input (at the wheel mode, minimum
     # damping), so an input below FREE_SHARE of the wheel's motion is no reading
-    wheel = 2.0 * math.sqrt(w2 * w2 + x2 * x2) / (w * w)
-    forced = amp >= FREE_SHARE * wheel
+    # (wheel = 2 |(w2, x2)| / w^2, compared squared)
+    half = 0.5 * amp * w * w
+    forced = half * half >= FREE_SHARE * FREE_SHARE * (w2 * w2 + x2 * x2)
     if held and coherent and calm and forced and amp > 0.0:
         s[S_PASSING] += 1.0
     else:
