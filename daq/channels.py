@@ -40,9 +40,10 @@ GROUPS: dict[str, tuple[Column, ...]] = {
         Column("frequency_hz", "Hz", "identified input frequency"),
         Column("amplitude", "m/s^2", "identified amplitude of the wheel acceleration"),
         Column("valid", "1", "estimate usable (amplitude above the gate, identifier locked)", np.bool_),
-        Column("points_amplitude_m", "m", "input displacement amplitude the switching points in force are "
-                                          "for: the policy's last reading of it from the tyre force (NaN "
-                                          "before the first, and without an amplitude schedule)"),
+        Column("points_amplitude_m", "m", "input displacement amplitude the switching points in force were "
+                                          "chosen for: the policy's last reading of it from the tyre force "
+                                          "(beyond the calibrated amplitudes the nearest set's points apply; "
+                                          "NaN before the first reading, and without an amplitude schedule)"),
     ),
     "control": (
         Column("time", "s", "time of the command"),

@@ -535,6 +535,8 @@ def cmd_score(args) -> int:
     from . import robustness as rb
     from .score import ScoreError, score_session
 
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        raise UsageError(f"--out {args.out}: no such directory {Path(args.out).resolve().parent}")
     try:
         with console.status("simulating the fixed-damping references" if args.reference_min is None
                             else "reading the references"):

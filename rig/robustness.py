@@ -135,9 +135,10 @@ def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s
     return dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
 
 
-def simulate(config: Config, damping) -> dict[str, np.ndarray]:
+def simulate(config: Config, damping, as_measured: bool = False) -> dict[str, np.ndarray]:
     """The whole session in memory (the profile's length, or session.duration_s if shorter): true
-    signals, command, estimate."""
+    signals (or with `as_measured` what the sensor chain reads, as a session file's /signals),
+    command, estimate."""
     fs = config.session.sample_rate_hz
     loop = PlantLoop(damping)
     plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
@@ -147,15 +148,17 @@ def simulate(config: Config, damping) -> dict[str, np.ndarray]:
         n_total = min(n_total, int(round(config.session.duration_s * fs)))
     sensors = SensorChain(config.sensors)
     out = np.empty((n_total, pk.N_OUT))
-    measured = np.empty((BLOCK, N_SENSORS))
+    measured = np.empty((n_total if as_measured else BLOCK, N_SENSORS))
     u = np.empty(n_total)
     f_est = np.full(n_total, np.nan)
     for start in range(0, n_total, BLOCK):
         n = min(BLOCK, n_total - start)
         setpoint = profile.generate(start, n).setpoint_m
+        meas = measured[start:start + n] if as_measured else measured[:n]
         u[start:start + n], f_est[start:start + n], _, _ = loop.run(plant, setpoint, start / fs, out[start:start + n],
-                                                                    sensors, measured[:n])
-    signals = {name: out[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
+                                                                    sensors, meas)
+    source = measured if as_measured else out
+    signals = {name: source[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
     signals["u"] = u
     signals["f_est"] = f_est
     signals["time"] = np.arange(n_total) / fs

@@ -83,14 +83,23 @@ def _read(path: Path, session_config) -> _Recorded:
     with open_session(path) as f:
         config = session_config(f, path)
         if not isinstance(config.profile, SteppedSineProfileConfig):
-            raise ScoreError(f"{path}: scoring needs a stepped-sine session; this one's profile is "
-                             f"{config.profile.kind!r}")
+            raise ScoreError(f"{path}: scoring needs a stepped-sine session (--profile stepped); this one's "
+                             f"profile is {config.profile.kind!r}, which has no steps to judge")
         fs = float(f.attrs["sample_rate_hz"])
         signals = read_group(f, "signals")
         control = read_group(f, "control") if "control" in f else {}
     if not len(signals.get("time", ())):
         raise ScoreError(f"{path}: the session holds no samples")
     return _Recorded(config, fs, signals, control)
+
+
+def _session_file(path: Path) -> Path:
+    """A session file, or a `rig run` directory holding one."""
+    if path.is_dir():
+        if (path / "session.h5").is_file():
+            return path / "session.h5"
+        raise ScoreError(f"{path} is a directory without a session.h5 (give the file, or a rig run --out directory)")
+    return path
 
 
 def _gain(signals: dict[str, np.ndarray], step, fs: float, name: str) -> float:
@@ -101,7 +110,11 @@ def _gain(signals: dict[str, np.ndarray], step, fs: float, name: str) -> float:
     sel = slice(i0, i0 + window.stop - window.start)
     if sel.stop > len(t):
         raise ScoreError(f"the step at {step.frequency_hz:g} Hz is not measured to its end")
-    return abs(hann_gain(t[sel], signals["x_input"][sel], signals[name][sel], step.frequency_hz))
+    # each window's mean removed: over one whole period a Hann window leaks half of an offset into
+    # the first harmonic (a sensor's, or a real-time session's tare), and references and session
+    # need not carry the same one
+    x, y = signals["x_input"][sel], signals[name][sel]
+    return abs(hann_gain(t[sel], x - x.mean(), y - y.mean(), step.frequency_hz))
 
 
 def _same_profile(session: Config, reference: Config, path: Path) -> None:
@@ -116,7 +129,7 @@ def score_session(path: str | Path, session_config, criterion: str | None = None
     """Score every measured step of a stepped-sine session. `session_config(f, path)` reads a file's
     configuration (rig.cli.session_config). `criterion`: default, the one the session's commands
     followed, else the configuration's."""
-    path = Path(path)
+    path = _session_file(Path(path))
     rec = _read(path, session_config)
     config, fs = rec.config, rec.sample_rate_hz
     if criterion is None:
@@ -136,13 +149,23 @@ def score_session(path: str | Path, session_config, criterion: str | None = None
     if reference_min is not None:
         refs = {}
         for setting, ref_path in (("min", Path(reference_min)), ("max", Path(reference_max))):
-            ref = _read(ref_path, session_config)
+            ref = _read(_session_file(ref_path), session_config)
             _same_profile(config, ref.config, ref_path)
+            level = 0.0 if setting == "min" else 1.0
+            commands = ref.control.get("damping", np.array([]))
+            if len(commands):  # over the steps (a real-time session's taper and stop may differ)
+                commands = commands[ref.control["time"] <= measured[-1].end_s]
+            if not len(commands) or not np.all(np.abs(commands - level) < 1e-6):
+                raise ScoreError(f"{ref_path}: a {setting} reference must be recorded at fixed {setting}imum damping "
+                                 f"(rig sim or rig run --damping {setting}); its commands are not all {level:g}")
             refs[setting] = ref.signals
         reference = f"recorded at fixed damping: {reference_min} (min), {reference_max} (max)"
     else:
-        refs = {setting: simulate(config, make_damping(config, setting)) for setting in ("min", "max")}
-        reference = "fixed min and max simulated in lockstep on the session's configured plant"
+        # through the session's sensor chain, as its own /signals were: at 0.75 Hz the body's
+        # acceleration is a few hundredths of m/s^2 and the chain's offset and step are not nothing
+        refs = {setting: simulate(config, make_damping(config, setting), as_measured=True)
+                for setting in ("min", "max")}
+        reference = "fixed min and max simulated in lockstep on the session's configured plant and sensors"
         if rec.config.session.backend != "mock":
             reference += " (a model of this rig: give recorded references for a real one)"
     if not rec.control:

@@ -79,6 +79,34 @@ def test_an_adaptive_session_is_right_in_both_steps_and_logs_the_amplitude_it_sw
         assert np.all(np.isnan(read_group(f, "estimates")["points_amplitude_m"]))
 
 
+def test_a_slow_step_is_judged_through_the_same_sensors_as_the_session(tmp_path):
+    # a fixed-min session is its own reference wherever minimum is right, even where the measuring
+    # window holds one period (0.75 Hz, 2 s: a Hann window leaks half an offset into the first
+    # harmonic) and the body's acceleration is a few hundredths of m/s^2 (the sensors' offset and
+    # step are not nothing): the references go through the session's sensor chain, each window's
+    # mean removed (a new user saw 0.52 x "the envelope" at 0.75 Hz in a five-step session of their
+    # own with the references from the plant's true signals; not reproduced on these steps)
+    out = tmp_path / "slow.h5"
+    assert main(["sim", "--profile", "stepped", "--set", "profile.frequencies_hz=[0.75, 1.95]", "--set",
+                 "profile.amplitude_m=0.0017", "--set", "profile.settle_s=8.0", "--set", "profile.measure_s=2.0",
+                 "--damping", "min", "--out", str(out)]) == 0
+    for criterion in ("comfort", "safety"):
+        csv_path = tmp_path / f"slow-{criterion}.csv"
+        main(["score", str(out), "--criterion", criterion, "--out", str(csv_path)])
+        rows = [r for r in _rows(csv_path) if "min" in r["right_settings"].split("+")]
+        assert rows, criterion
+        for row in rows:
+            assert float(row["gain_ratio"]) == pytest.approx(1.0, abs=0.01), row
+
+
+def test_references_must_be_fixed_runs_of_their_setting(sessions, capsys):
+    # swapped, or an adaptive session given as one: refused, not scored
+    for lo, hi in (("max", "min"), ("adaptive", "max")):
+        assert main(["score", str(sessions["adaptive"]), "--reference-min", str(sessions[lo]), "--reference-max",
+                     str(sessions[hi])]) == 2
+        assert "fixed minimum damping" in capsys.readouterr().err
+
+
 def test_what_cannot_be_scored_is_refused_with_one_line(sessions, tmp_path, capsys):
     sweep = tmp_path / "sweep.h5"
     assert main(["sim", "--duration", "2", "--damping", "min", "--out", str(sweep)]) == 0
@@ -96,3 +124,7 @@ def test_what_cannot_be_scored_is_refused_with_one_line(sessions, tmp_path, caps
     assert "the session's profile" in capsys.readouterr().err
     assert main(["score", str(sessions["min"]), "--reference-min", str(sessions["min"])]) == 2
     assert "both" in capsys.readouterr().err
+    assert main(["score", str(tmp_path)]) == 2  # a directory without a session.h5
+    assert "directory without a session.h5" in capsys.readouterr().err
+    assert main(["score", str(sessions["min"]), "--out", str(tmp_path / "no" / "such.csv")]) == 2
+    assert "no such directory" in capsys.readouterr().err
