@@ -173,6 +173,13 @@ def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str)
                          s.frequency_hz))
 
 
+def right_levels(g_min: float, g_max: float) -> list[float]:
+    """The settings (0 = min, 1 = max) whose fixed-damping gain is within GAIN_TARGET of the lower
+    envelope: near an invariant point both are."""
+    lower = min(g_min, g_max)
+    return [level for level, g in ((0.0, g_min), (1.0, g_max)) if g <= GAIN_TARGET * lower]
+
+
 def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
     """The commands of a judging window: the fraction at a right setting (0 = min, 1 = max; NaN for
     an empty window) and how often the command changed."""
@@ -207,7 +214,7 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     g_max = gains["max"][case.criterion]
     lower = min(g_min, g_max)
     g_ad = _second_step_gain(cfg, signals, name)
-    right_states = [level for level, g in ((0.0, g_min), (1.0, g_max)) if g <= GAIN_TARGET * lower]
+    right_states = right_levels(g_min, g_max)
     step_start = settle_s + measure_window_s(case.f1_hz, case.f2_hz, measure_s)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
