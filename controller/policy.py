@@ -103,6 +103,16 @@ LOG_SET_HYSTERESIS = math.log(SET_HYSTERESIS)
 # the points are rebuilt when the amplitude reading has moved by this share: between 1 and 1.5 mm
 # safety's first point moves 0.7 % of itself per 1 % of amplitude
 REBUILD_SHARE = 0.01
+# points rebuilt less than this many periods of the estimate (plus LEAK_S) before it leaves its
+# steady band are rebuilt at the amplitude before: the identifier moves up to a period after the
+# input does, and meanwhile the lock-in demodulates the new input at the old frequency (after 14.8 ->
+# 1.92 Hz at 1.7 mm it read 1.55 mm, 9 % low, within 0.1 s of the step; the estimate's first move,
+# -3.6 %, was inside the lock-in's tolerance, and the 1.56 mm set's 1.959 Hz point held maximum for
+# 1.1 s where minimum was right)
+LEAK_PERIODS = 1.0
+LEAK_MAX_S = 0.2  # (at most: below 5 Hz an estimate leaving its band is mostly its own scatter, and
+# undoing on it made 8 switches at 1.242 Hz and 1 mm, where the sets' points move fast)
+LEAK_S = 0.1
 LOG_REBUILD = math.log(1.0 + REBUILD_SHARE)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
@@ -126,10 +136,12 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE, S_WORK_LOG_AMP) = range(27)
+ S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT) = range(29)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
-S_WORK = 27
+# S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
+# rebuild, and when that was (a rebuild just before the estimate moves is undone, see LEAK_PERIODS)
+S_WORK = 29
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -267,6 +279,8 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     s[S_WORK:S_WORK + SET_SIZE] = p[middle:middle + SET_SIZE]
     s[S_SET] = len(sets) // 2
     s[S_WORK_LOG_AMP] = math.nan
+    s[S_PREV_LOG_AMP] = math.nan
+    s[S_REBUILT_AT] = -1e9
     return p, s
 
 
@@ -347,8 +361,14 @@ def _blend(s, p, k, x):
     _fill_point_hysteresis(s, S_WORK, h)
 
 
+@njit(cache=True, inline="always")
+def _leak_s(f_mean):
+    """How long before the estimate moves a rebuild may have read the next input (see LEAK_PERIODS)."""
+    return (min(LEAK_PERIODS / f_mean, LEAK_MAX_S) if f_mean > 0.0 else 0.0) + LEAK_S
+
+
 @njit(cache=True, inline="always", error_model="numpy")
-def _update_points(s, p, input_amp, may_change, f_mean):
+def _update_points(s, p, input_amp, may_change, f_mean, t):
     """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
     when `may_change`: 0 if they stay, 1 if they were rebuilt, 2 if rebuilt and the setting at the
     estimate's mean f_mean is another (or they were only the default). The reading is a lock-in over
@@ -363,6 +383,10 @@ def _update_points(s, p, input_amp, may_change, f_mean):
     if not may_change or (math.isfinite(built) and abs(x - built) <= LOG_REBUILD):
         return 0
     before = _setting(s, S_WORK, _band_without_hysteresis(s, S_WORK, f_mean))
+    leak_s = _leak_s(f_mean)
+    if t - s[S_REBUILT_AT] > leak_s:  # the first of a run of rebuilds: a run is undone whole
+        s[S_PREV_LOG_AMP] = built
+    s[S_REBUILT_AT] = t
     k = 0  # the pair around x
     while k < n_sets - 2 and x >= p[P_SETS + SET_SIZE * (k + 1) + Q_LOG_AMPLITUDE]:
         k += 1
@@ -435,6 +459,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         if known:
             mean = s[S_F_MEAN]
             if mean <= 0.0 or abs(f - mean) > STEADY_TOL * mean:
+                prev = s[S_PREV_LOG_AMP]
+                if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
+                    # the last rebuild may have read the new input through the old frequency: undone
+                    if _update_points(s, p, math.exp(prev), True, mean, t):
+                        s[S_BAND] = _band_keeping_the_setting(s, S_WORK, f, s[S_U])
+                    s[S_PREV_LOG_AMP] = math.nan
                 s[S_F_MEAN] = f
                 s[S_F_LAG] = f
                 s[S_STEADY_SINCE] = t
@@ -458,7 +488,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # new points' band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
-        rebuilt = _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN])
+        rebuilt = _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -387,3 +389,23 @@ def test_a_slow_swing_of_the_readings_around_a_point_switches_once_at_most(point
     f = point * (1.0 + swing * np.sin(2 * np.pi * beat_hz * t + phase))
     u = run(p, s, f, t0=4.0)
     assert np.count_nonzero(np.diff(u)) <= 1
+
+
+def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
+    # after 14.8 -> 1.92 Hz at 1.7 mm the lock-in read 1.55 mm within 0.1 s of the step, before the
+    # identifier moved (the new input demodulated at the old frequency); the policy kept that
+    # reading's points for 1.8 s. A rebuild that close before the estimate leaves its band is undone
+    schedule = [(0.0015, [1.96, 13.5], "max"), (0.0017, [1.88, 13.5], "max")]
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    t = 0.0
+    for _ in range(int(4.0 * FS)):  # a steady 14.8 Hz input read at 1.70 mm
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017)
+        t += 1.0 / FS
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
+    for _ in range(50):  # the leak: 9 % low, the estimate not yet moved
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155)
+        t += 1.0 / FS
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
+    policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0)  # the estimate moves, no reading
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)

@@ -125,6 +125,13 @@ def test_a_session_of_the_default_sweep(tmp_path):
 
 
 @pytest.mark.timeout(300)
+def _changes(time, values):
+    """(time, value) wherever a logged column changes, for a failing assertion's message."""
+    v = np.nan_to_num(values, nan=-1.0)
+    at = np.concatenate([[0], np.nonzero(np.diff(v))[0] + 1])
+    return [(round(float(time[i]), 3), float(values[i])) for i in at]
+
+
 def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp_path):
     # issue 11: the same as lockstep on mock hardware, with the realistic sensor chain of mock.toml:
     # 1.3 Hz (max), 5 Hz (min), 13 Hz (max) at 3 mm, each the table's setting >= 97 % of the time from
@@ -151,8 +158,12 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
         read = est["points_amplitude_m"][in_window]
         # the first step's first reading takes the lock-in's two periods and 0.3 s of a steady estimate
         assert np.mean(np.isfinite(read)) >= 0.5, f_step
+        when = est["time"][in_window][np.isfinite(read)]
         read = read[np.isfinite(read)]
-        assert np.all(np.abs(read / 0.003 - 1.0) <= 0.05), (f_step, read.min(), read.max())
+        off = np.abs(read / 0.003 - 1.0) > 0.05
+        assert not np.any(off), (f_step, read.min(), read.max(), list(zip(when[off][:5], read[off][:5])),
+                                 # how the points' amplitude changed over the session, to tell why
+                                 _changes(est["time"], est["points_amplitude_m"]))
     # and judged as the robustness matrix judges a case: against fixed min and max on the same steps
     assert main(["score", str(out / "session.h5"), "--criterion", "safety"]) == 0
 
