@@ -113,6 +113,14 @@ LEAK_PERIODS = 1.0
 LEAK_MAX_S = 0.2  # (at most: below 5 Hz an estimate leaving its band is mostly its own scatter, and
 # undoing on it made 8 switches at 1.242 Hz and 1 mm, where the sets' points move fast)
 LEAK_S = 0.1
+# a decision on the mean taken within RETAKE_S of a step, whose readings then leave their steady
+# band, was taken on the step's transient: the next steady mean decides again as the first decision
+# after a step would (once per step). After 0.991 -> 13.38 Hz at 2 mm comfort the readings passed
+# 13.61 and 13.57 Hz, steady enough for 0.3 s, and maximum damping taken on their mean (13.556 Hz,
+# above the point at 13.446 Hz) was held for the whole step on a mean calm at 13.380 Hz: 0.49 %
+# below the point, inside the settled margin of later decisions. The readings of a step converge
+# within about a second; a switch's own beat (after a switch) comes later than that, or is frozen out
+RETAKE_S = 1.0
 LOG_REBUILD = math.log(1.0 + REBUILD_SHARE)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
@@ -136,12 +144,12 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT) = range(29)
+ S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT) = range(30)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
 # rebuild, and when that was (a rebuild just before the estimate moves is undone, see LEAK_PERIODS)
-S_WORK = 29
+S_WORK = 30
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -281,6 +289,7 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     s[S_WORK_LOG_AMP] = math.nan
     s[S_PREV_LOG_AMP] = math.nan
     s[S_REBUILT_AT] = -1e9
+    s[S_RETAKEN_AT] = -1e9
     return p, s
 
 
@@ -459,6 +468,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         if known:
             mean = s[S_F_MEAN]
             if mean <= 0.0 or abs(f - mean) > STEADY_TOL * mean:
+                if (s[S_NARROW_AT] > s[S_STEP_AT] and t - s[S_STEP_AT] < RETAKE_S
+                        and s[S_RETAKEN_AT] != s[S_STEP_AT]):
+                    s[S_STEP_AT] = t  # the decision since the step was on its transient (see RETAKE_S)
+                    s[S_RETAKEN_AT] = t
                 prev = s[S_PREV_LOG_AMP]
                 if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
                     # the last rebuild may have read the new input through the old frequency: undone
@@ -540,14 +553,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 band_now != _band_without_hysteresis(s, q, s[S_F_LAG])
                 or band_now != _band_without_hysteresis(s, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
                 abs(f - s[S_F_MEAN]) > margin and band_now != _band_without_hysteresis(s, q, f))
-            calm = (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT]) or (
-                t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT])
+            tight = t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT]
+            calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             if steady and not drifting and (first_after_step or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
-                if first_after_step:
+                if first_after_step or tight:
                     h_cap *= FIRST_DECISION_SHARE
             while band < n and f_band > s[q + Q_POINTS + band] * (1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):
                 band += 1

@@ -345,7 +345,7 @@ def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point
 
 
 @settings(max_examples=30, deadline=None)
-@given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
+@given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.003, 0.028),
        up=st.booleans(), scatter=st.floats(0.0, 0.00005), seed=st.integers(0, 2**31 - 1))
 def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(point, before_off, after_off,
                                                                                 up, scatter, seed):
@@ -355,7 +355,9 @@ def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(
     # so the new side's setting must come within TIGHT_CALM_S and 1 s after the mean has converged
     # that far, in one switch. Converging (time constant MEAN_PERIODS periods) on a step of up to
     # 5.6 % with its lag (a period, at least 0.3 s) behind it, the mean leads the lag by at most
-    # 3 x the step x exp(-t / the slower of the two): below 0.05 % within 6 of their time constants
+    # 3 x the step x exp(-t / the slower of the two): below 0.05 % within 6 of their time constants.
+    # That holds from 0.3 % past the point, inside the settled margin (0.5 %): the mean has moved
+    # less than the readings' scatter could move it, so it decides with the first decision's margin
     f_b = point * (1.0 + after_off if up else 1.0 - after_off)
     by_s = policy.TIGHT_CALM_S + 1.0 + 6.0 * max(policy.MEAN_PERIODS / f_b, policy.STEADY_MIN_S)
     last, after = _small_step_across(point, before_off, after_off, up, scatter, seed, by_s + 2.0)
@@ -409,3 +411,31 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
     policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), off=st.floats(0.003, 0.0049), over=st.floats(0.006, 0.015),
+       transient_s=st.floats(0.35, 0.55), below=st.booleans(), scatter=st.floats(0.0, 0.00005),
+       seed=st.integers(0, 2**31 - 1))
+def test_a_decision_on_a_steps_transient_is_taken_again_where_the_readings_settle(point, off, over, transient_s,
+                                                                                   below, scatter, seed):
+    # after 0.991 -> 13.38 Hz at 2 mm (comfort) the readings passed 13.61 and 13.57 Hz, steady enough
+    # for a first decision on the far side of the point at 13.446 Hz, then dipped out of their band
+    # and settled 0.49 % on the near side, inside the settled margin of any later decision: the
+    # transient's setting was held for the whole step. Required: an input reached by a large step,
+    # whose readings first hold `over` beyond the point for up to 0.55 s, then dip (3 %) out of
+    # their band, and settle `off` (0.3-0.49 %) on the other side, has that side's setting from 1 s
+    # + 2 periods after the step (where the robustness matrix starts judging) and keeps it
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    side = -1.0 if below else 1.0  # where the input settles
+    run(p, s, _readings(rng, point * (1.0 + side * 0.5), 4.0, 0.0, scatter))
+    f_to = point * (1.0 + side * off)
+    readings = np.concatenate([_readings(rng, point * (1.0 - side * over), transient_s, 0.0, scatter),
+                               _readings(rng, f_to * (1.0 + side * 0.03), 0.1, 0.0, scatter),
+                               _readings(rng, f_to, 6.0, 0.0, scatter)])
+    after = run(p, s, readings, t0=4.0)
+    expected = 1.0 if below else 0.0  # max below the point, min above
+    judged = after[int((1.0 + 2.0 / f_to) * FS):]
+    assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
