@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,8 +69,32 @@ def session_gains(path: Path, config: Config) -> list[StepGain]:
 def crossovers_from_gains(freqs: list[float], g_min: list[float], g_max: list[float]) -> tuple[list[float], str]:
     """Where max and min damping trade places (log-log interpolation) and the setting below the first.
     Steps where the two are within EQUAL_TOLERANCE express no preference and are skipped."""
+    return crossovers_from_ratios(freqs, log_ratios(g_min, g_max))
+
+
+def log_ratios(g_min, g_max) -> np.ndarray:
+    """log(g_max / g_min) per step: > 0 where minimum damping is better; NaN where both are zero
+    (held by friction)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.log(np.asarray(g_max) / np.asarray(g_min))  # NaN where both are zero (held by friction)
+        return np.log(np.asarray(g_max, dtype=float) / np.asarray(g_min, dtype=float))
+
+
+def robust_log_ratios(ratios: list[np.ndarray]) -> np.ndarray:
+    """One log ratio per step from several histories of it (the same step reached another way):
+    the worst excess over the lower envelope of choosing maximum, less that of choosing minimum. Where
+    friction makes two responses coexist, which one a step lands on depends on how it was reached
+    (at 5 mm, minimum damping is better up to 1.171 Hz approached in 0.75 % steps, and 6.9 % worse
+    at 1.172 Hz reached from 0.642 Hz); the sign then says which setting is nearer the envelope
+    however the input got there. With one history it is that history's ratio."""
+    r = np.vstack(ratios)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps stay NaN
+        return np.nanmax(np.maximum(r, 0.0), axis=0) - np.nanmax(np.maximum(-r, 0.0), axis=0)
+
+
+def crossovers_from_ratios(freqs: list[float], r: np.ndarray) -> tuple[list[float], str]:
+    """`crossovers_from_gains` on log ratios (`log_ratios`, `robust_log_ratios`)."""
+    r = np.asarray(r, dtype=float)
     lf = np.log(np.asarray(freqs))
     decided = [i for i in range(len(r)) if np.isfinite(r[i]) and abs(r[i]) > EQUAL_TOLERANCE]
     points = []
@@ -132,7 +157,9 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
               refine: bool = True) -> Calibration:
     """Stepped sines at minimum and maximum damping; the crossovers per criterion from their gains;
     with `refine`, a second pair of stepped sines inside every grid interval that holds one, and the
-    crossovers again from both."""
+    crossovers again from both. Each refinement step is measured three ways: approached from the
+    step before it (0.75 % below), and reached by a jump from the grid's lowest and from its highest
+    frequency; its ratio is the three's robust one (`robust_log_ratios`)."""
     if frequencies_hz is None:
         frequencies_hz = calibration_grid(config)
     cfg = stepped_config(config, frequencies_hz, settle_s, measure_s)
@@ -150,9 +177,21 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
     if fine:
         fine_gains = _fixed_gains(stepped_config(config, fine, settle_s, measure_s), sessions_dir, ", refined",
                                   progress)
-        merged = sorted(zip(list(frequencies_hz) + fine, gains["min"] + fine_gains["min"],
-                            gains["max"] + fine_gains["max"], strict=True), key=lambda x: x[0])
-        found = crossings([m[0] for m in merged], [m[1] for m in merged], [m[2] for m in merged])
+        histories = [fine_gains]
+        for far in (frequencies_hz[0], frequencies_hz[-1]):
+            jumps = [f for step in fine for f in (far, step)]
+            g = _fixed_gains(stepped_config(config, jumps, settle_s, measure_s), sessions_dir,
+                             f", refined, each from {far:g} Hz", progress)
+            histories.append({setting: steps[1::2] for setting, steps in g.items()})
+        found = {}
+        for c in CRITERION_OUTPUT:
+            def ratios(g_min, g_max, c=c):
+                return log_ratios([abs(g.gains[CRITERION_SIGNAL[c]]) for g in g_min],
+                                  [abs(g.gains[CRITERION_SIGNAL[c]]) for g in g_max])
+            r_fine = robust_log_ratios([ratios(h["min"], h["max"]) for h in histories])
+            merged = sorted(zip(list(frequencies_hz) + fine,
+                                np.concatenate([ratios(gains["min"], gains["max"]), r_fine]), strict=True))
+            found[c] = crossovers_from_ratios([m[0] for m in merged], np.array([m[1] for m in merged]))
     points = {c: SwitchingPoints(pts, first, "calibrated") for c, (pts, first) in found.items()}
     return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m,
                        fine)

@@ -7,6 +7,8 @@ import tomllib
 import h5py
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daq.session import open_session, read_group
 from rig.cli import main
@@ -103,3 +105,24 @@ def test_refinement_steps_fill_the_interval_that_holds_each_point():
     edges = [1.62, *inside, 1.8]
     assert max(b / a for a, b in zip(edges, edges[1:], strict=False)) <= 1.0 + REFINE_SPACING + 1e-3
     assert refinement_steps(grid, [0.5, 20.0]) == []  # outside the grid: nothing to refine
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.floats(-0.3, 0.3), min_size=5, max_size=5), min_size=1, max_size=4))
+def test_the_robust_ratio_picks_the_setting_whose_worst_case_is_nearer_the_envelope(histories):
+    # each history: log(g_max / g_min) per step as one way of reaching the steps measured it. The
+    # setting the robust ratio's sign picks (min where > 0) must be, over every history, at most as
+    # far above the lower envelope as the other; with one history it is that history
+    from rig.study import robust_log_ratios
+
+    r = np.array(histories)
+    robust = robust_log_ratios(list(r))
+    worst_max = np.max(np.maximum(r, 0.0), axis=0)  # how much worse than the envelope max can be
+    worst_min = np.max(np.maximum(-r, 0.0), axis=0)
+    picked = np.where(robust > 0, worst_min, worst_max)
+    other = np.where(robust > 0, worst_max, worst_min)
+    assert np.all(picked <= other + 1e-12)
+    if len(histories) == 1:
+        np.testing.assert_allclose(robust, r[0], atol=1e-12)
+    # a step no history could judge (both gains zero) stays undecided
+    assert np.isnan(robust_log_ratios([np.array([np.nan]), np.array([np.nan])]))[0]
