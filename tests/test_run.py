@@ -161,7 +161,7 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
         when = est["time"][in_window][np.isfinite(read)]
         read = read[np.isfinite(read)]
         off = np.abs(read / 0.003 - 1.0) > 0.05
-        assert not np.any(off), (f_step, read.min(), read.max(), list(zip(when[off][:5], read[off][:5])),
+        assert not np.any(off), (f_step, read.min(), read.max(), list(zip(when[off][:5], read[off][:5], strict=True)),
                                  # how the points' amplitude changed over the session, to tell why
                                  _changes(est["time"], est["points_amplitude_m"]))
     # and judged as the robustness matrix judges a case: against fixed min and max on the same steps
