@@ -10,6 +10,7 @@ import pytest
 
 from bench import plant_lsoda
 from rig.cli import main
+from rig.config import load_config
 
 from .conftest import REPO
 
@@ -47,7 +48,10 @@ def test_invariants_names_the_measured_points_a_calibrated_configuration_switche
     assert main(["invariants"]) == 0
     out = capsys.readouterr().out
     assert "switches at its own points" in out
-    assert "1.755" in out and "2 mm" in out  # safety's measured 2 mm point (1.658 computed)
+    # safety's measured 2 mm point, as configured (1.658 Hz computed)
+    sw = load_config(None).controller.switching
+    at_2mm = sw.safety_by_amplitude_hz[sw.amplitudes_m.index(0.002)]
+    assert f"{at_2mm[0]:.3f}" in out and "2 mm" in out
     assert main(["invariants", "--set", 'controller.switching.source="computed"']) == 0
     assert "switches at its own points" not in capsys.readouterr().out  # computed: nothing to add
 
