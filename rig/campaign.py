@@ -147,10 +147,12 @@ def _generated(path: Path, where: str, entry: dict, form: str, usage: str, count
     return values
 
 
-def load_spec(path: str | Path) -> Spec:
-    """Read and check the spec, and check every task's configuration: a bad spec is refused here,
-    before anything runs."""
-    path = Path(path)
+CAMPAIGN_ENTRIES = {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers", "metrics",
+                    "seed", "matrix"}
+
+
+def _campaign_table(path: Path) -> dict:
+    """The spec's [campaign] table, its entries known and its lists lists."""
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
@@ -160,37 +162,41 @@ def load_spec(path: str | Path) -> Spec:
     c = data.get("campaign")
     if not isinstance(c, dict):
         raise SpecError(path, "[campaign]", "the spec needs a [campaign] table")
-    unknown = sorted(set(c) - {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers",
-                               "metrics", "seed", "matrix"})
+    unknown = sorted(set(c) - CAMPAIGN_ENTRIES)
     if unknown:
         raise SpecError(path, unknown[0], "unknown entry of [campaign]")
-    base = (path.parent / c.get("base", "../mock.toml")).resolve()
-    rng = np.random.default_rng(int(c.get("seed", 0)))
     for entry in ("axis", "set", "strategies", "identifiers", "metrics"):
         if entry in c and not isinstance(c[entry], list):
             raise SpecError(path, entry, "must be a list" + (" of [[campaign.axis]] tables" if entry == "axis" else ""))
     if any(not isinstance(a, dict) for a in c.get("axis", [])):
         raise SpecError(path, "axis", "each axis is a [[campaign.axis]] table")
-    axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
-    if len({a.key for a in axes}) != len(axes):
-        raise SpecError(path, "axis", "two axes name the same key")
-    matrix = None
-    if "matrix" in c:
-        def fail(where, message):
-            raise SpecError(path, where, message)
-        matrix = campaign_matrix.parse(c["matrix"], fail) if isinstance(c["matrix"], dict) else \
-            fail("[campaign.matrix]", "must be a table")
-        if c.get("strategies", ["adaptive"]) != ["adaptive"]:
-            raise SpecError(path, "strategies", "a matrix runs adaptive (each case against fixed min and max "
-                                                "itself): leave strategies out")
+    return c
+
+
+def _matrix(path: Path, c: dict) -> MatrixSettings | None:
+    if "matrix" not in c:
+        return None
+
+    def fail(where, message):
+        raise SpecError(path, where, message)
+
+    if not isinstance(c["matrix"], dict):
+        fail("[campaign.matrix]", "must be a table")
+    if c.get("strategies", ["adaptive"]) != ["adaptive"]:
+        fail("strategies", "a matrix runs adaptive (each case against fixed min and max itself): leave strategies out")
+    return campaign_matrix.parse(c["matrix"], fail)
+
+
+def _choices(path: Path, c: dict, matrix: MatrixSettings | None) -> tuple[tuple, tuple, tuple]:
+    """The spec's strategies, identifiers and metrics, each checked against what exists."""
+    from controller.identifier import ESTIMATORS
+
     strategies = tuple(c.get("strategies", ["adaptive"]))
     for s in strategies:
         if s not in STRATEGIES and not _fixed_level(s):
             raise SpecError(path, "strategies", f"{s!r}: expected one of {', '.join(STRATEGIES)} or fixed:U "
                                                 "(U in 0..1)")
     identifiers = tuple(c.get("identifiers", ["zero_crossing"]))
-    from controller.identifier import ESTIMATORS
-
     for ident in identifiers:
         if ident not in ESTIMATORS:
             raise SpecError(path, "identifiers", f"{ident!r}: expected some of {', '.join(ESTIMATORS)}")
@@ -204,29 +210,51 @@ def load_spec(path: str | Path) -> Spec:
             raise SpecError(path, "metrics", f"{m!r}: expected some of {', '.join(known)}")
     if not strategies or not identifiers or not metrics:
         raise SpecError(path, "strategies / identifiers / metrics", "an empty list")
+    return strategies, identifiers, metrics
+
+
+def _resolved_combination(spec: Spec, overrides: tuple):
+    """One combination of axis values, resolved (every one must load: unknown keys, values out of
+    range), and whether its plant drifted from the one the base's points were calibrated on."""
+    axis_keys = {a.key for a in spec.axes}
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CalibrationWarning)
+            config = resolve(spec, Task(overrides, "", ""), quiet=False)
+    except ConfigError as exc:
+        axis = next((k for k, _ in overrides if k == exc.key), exc.key)
+        where = (f"axis {axis!r}" if axis in axis_keys else f"key {exc.key!r}" if exc.key else "base / profile")
+        raise SpecError(spec.path, where, str(exc)) from None
+    if spec.matrix is not None:
+        stroke = config.plant.vibrator.stroke_m
+        if max(spec.matrix.amplitudes_m) > stroke:
+            raise SpecError(spec.path, "matrix.amplitudes_mm", f"{1000 * max(spec.matrix.amplitudes_m):g} mm is "
+                                                               f"beyond the vibrator's stroke ({1000 * stroke:g} mm)")
+    return config, any(issubclass(w.category, CalibrationWarning) for w in caught)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check the spec, and check every task's configuration: a bad spec is refused here,
+    before anything runs."""
+    path = Path(path)
+    c = _campaign_table(path)
+    base = (path.parent / c.get("base", "../mock.toml")).resolve()
+    rng = np.random.default_rng(int(c.get("seed", 0)))
+    axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
+    if len({a.key for a in axes}) != len(axes):
+        raise SpecError(path, "axis", "two axes name the same key")
+    matrix = _matrix(path, c)
+    strategies, identifiers, metrics = _choices(path, c, matrix)
     spec = Spec(path, str(c.get("name", path.stem)), base, c.get("profile"),
                 float(c["duration_s"]) if "duration_s" in c else None, tuple(c.get("set", [])), axes,
                 strategies, identifiers, metrics, int(c.get("seed", 0)), matrix)
     resolved: dict[tuple, object] = {}  # each set of axis values, resolved once
     tasks = []
-    drifted = 0  # axis values whose plant is not the one the base's points were calibrated on
+    drifted = 0
     for combo in itertools.product(*(a.values for a in axes)):
         overrides = tuple(zip((a.key for a in axes), combo, strict=True))
-        try:  # every resolved configuration must load: unknown keys, values out of range
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", CalibrationWarning)
-                resolved[overrides] = resolve(spec, Task(overrides, "", ""), quiet=False)
-            drifted += any(issubclass(w.category, CalibrationWarning) for w in caught)
-        except ConfigError as exc:
-            axis = next((k for k, _ in overrides if k == exc.key), exc.key)
-            where = (f"axis {axis!r}" if axis in {a.key for a in axes} else f"key {exc.key!r}" if exc.key
-                     else "base / profile")
-            raise SpecError(path, where, str(exc)) from None
-        if matrix is not None:
-            stroke = resolved[overrides].plant.vibrator.stroke_m
-            if max(matrix.amplitudes_m) > stroke:
-                raise SpecError(path, "matrix.amplitudes_mm", f"{1000 * max(matrix.amplitudes_m):g} mm is beyond the "
-                                                              f"vibrator's stroke ({1000 * stroke:g} mm)")
+        resolved[overrides], drift = _resolved_combination(spec, overrides)
+        drifted += drift
         cases = campaign_matrix.cases(matrix, resolved[overrides]) if matrix else [()]
         tasks += [Task(overrides + case, s, ident) for case in cases for s in strategies for ident in identifiers]
     if not tasks:

@@ -123,29 +123,23 @@ def _same_profile(session: Config, reference: Config, path: Path) -> None:
                          f"settle and measure times); this one's differs")
 
 
-def score_session(path: str | Path, session_config, criterion: str | None = None,
-                  reference_min: str | Path | None = None, reference_max: str | Path | None = None
-                  ) -> SessionScore:
-    """Score every measured step of a stepped-sine session. `session_config(f, path)` reads a file's
-    configuration (rig.cli.session_config). `criterion`: default, the one the session's commands
-    followed, else the configuration's."""
-    path = _session_file(Path(path))
-    rec = _read(path, session_config)
-    config, fs = rec.config, rec.sample_rate_hz
+def _criterion(rec, criterion: str | None) -> str:
+    """The criterion to judge by: the one given, else the one the session's commands followed, else
+    the configuration's."""
     if criterion is None:
         codes = rec.control.get("criterion")
         in_force = CRITERIA[int(codes[-1])] if codes is not None and len(codes) else "none"
-        criterion = in_force if in_force != "none" else config.controller.criterion
+        criterion = in_force if in_force != "none" else rec.config.controller.criterion
     if criterion not in CRITERION_SIGNAL:
         raise ScoreError(f"unknown criterion {criterion!r}; expected one of {sorted(CRITERION_SIGNAL)}")
-    if (reference_min is None) != (reference_max is None):
-        raise ScoreError("give both reference sessions (fixed min and fixed max) or neither")
-    name = CRITERION_SIGNAL[criterion]
-    t_end = float(rec.signals["time"][-1]) + 1.0 / fs
-    steps = make_profile(config.profile, fs, config.plant.vibrator).steps()
-    measured = [s for s in steps if s.end_s <= t_end + 1e-9]
-    if not measured:
-        raise ScoreError(f"{path}: the session ends before its first step is measured")
+    return criterion
+
+
+def _references(rec, measured: list, session_config, reference_min, reference_max):
+    """The fixed-min and fixed-max signals each step is judged against, and a line saying where they
+    come from: recorded sessions when given (checked to be fixed runs of the session's profile), else
+    simulated on the session's configured plant."""
+    config = rec.config
     if reference_min is not None:
         refs = {}
         for setting, ref_path in (("min", Path(reference_min)), ("max", Path(reference_max))):
@@ -168,8 +162,30 @@ def score_session(path: str | Path, session_config, criterion: str | None = None
         reference = "fixed min and max simulated in lockstep on the session's configured plant and sensors"
         if rec.config.session.backend != "mock":
             reference += " (a model of this rig: give recorded references for a real one)"
+    return refs, reference
+
+
+def score_session(path: str | Path, session_config, criterion: str | None = None,
+                  reference_min: str | Path | None = None, reference_max: str | Path | None = None
+                  ) -> SessionScore:
+    """Score every measured step of a stepped-sine session. `session_config(f, path)` reads a file's
+    configuration (rig.cli.session_config). `criterion`: default, the one the session's commands
+    followed, else the configuration's."""
+    path = _session_file(Path(path))
+    rec = _read(path, session_config)
+    config, fs = rec.config, rec.sample_rate_hz
+    criterion = _criterion(rec, criterion)
+    if (reference_min is None) != (reference_max is None):
+        raise ScoreError("give both reference sessions (fixed min and fixed max) or neither")
+    name = CRITERION_SIGNAL[criterion]
+    t_end = float(rec.signals["time"][-1]) + 1.0 / fs
+    steps = make_profile(config.profile, fs, config.plant.vibrator).steps()
+    measured = [s for s in steps if s.end_s <= t_end + 1e-9]
+    if not measured:
+        raise ScoreError(f"{path}: the session ends before its first step is measured")
     if not rec.control:
         raise ScoreError(f"{path}: the session has no /control group (no command to judge)")
+    refs, reference = _references(rec, measured, session_config, reference_min, reference_max)
     t_cmd, u = rec.control["time"], rec.control["damping"]
     out = []
     for k, s in enumerate(measured):
