@@ -50,6 +50,12 @@ for the two-period readings.
 What a reading promises (tests/test_input_amplitude.py): within 5 % of the input once the modes
 have stopped ringing, within 15 % while they ring after a start or a step.
 
+The reading's turn from a period to the next also gives the input's frequency (`input_frequency`):
+the demodulation's, averaged over the stretch the turn was taken on, plus the turn a period over
+2 pi. It is the tyre force's, in which the wheel's ringing cancels, and it is what the policy's
+settled decisions take (tests/test_input_amplitude.py: within the policy's settled margin, 0.5 %,
+while the estimate converges by up to 4 %).
+
 Kernel: `step(state, params, f_hz, a_wheel, a_body) -> amplitude_m` (0 when no reading is given).
 """
 
@@ -78,18 +84,19 @@ WINDOW_PERIODS = 2.0  # the triangular window's length
 # within a window (after 0.555 -> 10.91 Hz at 2.7 mm it read 2.29 mm 0.35 s after the step, the
 # estimate following the ringing at 11.7 Hz)
 RING_S = 0.3
-N_CHANNELS = 4  # real and imaginary parts of the demodulated wheel and body accelerations
+N_CHANNELS = 5  # real and imaginary parts of the demodulated wheel and body accelerations, and the
+# demodulation's frequency (averaged as they are: the frequency their phase was taken at)
 
 P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N = range(9)
 N_PARAMS = 9
 # state: the reference's phasor (cos, sin), the frequency last demodulated at, the estimate's running
 # mean and samples since it was last reset, samples in, the ring's write index, the last reading, the
 # sample count when the tyre was last unloaded, samples since the checks last failed, the last
-# sample's amplitude (checked or not); then the rings of running sums:
-# the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then the rings of the
-# reading's phasor (re, im: 2 x n)
-S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST = range(11)
-S_RINGS = 11
+# sample's amplitude (checked or not), the input's frequency with the reading (0 without); then the
+# rings of running sums: the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then the rings of the
+# reading's phasor (re, im: 2 x n) and of the averaged demodulation frequency (n)
+S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST, S_F_INPUT = range(12)
+S_RINGS = 12
 TAN_TURN = math.tan(2.0 * math.pi * TURN_TOL)  # the phase check without an atan2 (a turn below pi / 2)
 SMALL_STEP = 0.5  # rad a sample: below it the reference turns by a series, not cos and sin
 
@@ -108,7 +115,7 @@ def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, uns
     lift_n = LIFT_SHARE * (sprung_mass_kg + unsprung_mass_kg) * gravity_m_s2 if tyre_stiffness_n_m > 0 else math.inf
     p = np.array([fs, f_min, f_max, float(n), sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m,
                   tyre_damping_ns_m, lift_n])
-    s = np.zeros(S_RINGS + (2 * N_CHANNELS + 2) * n)
+    s = np.zeros(S_RINGS + (2 * N_CHANNELS + 3) * n)
     s[S_COS] = 1.0
     s[S_LIFT_AT] = -math.inf
     return p, s
@@ -221,6 +228,7 @@ def step(s, p, f_hz, a_wheel, a_body):
     x2 = _channel(s, first + n, second + n, n, prev, idx, n0, frac, length, -a_wheel * sn)
     b2 = _channel(s, first + 2 * n, second + 2 * n, n, prev, idx, n0, frac, length, a_body * c)
     y2 = _channel(s, first + 3 * n, second + 3 * n, n, prev, idx, n0, frac, length, -a_body * sn)
+    f2 = _channel(s, first + 4 * n, second + 4 * n, n, prev, idx, n0, frac, length, f)
     if idx == 0:
         # the running sums grow with time: rebased once a ring's length, so that their differences
         # keep the precision of the samples (every entry shifted alike: the differences stay)
@@ -235,6 +243,7 @@ def step(s, p, f_hz, a_wheel, a_body):
     history = second + N_CHANNELS * n
     s[history + idx] = hr
     s[history + n + idx] = hi
+    s[history + 2 * n + idx] = f2
     lr = _period_ago(s, history, n, idx, n0, frac)
     li = _period_ago(s, history + n, n, idx, n0, frac)
     amp = math.sqrt(hr * hr + hi * hi)
@@ -263,4 +272,26 @@ def step(s, p, f_hz, a_wheel, a_body):
         s[S_PASSING] = 0.0
     out = amp if s[S_PASSING] >= PASSING_S * fs else 0.0
     s[S_AMP] = out
+    # the input's own frequency: the demodulation's plus the reading's turn over a period (see
+    # `input_frequency`)
+    # demodulation's frequency over the stretch between the two windows' centres (a period and two
+    # back): while the estimate converges it is not the one now (after 6.62 -> 1.665 Hz at 5 mm the
+    # mean came down by 0.0027 Hz/s, and the frequency now read 0.0019 Hz low 6 s after the step)
+    if out > 0.0:
+        f_then = 0.5 * (f2 + _period_ago(s, history + 2 * n, n, idx, n0, frac))
+        s[S_F_INPUT] = f_then + f * math.atan2(hi * lr - hr * li, dot) / (2.0 * math.pi)
+    else:
+        s[S_F_INPUT] = 0.0
     return out
+
+
+@njit(cache=True, inline="always")
+def input_frequency(s):
+    """The input's frequency (Hz) with the last reading, 0 without one. The reading is the input's
+    phasor demodulated at the estimate's running mean, and it turns by 2 pi (f_input / f - 1) a period
+    of it: a second opinion on the frequency from the tyre force, in which the wheel's ringing
+    cancels (Newton, above), where the identifier reads the wheel alone. At minimum damping and 1 mm
+    stick/slip rings the wheel twice a period and the zero-crossing readings of 2.25 Hz beat by +-1 %
+    about a mean of 2.265 Hz for seconds (2.262 Hz is safety's point there, and maximum damping is
+    right below it)."""
+    return s[S_F_INPUT]

@@ -39,10 +39,11 @@ Skyhook / groundhook (two-state): from velocities estimated from measured signal
 velocity by leaky integration of the body acceleration, the relative velocity by a filtered
 derivative of the suspension deflection, the wheel velocity as their sum.
 
-Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m) -> u`,
+Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m, f_input_hz) -> u`,
 one sample at a time; `amplitude` is what the gate judges (the wheel acceleration's fundamental, m/s^2),
 `input_amplitude_m` the input's displacement amplitude for the schedule (m), 0 while there is no
-reading of it.
+reading of it, `f_input_hz` the input's frequency read with it (0 without; the settled decisions take
+it for the estimate's mean).
 """
 
 from __future__ import annotations
@@ -422,7 +423,7 @@ def _update_points(s, p, input_amp, may_change, f_mean, t):
 
 
 @njit(cache=True, error_model="numpy")
-def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
+def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input=0.0):
     mode = int(p[P_MODE])
     dt = p[P_DT]
     # velocity estimates from measured signals (kept current in every mode)
@@ -558,7 +559,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             if steady and not drifting and (first_after_step or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
-                f_band = s[S_F_MEAN]
+                # the input's frequency from the tyre force where the lock-in reads it: the wheel's
+                # own ringing, which can hold the identifier's mean on the setting's side of a point
+                # (see controller.input_amplitude.input_frequency), cancels in it. Not further from
+                # the mean than the wide margin: the lock-in's turn check passes readings up to 5 %
+                # off in frequency (the first after 18.518 -> 1.711 Hz at 2.6 mm turned as 1.789 Hz
+                # would, the mean at 1.730 Hz), and that far the two are about different inputs
+                f_band = f_input if (f_input > 0.0 and input_amp > 0.0 and within_factor(
+                    f_input, s[S_F_MEAN], 1.0 + p[P_HYST])) else s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step or tight:
                     h_cap *= FIRST_DECISION_SHARE

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from controller import input_amplitude
 from controller.dsp import within_factor
+from controller.input_amplitude import WINDOW_PERIODS
 from daq.session import open_session, read_group
 from rig.config import load_config
 from rig.lockstep import run_lockstep
@@ -135,3 +136,41 @@ def test_no_reading_without_a_frequency_and_bad_parameters_are_refused():
         input_amplitude.make(1000.0, 5.0, 1.0)
     with pytest.raises(ValueError):
         input_amplitude.make(1000.0, 0.5, 25.0, -1.0)
+
+
+# the input's frequency read with a settled reading: within the switching policy's settled margin
+# (0.5 %: configs/mock.toml's settled_hysteresis), since the policy's settled decisions take it for
+# the estimate's mean (controller.policy), and a reading further off than the margin takes the band
+# across a point from the wrong side
+FREQUENCY_TOLERANCE = 0.005
+
+
+@settings(max_examples=10, deadline=None)
+@given(f_hz=LOG_FREQUENCY, amplitude_mm=st.floats(1.0, 5.0), damping=st.sampled_from(["min", "max"]),
+       offset=st.floats(-0.04, 0.04), tau_s=st.floats(0.5, 3.0))
+def test_the_input_frequency_read_with_a_reading_is_the_inputs_while_the_estimate_converges(
+        tmp_path_factory, f_hz, amplitude_mm, damping, offset, tau_s):
+    # an estimate off by `offset` converging on the input with time constant tau_s from the start of
+    # the measured part, within the lock-in's tolerance (REF_TOL) throughout: as an identifier's mean
+    # still converging after a step, which the demodulation follows
+    settle = 5.0 + 2.0 / f_hz
+    measure_s = 2.0 + 2.0 * WINDOW_PERIODS / f_hz
+    sig, _, config = session(tmp_path_factory.mktemp("frequency"), damping, [f_hz], amplitude_mm / 1000, settle,
+                             measure_s)
+    t = sig["time"]
+    f_est = f_hz * (1.0 + offset * np.exp(-np.clip(t - settle, 0.0, None) / tau_s))
+    lp = linearised(config.plant)
+    c = config.controller
+    p, s = input_amplitude.make(config.session.sample_rate_hz, c.min_frequency_hz, c.max_frequency_hz,
+                                lp.M, lp.m, lp.k_m, lp.c_m, config.plant.gravity_m_s2)
+    f_read = np.zeros(len(t))
+    for i in range(len(t)):
+        if input_amplitude.step(s, p, float(f_est[i]), float(sig["a_wheel"][i]), float(sig["a_body"][i])) > 0.0:
+            f_read[i] = s[input_amplitude.S_F_INPUT]
+    # from two windows into the measured part (before it, the estimate was the input's all along)
+    measured = (t >= settle + 2.0 * WINDOW_PERIODS / f_hz) & (t < settle + measure_s) & (f_read > 0.0)
+    assume(np.any(measured))  # a tyre off the road gives no reading
+    errors = f_read[measured] / f_hz - 1.0
+    assert np.all(np.abs(errors) <= FREQUENCY_TOLERANCE), (
+        f"{f_hz} Hz, {amplitude_mm:.2f} mm, {damping}, estimate {offset:+.1%} converging over {tau_s:.2f} s: "
+        f"the input's frequency read {errors.min():+.3%} .. {errors.max():+.3%} off")

@@ -439,3 +439,36 @@ def test_a_decision_on_a_steps_transient_is_taken_again_where_the_readings_settl
     expected = 1.0 if below else 0.0  # max below the point, min above
     judged = after[int((1.0 + 2.0 / f_to) * FS):]
     assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), off=st.floats(0.003, 0.01), bias=st.floats(0.006, 0.015),
+       from_below=st.booleans(), beat=st.floats(0.0, 0.004), seed=st.integers(0, 2**31 - 1))
+def test_settled_decisions_follow_the_inputs_frequency_read_from_the_tyre_force(point, off, bias, from_below,
+                                                                                 beat, seed):
+    # at minimum damping and 1 mm stick/slip rings the wheel, and the zero-crossing readings of a
+    # 2.25 Hz input beat by +-1 % about 2.265 Hz, the far side of safety's point at 2.262 Hz, for
+    # seconds; the lock-in's reading of the tyre force gave 2.25 Hz. Required: an input `off` on one
+    # side of a point whose identifier readings sit `bias` on the other (a beat on them), the two
+    # within the wide margin (3 %) of each other, while the lock-in reads the input, has the input's
+    # side's setting a second after the reading comes
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    sign = -1.0 if from_below else 1.0
+    f_true = point * (1.0 + sign * off)
+    f_read = point * (1.0 - sign * bias)
+    right = 1.0 if f_true < point else 0.0
+    t = 0.0
+    for _ in range(int(3.0 * FS)):  # the step before, from far on the readings' side, read there
+        policy.decide(s, p, t, f_read * 2.0 ** -sign, 1.0, True, 0.0, 0.0, 0.001, f_read * 2.0 ** -sign)
+        t += 1.0 / FS
+    step = t
+    for _ in range(int(6.0 * FS)):
+        f = f_read * (1.0 + beat * math.sin(2.0 * math.pi * 0.3 * t)) * (1.0 + 1e-4 * rng.standard_normal())
+        reading = 0.001 if t >= step + 2.0 else 0.0  # the lock-in's first reading 2 s after the step
+        u = policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, f_true if reading else 0.0)
+        if t >= step + 3.0:
+            assert u == right, (f"input {f_true:.4f} Hz, readings about {f_read:.4f} Hz, point {point:.4f} Hz: "
+                                f"u = {u:g} {t - step:.2f} s after the step")
+        t += 1.0 / FS
