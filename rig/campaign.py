@@ -498,22 +498,59 @@ def _line_groups(rows: list[dict], spec: Spec) -> dict[str, list[dict]]:
     return groups
 
 
+MAX_PANELS = 12  # beyond that many combinations of the non-numeric axes, one panel with a line each
+
+
 def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: str) -> None:
-    """The metric against a numeric axis, averaged over the other axes: a line per group."""
+    """The metric against a numeric axis, averaged over the other numeric axes: a panel per value of
+    the axes that are not numbers (a road class each), a line per strategy in one colour throughout,
+    one legend beside them; a log scale where the values span more than POSITIVE_SPAN."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-    for name, group in _line_groups(rows, spec).items():
-        xs = sorted({float(r[axis]) for r in group})
-        ys = [np.nanmean([r[metric] for r in group if float(r[axis]) == x]) for x in xs]
-        ax.plot(xs, ys, marker="o", label=name)
-    ax.set_xlabel(axis)
-    ax.set_ylabel(metric + (" (mean over the other axes)" if len(spec.axes) > 1 else ""))
-    ax.grid(True, alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
+    labelled = [a.key for a in spec.axes if not _numeric(a)]
+    ok = [r for r in rows if not r["error"]]
+    combos = sorted({tuple(_text(r[k]) for k in labelled) for r in ok})
+    if len(combos) > MAX_PANELS:  # too many to show apart: every group a line in one panel
+        panels = {"": _line_groups(ok, spec)}
+    else:
+        panels = {}
+        for combo in combos:
+            title = ", ".join(f"{k.rsplit('.', 1)[-1]} = {v}" for k, v in zip(labelled, combo, strict=True))
+            inside = [r for r in ok if tuple(_text(r[k]) for k in labelled) == combo]
+            panels[title] = {s: [r for r in inside if r["strategy"] == s] for s in spec.strategies}
+    names = list(dict.fromkeys(n for lines in panels.values() for n in lines))
+    colours = {n: plt.get_cmap("tab10" if len(names) <= 10 else "tab20")(i % 20) for i, n in enumerate(names)}
+    ncols = min(4, len(panels))
+    nrows = math.ceil(len(panels) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.8, 2.8 * nrows + 0.4), squeeze=False,
+                             sharex=True, sharey=True, constrained_layout=True)
+    values = []
+    for ax, (title, lines) in zip(axes.flat, panels.items(), strict=False):
+        for name, group in lines.items():
+            xs = sorted({float(r[axis]) for r in group})
+            ys = [np.nanmean([r[metric] for r in group if float(r[axis]) == x]) for x in xs]
+            if xs:
+                ax.plot(xs, ys, marker="o", color=colours[name], label=name)
+                values += [y for y in ys if math.isfinite(y)]
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    positive = [v for v in values if v > 0]
+    if positive and len(positive) == len(values) and max(positive) > POSITIVE_SPAN * min(positive):
+        axes.flat[0].set_yscale("log")
+    fig.supxlabel(axis, fontsize=9)
+    fig.supylabel(metric, fontsize=9)
+    if len(spec.axes) - len(labelled) > 1:
+        fig.suptitle("mean over the other numeric axes", fontsize=9)
+    handles = {n: h for ax in axes.flat for h, n in zip(*ax.get_legend_handles_labels(), strict=True)}
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=7)
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+POSITIVE_SPAN = 20.0
 
 
 def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title: str) -> None:
