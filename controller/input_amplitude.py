@@ -93,8 +93,8 @@ N_PARAMS = 9
 # mean and samples since it was last reset, samples in, the ring's write index, the last reading, the
 # sample count when the tyre was last unloaded, samples since the checks last failed, the last
 # sample's amplitude (checked or not), the input's frequency with the reading (0 without); then the
-# rings of running sums: the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then the rings of the
-# reading's phasor (re, im: 2 x n) and of the averaged demodulation frequency (n)
+# rings of running sums: the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then
+# the rings of the reading's phasor (re, im: 2 x n) and of the averaged demodulation frequency (n)
 S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST, S_F_INPUT = range(12)
 S_RINGS = 12
 TAN_TURN = math.tan(2.0 * math.pi * TURN_TOL)  # the phase check without an atan2 (a turn below pi / 2)
@@ -272,11 +272,9 @@ def step(s, p, f_hz, a_wheel, a_body):
         s[S_PASSING] = 0.0
     out = amp if s[S_PASSING] >= PASSING_S * fs else 0.0
     s[S_AMP] = out
-    # the input's own frequency: the demodulation's plus the reading's turn over a period (see
-    # `input_frequency`)
-    # demodulation's frequency over the stretch between the two windows' centres (a period and two
-    # back): while the estimate converges it is not the one now (after 6.62 -> 1.665 Hz at 5 mm the
-    # mean came down by 0.0027 Hz/s, and the frequency now read 0.0019 Hz low 6 s after the step)
+    # the input's own frequency (see `input_frequency`): the reading's turn over a period, added to
+    # the demodulation's frequency over the stretch between the two readings' windows' centres (one
+    # and two periods back), not the one now, which differs while the estimate converges
     if out > 0.0:
         f_then = 0.5 * (f2 + _period_ago(s, history + 2 * n, n, idx, n0, frac))
         s[S_F_INPUT] = f_then + f * math.atan2(hi * lr - hr * li, dot) / (2.0 * math.pi)
@@ -289,9 +287,8 @@ def step(s, p, f_hz, a_wheel, a_body):
 def input_frequency(s):
     """The input's frequency (Hz) with the last reading, 0 without one. The reading is the input's
     phasor demodulated at the estimate's running mean, and it turns by 2 pi (f_input / f - 1) a period
-    of it: a second opinion on the frequency from the tyre force, in which the wheel's ringing
-    cancels (Newton, above), where the identifier reads the wheel alone. At minimum damping and 1 mm
-    stick/slip rings the wheel twice a period and the zero-crossing readings of 2.25 Hz beat by +-1 %
-    about a mean of 2.265 Hz for seconds (2.262 Hz is safety's point there, and maximum damping is
-    right below it)."""
+    of it: a second opinion on the frequency from the tyre force, in which the forces between body
+    and wheel cancel (Newton, above), where the identifier reads the wheel alone. At minimum damping
+    stick/slip rings the wheel twice a period, and at 1 mm the zero-crossing readings of a 2.25 Hz
+    input sat about 2.265 Hz for seconds, across safety's point at 2.262 Hz; this read 2.249-2.254 Hz."""
     return s[S_F_INPUT]
