@@ -18,6 +18,7 @@ import numpy as np
 import tomli_w
 
 from controller.linear import CRITERION_OUTPUT, crossovers_hz
+from controller.policy import MAX_SET_POINTS, without_narrow_bands
 from controller.switching import SwitchingPoints, computed_points
 from daq.session import open_session, read_group
 from hil.profiles import (
@@ -192,9 +193,25 @@ def calibrate(config: Config, sessions_dir: Path, frequencies_hz: list[float] | 
             merged = sorted(zip(list(frequencies_hz) + fine,
                                 np.concatenate([ratios(gains["min"], gains["max"]), r_fine]), strict=True))
             found[c] = crossovers_from_ratios([m[0] for m in merged], np.array([m[1] for m in merged]))
-    points = {c: SwitchingPoints(pts, first, "calibrated") for c, (pts, first) in found.items()}
+    h = config.controller.hysteresis
+    points = {c: SwitchingPoints(_kept_points(pts, c, h, cfg.profile.amplitude_m), first, "calibrated")
+              for c, (pts, first) in found.items()}
     return Calibration(points, list(frequencies_hz), gains["min"], gains["max"], summaries, cfg.profile.amplitude_m,
                        fine)
+
+
+def _kept_points(points: list[float], criterion: str, hysteresis: float, amplitude_m: float) -> list[float]:
+    """The crossovers less the bands narrower than the hysteresis, which the policy drops anyway (the
+    estimate's own ripple would cross them both ways): at 3.6 mm on a plant with 15 % more mass the
+    travel gains crossed 10 times between 1.101 and 1.199 Hz, and a file of 10 points no command
+    could load. More than a set holds even then is an error of the calibration, said here."""
+    kept = without_narrow_bands(points, hysteresis)
+    if len(kept) > MAX_SET_POINTS:
+        raise ValueError(f"{criterion}: the min- and max-damping gains cross {len(kept)} times between "
+                         f"{kept[0]:g} and {kept[-1]:g} Hz at {amplitude_m * 1000:g} mm, bands narrower than "
+                         f"the {hysteresis:.0%} hysteresis left out; a set of switching points holds at most "
+                         f"{MAX_SET_POINTS}")
+    return kept
 
 
 Schedule = dict[str, list[tuple[float, list[float], str]]]

@@ -14,6 +14,8 @@ from daq.session import open_session, read_group
 from rig.cli import main
 from rig.config import load_config
 
+from .conftest import CONFIGS
+
 
 def test_identify_recovers_a_known_frequency_schedule(tmp_path, capsys):
     # a minimal input: only what identify needs
@@ -126,3 +128,34 @@ def test_the_robust_ratio_picks_the_setting_whose_worst_case_is_nearer_the_envel
         np.testing.assert_allclose(robust, r[0], atol=1e-12)
     # a step no history could judge (both gains zero) stays undecided
     assert np.isnan(robust_log_ratios([np.array([np.nan]), np.array([np.nan])]))[0]
+
+
+@settings(max_examples=30, deadline=None)
+@given(start=st.floats(0.6, 15.0), crossings=st.integers(9, 16), spacing=st.floats(0.002, 0.014),
+       wide=st.lists(st.floats(0.5, 20.0), min_size=0, max_size=4))
+def test_calibrated_points_are_a_set_the_policy_and_the_loader_take(start, crossings, spacing, wide):
+    # at 3.6 mm on a plant with 15 % more mass the travel gains crossed 10 times between 1.101 and
+    # 1.199 Hz, and the calibration wrote a file no command could load (at most 8 points a set).
+    # Required: crossovers that close bands narrower than the hysteresis are written as the policy
+    # takes them (without those bands), and the file loads
+    from controller.config import SwitchingConfig
+    from controller.policy import MAX_SET_POINTS, without_narrow_bands
+    from rig.study import _kept_points
+
+    config = load_config(CONFIGS / "mock.toml")
+    h = config.controller.hysteresis
+    dense = [start * (1.0 + spacing) ** k for k in range(crossings)]
+    points = sorted(set(dense) | {f for f in wide if all(abs(f / d - 1.0) > 2 * h for d in dense)})
+    expected = without_narrow_bands(points, h)
+    if len(expected) > MAX_SET_POINTS:
+        with pytest.raises(ValueError, match="at most"):
+            _kept_points(points, "travel", h, 0.0036)
+        return
+    kept = _kept_points(points, "travel", h, 0.0036)
+    assert kept == expected and len(kept) <= MAX_SET_POINTS
+    # what the loader takes: a schedule of this set at one amplitude (as rig calibrate writes it)
+    sw = SwitchingConfig(amplitudes_m=[0.0036], travel_by_amplitude_hz=[[round(f, 4) for f in kept]],
+                         travel_first_by_amplitude=["max"], safety_by_amplitude_hz=[[]],
+                         safety_first_by_amplitude=["max"], comfort_by_amplitude_hz=[[]],
+                         comfort_first_by_amplitude=["max"])
+    assert len(sw.travel_by_amplitude_hz[0]) == len(kept)
