@@ -138,3 +138,8 @@ def test_the_sensor_description_names_each_channel_with_its_unit(mock_config):
     assert all(name in text for name in SENSOR_CHANNELS)
     # configs/mock.toml: 5.5e-3 m/s^2 on the accelerometers, 2e-5 m on the suspension's LVDT
     assert "a_wheel 5.5 mm/s^2" in text and "defl_susp 20 um" in text
+
+
+def test_a_negative_seed_is_refused_by_name(capsys):
+    assert main(["robustness", "--seed", "-5", "--frequencies", "3"]) == 2
+    assert "--seed" in capsys.readouterr().err
