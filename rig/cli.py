@@ -703,15 +703,19 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
     table = Table(title=f"robustness, {spec.identifier}, {'calibrated' if args.calibrate else 'configured'} "
                         f"points, seed {args.seed}: frequencies "
                         + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
-    for col in ("criterion", "step", "mm", "plant", "right", "switches", "median err", "settle (periods)",
-                "gain ratio", "ok"):
-        table.add_column(col, justify="right" if col not in ("criterion", "plant", "step") else "left")
+    for col in ("criterion", "step", "mm", "plant", "right setting", "right", "switches", "median err",
+                "settle (periods)", "gain ratio", "ok"):
+        table.add_column(col, justify="right" if col not in ("criterion", "plant", "step", "right setting") else "left")
     for r in results[:25]:
         c = r.case
+        # where both are right (within the gain target of each other) the setting does not matter, and
+        # only the switch count can miss
+        levels = rb.right_levels(r.gain_min, r.gain_max)
+        right_setting = " and ".join("min" if level == 0.0 else "max" for level in levels)
         table.add_row(c.criterion, f"{c.f1_hz:g} -> {c.f2_hz:g} Hz", f"{c.amplitude_m * 1000:g}", c.variant.label,
-                      f"{100 * r.right_fraction:.1f} %", str(r.switches), f"{100 * r.median_error:.2f} %",
-                      f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)", f"{r.gain_ratio:.3f}",
-                      "yes" if r.passed else "[red]no[/red]")
+                      right_setting, f"{100 * r.right_fraction:.1f} %", str(r.switches),
+                      f"{100 * r.median_error:.2f} %", f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)",
+                      f"{r.gain_ratio:.3f}", "yes" if r.passed else "[red]no[/red]")
     return table
 
 
