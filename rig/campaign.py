@@ -499,6 +499,7 @@ def _line_groups(rows: list[dict], spec: Spec) -> dict[str, list[dict]]:
 
 
 MAX_PANELS = 12  # beyond that many combinations of the non-numeric axes, one panel with a line each
+POSITIVE_SPAN = 20.0  # values spanning more than this ratio are plotted on a log scale
 
 
 def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: str) -> None:
@@ -509,14 +510,15 @@ def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: s
 
     labelled = [a.key for a in spec.axes if not _numeric(a)]
     ok = [r for r in rows if not r["error"]]
-    combos = sorted({tuple(_text(r[k]) for k in labelled) for r in ok})
-    if len(combos) > MAX_PANELS:  # too many to show apart: every group a line in one panel
+    by_combo: dict[tuple, list[dict]] = {}
+    for r in ok:
+        by_combo.setdefault(tuple(_text(r[k]) for k in labelled), []).append(r)
+    if len(by_combo) > MAX_PANELS:  # too many to show apart: every group a line in one panel
         panels = {"": _line_groups(ok, spec)}
     else:
         panels = {}
-        for combo in combos:
+        for combo, inside in sorted(by_combo.items()):
             title = ", ".join(f"{k.rsplit('.', 1)[-1]} = {v}" for k, v in zip(labelled, combo, strict=True))
-            inside = [r for r in ok if tuple(_text(r[k]) for k in labelled) == combo]
             panels[title] = {s: [r for r in inside if r["strategy"] == s] for s in spec.strategies}
     names = list(dict.fromkeys(n for lines in panels.values() for n in lines))
     colours = {n: plt.get_cmap("tab10" if len(names) <= 10 else "tab20")(i % 20) for i, n in enumerate(names)}
@@ -548,9 +550,6 @@ def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: s
         fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=7)
     fig.savefig(path, dpi=90)
     plt.close(fig)
-
-
-POSITIVE_SPAN = 20.0
 
 
 def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title: str) -> None:

@@ -180,6 +180,11 @@ def right_levels(g_min: float, g_max: float) -> list[float]:
     return [level for level, g in ((0.0, g_min), (1.0, g_max)) if g <= GAIN_TARGET * lower]
 
 
+def right_settings(g_min: float, g_max: float) -> tuple[str, ...]:
+    """`right_levels` by name: ("min",), ("max",) or ("min", "max")."""
+    return tuple("min" if level == 0.0 else "max" for level in right_levels(g_min, g_max))
+
+
 def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
     """The commands of a judging window: the fraction at a right setting (0 = min, 1 = max; NaN for
     an empty window) and how often the command changed."""

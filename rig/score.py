@@ -27,7 +27,7 @@ from hil.profiles import SteppedSineProfileConfig, make_profile
 from viewer.gains import CRITERION_SIGNAL, Step, hann_gain, whole_periods
 
 from .config import Config
-from .robustness import GAIN_TARGET, RIGHT_TARGET, SWITCH_TARGET, judge_window, right_levels, simulate
+from .robustness import GAIN_TARGET, RIGHT_TARGET, SWITCH_TARGET, judge_window, right_levels, right_settings, simulate
 from .strategies import make_damping
 
 
@@ -196,7 +196,7 @@ def score_session(path: str | Path, session_config, criterion: str | None = None
         except ScoreError as exc:
             raise ScoreError(f"{path}: {exc}") from None
         levels = right_levels(g_min, g_max)
-        right = tuple("min" if level == 0.0 else "max" for level in levels)
+        right = right_settings(g_min, g_max)
         in_window = (t_cmd >= s.start_s + 1.0 + 2.0 / s.frequency_hz) & (t_cmd < s.end_s)
         fraction, switches = judge_window(u[in_window], levels)
         out.append(StepScore(k + 1, s.frequency_hz, s.amplitude_m, g_min, g_max, g_session, right, fraction,
