@@ -423,7 +423,7 @@ def _update_points(s, p, input_amp, may_change, f_mean, t):
 
 
 @njit(cache=True, error_model="numpy")
-def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input=0.0):
+def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
     mode = int(p[P_MODE])
     dt = p[P_DT]
     # velocity estimates from measured signals (kept current in every mode)

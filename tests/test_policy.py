@@ -23,7 +23,7 @@ def run(p, s, freqs, amp=1.0, valid=True, a_body=None, defl=None, t0=0.0):
     defl = np.zeros(n) if defl is None else defl
     amps = np.broadcast_to(amp, (n,))
     valids = np.broadcast_to(valid, (n,))
-    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i], 0.0)
+    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i], 0.0, 0.0)
                      for i in range(n)])
 
 
@@ -123,14 +123,14 @@ def test_a_schedule_takes_the_set_of_the_input_amplitude():
     schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
     for amp_m, expected in ((0.001, 0.0), (0.005, 1.0)):
         p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
-        u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m) for i in range(5000)]
+        u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m, 0.0) for i in range(5000)]
         assert u[-1] == expected, amp_m
 
 
 def _points_in_force(schedule, amplitude_m, f=5.0, seconds=3.0):
     p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
     for i in range(int(seconds * FS)):
-        policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, amplitude_m)
+        policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, amplitude_m, 0.0)
     n = int(s[policy.S_WORK + policy.Q_N_POINTS])
     first = "max" if s[policy.S_WORK + policy.Q_FIRST] == 1.0 else "min"
     return list(s[policy.S_WORK + policy.Q_POINTS:policy.S_WORK + policy.Q_POINTS + n]), first
@@ -192,11 +192,11 @@ def test_after_a_switch_the_policy_does_not_believe_what_the_switch_disturbed():
     p, s = policy.make("adaptive", FS, [10.6], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0)
     f = 9.0  # below the point: max
     for i in range(1000):
-        u_prev = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
+        u_prev = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0, 0.0)
     assert u_prev == 1.0
     switches, f = 0, 11.4  # the input steps above: one switch to min is right
     for i in range(1000, 9000):
-        u = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
+        u = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0, 0.0)
         if u != u_prev:
             switches += 1
             f = 11.4 if u == 1.0 else 9.9  # the switch's own disturbance: towards the switch back ...
@@ -402,14 +402,14 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
                        schedule=schedule, settled_hysteresis=0.005)
     t = 0.0
     for _ in range(int(4.0 * FS)):  # a steady 14.8 Hz input read at 1.70 mm
-        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017)
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
     for _ in range(50):  # the leak: 9 % low, the estimate not yet moved
-        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155)
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
-    policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0)  # the estimate moves, no reading
+    policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
 
 
