@@ -30,8 +30,10 @@ the one set has and the other has not: such a band closes to nothing at its cent
 narrow maximum band near 13.4-14.3 Hz at 2 mm, gone at 2.5 mm), and is dropped where it is narrower
 than the hysteresis. Sets that do not pair up (5 mm's minimum band below 1.17 Hz, which 3.5 mm has
 not) are not blended: the nearer is taken, changed only when the other is nearer by SET_HYSTERESIS.
-The points are rebuilt on a steady estimate only (nor while the band is frozen after a switch), when
-the reading has moved by REBUILD_SHARE; on a change the band is that of the estimate in the new set.
+The schedule reads the mean of the input's amplitude readings (over AMP_MEAN_PERIODS, started again at
+each step of the input): single readings scatter by more than the sets' hysteresis. The points are
+rebuilt on a steady estimate only (nor while the band is frozen after a switch), when that mean has
+moved by REBUILD_SHARE; on a change the band is that of the estimate in the new set.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -123,6 +125,18 @@ LEAK_S = 0.1
 # within about a second; a switch's own beat (after a switch) comes later than that, or is frozen out
 RETAKE_S = 1.0
 LOG_REBUILD = math.log(1.0 + REBUILD_SHARE)
+# the schedule takes the mean of an input's amplitude readings (in logarithm): the plain mean of the
+# readings so far, then a running mean over this many periods of the estimate's mean. Single readings
+# scatter by up to 5 % (controller.input_amplitude's promise), more than SET_HYSTERESIS allows
+# about the middle between two sets: at 0.76 Hz and 1.18 mm they ran from 1.126 to 1.195 mm, across
+# both edges between the 1.1 and 1.2 mm sets (minimum below 10.6 Hz and maximum below 2.109 Hz), two
+# switches where either setting was right. Over three periods the mean of readings spread evenly
+# over +-4.7 % still crossed both edges (tests/test_policy.py); over eight its scatter is a third of
+# the hysteresis
+AMP_MEAN_PERIODS = 8.0
+# a reading this far from the mean is another input (a new amplitude at the same frequency): the mean
+# starts again from it; as it does at every step of the estimate (BLANK_BEYOND)
+LOG_AMP_JUMP = math.log(1.1)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -145,12 +159,14 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT) = range(30)
+ S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT) = range(32)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
 # rebuild, and when that was (a rebuild just before the estimate moves is undone, see LEAK_PERIODS)
-S_WORK = 30
+# S_AMP_MEAN, S_AMP_COUNT: the running mean of the log amplitude readings of this input, and how many
+# samples of readings it holds (see AMP_MEAN_PERIODS)
+S_WORK = 32
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -422,6 +438,23 @@ def _update_points(s, p, input_amp, may_change, f_mean, t):
     return 2 if after != before or not math.isfinite(built) else 1
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _amplitude_mean(s, input_amp, f_mean, dt):
+    """The mean of this input's amplitude readings (m) with the reading input_amp (0: none, and 0 is
+    returned) taken in; see AMP_MEAN_PERIODS."""
+    if not input_amp > 0.0:
+        return 0.0
+    x = math.log(input_amp)
+    if s[S_AMP_COUNT] == 0.0 or abs(x - s[S_AMP_MEAN]) > LOG_AMP_JUMP:
+        s[S_AMP_COUNT] = 0.0
+        s[S_AMP_MEAN] = x
+    count = s[S_AMP_COUNT] + 1.0
+    s[S_AMP_COUNT] = count
+    span = AMP_MEAN_PERIODS / (f_mean * dt) if f_mean > 0.0 else count  # in samples
+    s[S_AMP_MEAN] += (x - s[S_AMP_MEAN]) / min(count, span)
+    return math.exp(s[S_AMP_MEAN])
+
+
 @njit(cache=True, error_model="numpy")
 def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
     mode = int(p[P_MODE])
@@ -465,6 +498,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
         if known and not within_factor(f, s[S_F_STEP], BLANK_BEYOND):  # a step of the input
             s[S_F_STEP] = f
             s[S_STEP_AT] = t
+            s[S_AMP_COUNT] = 0.0  # the amplitude's mean starts again with the new input's readings
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -502,7 +536,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
         # new points' band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
-        rebuilt = _update_points(s, p, input_amp, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t)
+        amp_mean = _amplitude_mean(s, input_amp, s[S_F_MEAN], dt)
+        rebuilt = _update_points(s, p, amp_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:

@@ -180,6 +180,31 @@ def test_sets_that_do_not_pair_up_are_not_blended():
         np.testing.assert_allclose(pts, expected[0])
 
 
+@settings(max_examples=30, deadline=None)
+@given(a_lo=st.floats(0.0008, 0.004), ratio=st.floats(1.06, 1.3), where=st.floats(-0.005, 0.005),
+       f=st.floats(0.6, 8.0), scatter=st.floats(0.02, 0.05), seed=st.integers(0, 2**31 - 1))
+def test_readings_scattering_between_two_sets_that_disagree_move_the_damper_once_at_most(a_lo, ratio, where, f,
+                                                                                        scatter, seed):
+    # a steady input half-way (in log amplitude) between two calibrated sets that do not blend and
+    # disagree at its frequency (the lower: minimum up to 5 f; the upper: maximum below 1.3 f), read
+    # a new value every period anywhere within +-scatter (controller.input_amplitude promises 5 %):
+    # the readings cross both edges of the sets' hysteresis, the schedule must not follow them
+    schedule = [(a_lo, [5.0 * f], "min"), (a_lo * ratio, [1.3 * f, 5.0 * f], "max")]
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    rng = np.random.default_rng(seed)
+    middle = a_lo * math.sqrt(ratio) * (1.0 + where)
+    t, sets = 0.0, []
+    for _ in range(int(40.0 * f)):  # 40 s
+        reading = middle * (1.0 + rng.uniform(-scatter, scatter))
+        for _ in range(int(FS / f)):
+            policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, 0.0)
+            t += 1.0 / FS
+        sets.append(int(s[policy.S_SET]))
+    assert np.count_nonzero(np.diff(sets)) <= 1, sets
+    assert s[policy.S_SWITCHES] <= 2  # (the default set's maximum to the first set's setting, and one more)
+
+
 def test_bands_narrower_than_the_hysteresis_are_dropped():
     assert policy.without_narrow_bands([1.7, 14.0, 14.2], 0.03) == [1.7]
     assert policy.without_narrow_bands([1.7, 13.5, 14.3], 0.03) == [1.7, 13.5, 14.3]
@@ -405,10 +430,11 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
-    for _ in range(50):  # the leak: 9 % low, the estimate not yet moved
+    for _ in range(150):  # the leak: 9 % low for 0.15 s, the estimate not yet moved
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155, 0.0)
         t += 1.0 / FS
-    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
+    # rebuilt on it (on the readings' mean)
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) < 0.0017 / (1.0 + policy.REBUILD_SHARE)
     policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
 
