@@ -200,6 +200,15 @@ def _vibrator_values(displacement_m: float, enable: bool) -> dict:
     return {"displacement": displacement_m, "enable": int(enable)}
 
 
+def socketcand_send_text(frame_id: int, data: bytes) -> str:
+    """socketcand's "send" command for a standard (11-bit) frame, as python-can's socketcand client
+    writes it (its convert_can_message_to_ascii_message: the id in 3 upper-case hex digits, the
+    length and each byte in hex without padding)."""
+    if not 0 <= frame_id <= 0x7FF:
+        raise ValueError(f"CAN id {frame_id:#x} is not a standard (11-bit) id")
+    return f"< send {frame_id:03X} {len(data):X} {' '.join(f'{b:x}' for b in data)} >"
+
+
 class CanDevices(Device):
     """Damper ECU and vibrator controller on one python-can bus, built from the configuration."""
 
@@ -253,42 +262,44 @@ class CanDevices(Device):
             finally:
                 self.bus = None
 
-    def _message(self, name: str, values: dict):
-        import can
-
+    def _frame(self, name: str, values: dict) -> tuple[int, bytes]:
+        """(arbitration id, data) of the message, its rolling counter advanced."""
         data = self.codec.encode(name, values, self.counters[name])
         self.counters[name] = (self.counters[name] + 1) & 0x0F
-        return can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False)
+        return self.codec.frame_id(name), data
 
     def _send(self, name: str, values: dict) -> None:
-        msg = self._message(name, values)
-        self.bus.send(msg)
+        import can
+
+        frame_id, data = self._frame(name, values)
+        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         self.sent += 1
         if self.traffic is not None:
-            self.traffic.append((time.monotonic(), False, msg.arbitration_id, bytes(msg.data)))
+            self.traffic.append((time.monotonic(), False, frame_id, data))
 
-    def send_together(self, messages: list) -> None:
-        """Frames of one tick. On socketcand (TCP) they go in one write: a loopback sendall costs
-        tens of microseconds of the tick's CPU each, the largest part of it (rig bench). python-can
-        has no batch send; its socketcand bus's _tcp_send takes any protocol text (python-can < 5,
-        pinned), and a bus without it gets the frames one by one."""
+    def send_together(self, frames: list[tuple[int, bytes]]) -> None:
+        """Frames (arbitration id, data) of one tick. On socketcand (TCP) they go in one write: a
+        loopback sendall costs tens of microseconds of the tick's CPU each. python-can has no batch
+        send; its socketcand bus's _tcp_send takes any protocol text (python-can < 5, pinned), which
+        is written here without building a can.Message per frame (`socketcand_send_text`). A bus
+        without it gets the frames one by one."""
         tcp_send = getattr(self.bus, "_tcp_send", None)
         if tcp_send is not None:
-            from can.interfaces.socketcand.socketcand import convert_can_message_to_ascii_message
-
-            tcp_send("".join(convert_can_message_to_ascii_message(m) for m in messages))
+            tcp_send("".join(socketcand_send_text(frame_id, data) for frame_id, data in frames))
         else:
-            for m in messages:
-                self.bus.send(m)
-        self.sent += len(messages)
+            import can
+
+            for frame_id, data in frames:
+                self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self.sent += len(frames)
         if self.traffic is not None:
             now = time.monotonic()
-            self.traffic.extend((now, False, m.arbitration_id, bytes(m.data)) for m in messages)
+            self.traffic.extend((now, False, frame_id, data) for frame_id, data in frames)
 
     def send_commands(self, level: float, mode: int, frame_seq: int, displacement_m: float, enable: bool) -> None:
         """The damper command and the vibrator set-point of one tick, sent together."""
-        self.send_together([self._message(DAMPER_CMD, _damper_values(level, mode, frame_seq)),
-                            self._message(VIB_SETPOINT, _vibrator_values(displacement_m, enable))])
+        self.send_together([self._frame(DAMPER_CMD, _damper_values(level, mode, frame_seq)),
+                            self._frame(VIB_SETPOINT, _vibrator_values(displacement_m, enable))])
 
     def send_damper(self, level: float, mode: int, frame_seq: int = 0) -> None:
         """`frame_seq`: the sensor frame the level was computed from (its sequence; the low 16 bits go)."""

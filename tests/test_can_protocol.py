@@ -48,6 +48,44 @@ def test_out_of_range_value_is_refused_at_encode():
         CODEC.encode(DAMPER_CMD, {"level": 1.5, "mode": 1, "frame_seq": 0}, 0)
 
 
+def _drawn_values(draw, msg, beyond: str | None = None):
+    """Values of every signal but the counter and the CRC, within the DBC's range (or, for the one
+    named `beyond`, outside it)."""
+    values = {}
+    for sig in msg.signals:
+        if sig.name in ("counter", "crc"):
+            continue
+        step = sig.conversion.scale
+        if sig.name == beyond:
+            far = draw(st.floats(2.0, 1e3)) * step
+            values[sig.name] = sig.maximum + far if draw(st.booleans()) else sig.minimum - far
+        elif step == 1:
+            values[sig.name] = draw(st.integers(int(sig.minimum), int(sig.maximum)))
+        else:
+            values[sig.name] = draw(st.floats(sig.minimum, sig.maximum))
+    return values
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data(), name=st.sampled_from([DAMPER_CMD, DAMPER_STATUS, VIB_SETPOINT, VIB_STATUS]),
+       counter=st.integers(0, 255))
+def test_the_fast_packer_encodes_as_cantools_does(data, name, counter):
+    # the real-time loop's encoder (FieldPacker) against cantools' strict encode, the same values
+    msg = CODEC.by_name[name]
+    assert CODEC.packers[name] is not None  # every rig message is packed by it
+    values = _drawn_values(data.draw, msg)
+    expected = bytearray(msg.encode({**values, "counter": counter & 0x0F, "crc": 0}, strict=True))
+    expected[7] = crc8(bytes(expected[:7]))
+    assert CODEC.encode(name, values, counter) == bytes(expected)
+    # a value out of range: both refuse it
+    beyond = data.draw(st.sampled_from([s.name for s in msg.signals if s.name not in ("counter", "crc")]))
+    bad = _drawn_values(data.draw, msg, beyond)
+    with pytest.raises(cantools.database.EncodeError):
+        msg.encode({**bad, "counter": 0, "crc": 0}, strict=True)
+    with pytest.raises(cantools.database.EncodeError, match=beyond):
+        CODEC.encode(name, bad, counter)
+
+
 def test_lost_frames_show_as_counter_jumps():
     checker = MessageChecker(CODEC)
     for k in (0, 1, 2, 5, 6, 6):
@@ -74,6 +112,25 @@ def test_any_single_bit_error_is_caught(byte, bit):
     checker = MessageChecker(CODEC)
     assert checker.check(CODEC.frame_id(VIB_SETPOINT), bytes(data)) is None
     assert checker.counters.bad_crc == 1
+
+
+@settings(max_examples=200, deadline=None)
+@given(frame_id=st.integers(0, 0x7FF), data=st.binary(max_size=8))
+def test_the_socketcand_text_is_python_cans(frame_id, data):
+    import can
+    from can.interfaces.socketcand.socketcand import convert_can_message_to_ascii_message
+
+    from daq.devices import socketcand_send_text
+
+    msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+    assert socketcand_send_text(frame_id, data) == convert_can_message_to_ascii_message(msg)
+
+
+def test_an_extended_id_is_refused_by_the_socketcand_text():
+    from daq.devices import socketcand_send_text
+
+    with pytest.raises(ValueError, match="11-bit"):
+        socketcand_send_text(0x800, b"\x00")
 
 
 @pytest.mark.parametrize("interface", ["virtual", "socketcand"])
