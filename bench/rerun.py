@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from . import campaign_bench, closed_loop_bench, estimators, identifiers, plant_lockstep, runner
+from . import campaign_bench, closed_loop_bench, estimators, identifiers, plant_lockstep, realtime_bench, runner
 
 
 def _config():
@@ -38,7 +38,8 @@ RERUNNABLE = {"estimators": lambda quick, seed, results: estimators.run(quick=qu
               "campaign": lambda quick, seed, results: campaign_bench.run(quick=quick),
               "plant_lockstep": lambda quick, seed, results: plant_lockstep.run(_config(), quick=quick),
               "identifiers": lambda quick, seed, results: identifiers.run(_config(), quick=quick),
-              "closed_loop": _closed_loop}
+              "closed_loop": _closed_loop,
+              "realtime": lambda quick, seed, results: realtime_bench.run(_config(), quick=quick)}
 
 
 def rerun(results: dict, name: str, seed: int, why: str, command: str, quick: bool = False) -> dict:

@@ -260,9 +260,11 @@ class RealTimeLoop:
         block, sp, d = self.block, self.setpoints, self.decision
         t_sample = float(block.board_time_s[i]) - self.board_t0
         truth_i = min(k, self.ending.last_index)
-        w = self.status[rs.S_TAPER]  # the input as commanded: tapered while stopping
-        self.blocks["signals"].add((t_sample, *values, sp.frequency_hz[truth_i], w * sp.amplitude_m[truth_i],
-                                    w * sp.setpoint_m[truth_i], float(block.sequence[i])))
+        w = float(self.status[rs.S_TAPER])  # the input as commanded: tapered while stopping
+        # rows of Python floats: numpy fills a row from them at half the cost of numpy scalars
+        self.blocks["signals"].add((t_sample, *values.tolist(), float(sp.frequency_hz[truth_i]),
+                                    w * float(sp.amplitude_m[truth_i]), w * float(sp.setpoint_m[truth_i]),
+                                    float(block.sequence[i])))
         self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid),
                                       self.controller.points_amplitude_m))
 
