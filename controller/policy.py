@@ -30,10 +30,11 @@ the one set has and the other has not: such a band closes to nothing at its cent
 narrow maximum band near 13.4-14.3 Hz at 2 mm, gone at 2.5 mm), and is dropped where it is narrower
 than the hysteresis. Sets that do not pair up (5 mm's minimum band below 1.17 Hz, which 3.5 mm has
 not) are not blended: the nearer is taken, changed only when the other is nearer by SET_HYSTERESIS.
-The schedule reads the mean of the input's amplitude readings (over AMP_MEAN_PERIODS, started again at
-each step of the input): single readings scatter by more than the sets' hysteresis. The points are
-rebuilt on a steady estimate only (nor while the band is frozen after a switch), when that mean has
-moved by REBUILD_SHARE; on a change the band is that of the estimate in the new set.
+The choice between sets that do not blend reads the mean of the input's amplitude readings (over
+AMP_MEAN_PERIODS, started again at each step of the input): single readings scatter by more than
+SET_HYSTERESIS. The points are rebuilt on a steady estimate only (nor while the band is frozen after a
+switch), when the reading has moved by REBUILD_SHARE; on a change the band is that of the estimate in
+the new set.
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
@@ -125,14 +126,17 @@ LEAK_S = 0.1
 # within about a second; a switch's own beat (after a switch) comes later than that, or is frozen out
 RETAKE_S = 1.0
 LOG_REBUILD = math.log(1.0 + REBUILD_SHARE)
-# the schedule takes the mean of an input's amplitude readings (in logarithm): the plain mean of the
-# readings so far, then a running mean over this many periods of the estimate's mean. Single readings
+# between sets that do not blend the schedule takes the mean of an input's amplitude readings (in
+# logarithm): the plain mean of the readings so far, then a running mean over this many periods'
+# worth of readings (they are withheld part of the time: longer in time). Single readings
 # scatter by up to 5 % (controller.input_amplitude's promise), more than SET_HYSTERESIS allows
 # about the middle between two sets: at 0.76 Hz and 1.18 mm they ran from 1.126 to 1.195 mm, across
 # both edges between the 1.1 and 1.2 mm sets (minimum below 10.6 Hz and maximum below 2.109 Hz), two
 # switches where either setting was right. Over three periods the mean of readings spread evenly
 # over +-4.7 % still crossed both edges (tests/test_policy.py); over eight its scatter is a third of
-# the hysteresis
+# the hysteresis. Sets that blend take the reading itself: their points move smoothly with it, and a
+# mean lagged the readings' convergence after a step (4.69 -> 1.835 Hz at 1.87 mm held an early 1.795 mm
+# reading's points, maximum where minimum was right, for most of the step)
 AMP_MEAN_PERIODS = 8.0
 # a reading this far from the mean is another input (a new amplitude at the same frequency): the mean
 # starts again from it; as it does at every step of the estimate (BLANK_BEYOND)
@@ -394,12 +398,14 @@ def _leak_s(f_mean):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _update_points(s, p, input_amp, may_change, f_mean, t):
+def _update_points(s, p, input_amp, amp_mean, may_change, f_mean, t):
     """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
     when `may_change`: 0 if they stay, 1 if they were rebuilt, 2 if rebuilt and the setting at the
     estimate's mean f_mean is another (or they were only the default). The reading is a lock-in over
-    two periods given only once it is about one input (see controller.input_amplitude), so it is
-    taken as it is."""
+    two periods given only once it is about one input (see controller.input_amplitude): sets that
+    blend take it as it is (their points move smoothly with it, and the readings after a step
+    converge onto the input within a period or two, which a mean would lag), the choice between
+    sets that do not blend takes the mean of the input's readings, amp_mean (see AMP_MEAN_PERIODS)."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not input_amp > 0.0:
         return 0
@@ -422,13 +428,14 @@ def _update_points(s, p, input_amp, may_change, f_mean, t):
         _blend(s, p, k, x)
         s[S_SET] = k if x - la < lb - x else k + 1
     else:
-        # beyond the ends, or a pair that does not blend: the nearer set, the one in force kept
-        # until the other is nearer by SET_HYSTERESIS (the first choice: the nearer)
-        near = k if abs(x - la) <= abs(x - lb) else k + 1
+        # beyond the ends, or a pair that does not blend: the set nearer the readings' mean, the one
+        # in force kept until the other is nearer by SET_HYSTERESIS (the first choice: the nearer)
+        xm = math.log(amp_mean) if amp_mean > 0.0 else x
+        near = k if abs(xm - la) <= abs(xm - lb) else k + 1
         cur = int(s[S_SET])
         if s[S_SET_CHOSEN] != 0.0 and cur != near and (cur == k or cur == k + 1):
-            d_cur = abs(x - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE])
-            d_near = abs(x - p[P_SETS + SET_SIZE * near + Q_LOG_AMPLITUDE])
+            d_cur = abs(xm - p[P_SETS + SET_SIZE * cur + Q_LOG_AMPLITUDE])
+            d_near = abs(xm - p[P_SETS + SET_SIZE * near + Q_LOG_AMPLITUDE])
             if d_near >= d_cur - LOG_SET_HYSTERESIS:
                 near = cur
         s[S_SET] = near
@@ -510,7 +517,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 prev = s[S_PREV_LOG_AMP]
                 if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
                     # the last rebuild may have read the new input through the old frequency: undone
-                    if _update_points(s, p, math.exp(prev), True, mean, t):
+                    if _update_points(s, p, math.exp(prev), math.exp(prev), True, mean, t):
                         s[S_BAND] = _band_keeping_the_setting(s, S_WORK, f, s[S_U])
                     s[S_PREV_LOG_AMP] = math.nan
                 s[S_F_MEAN] = f
@@ -537,7 +544,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
         amp_mean = _amplitude_mean(s, input_amp, s[S_F_MEAN], dt)
-        rebuilt = _update_points(s, p, amp_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t)
+        rebuilt = _update_points(s, p, input_amp, amp_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0,
+                                 s[S_F_MEAN], t)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:

@@ -430,11 +430,10 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
-    for _ in range(150):  # the leak: 9 % low for 0.15 s, the estimate not yet moved
+    for _ in range(50):  # the leak: 9 % low, the estimate not yet moved
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155, 0.0)
         t += 1.0 / FS
-    # rebuilt on it (on the readings' mean)
-    assert math.exp(s[policy.S_WORK_LOG_AMP]) < 0.0017 / (1.0 + policy.REBUILD_SHARE)
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
     policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
 
