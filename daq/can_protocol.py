@@ -11,7 +11,9 @@ A message whose signals are all little-endian integers (every one of the rig's) 
 `FieldPacker` with the DBC's layout read once: the same range check and message as cantools'
 strict encode (minimum and maximum with its 1e-6 x scale of slack), the same rounding (the
 signal's own conversion), shifts and masks into one integer (tests/test_can_protocol.py compares
-both on drawn values). Any other message goes through cantools.
+both on drawn values). It refuses with EncodeError what cantools refuses with other errors (NaN,
+infinity, a missing signal, a value that is not a number), and takes numpy integers and float32,
+which cantools refuses. Any other message goes through cantools.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class FieldPacker:
                 0, (1 << sig.length) - 1)
             self.fields.append((sig.name, sig.conversion, lo, hi, sig.start, (1 << sig.length) - 1, raw_lo, raw_hi,
                                 sig.minimum, sig.maximum))
+        self.names = frozenset(f[0] for f in self.fields)
 
     @staticmethod
     def for_message(msg) -> FieldPacker | None:
@@ -89,14 +92,18 @@ class FieldPacker:
         return FieldPacker(msg) if exact else None
 
     def pack(self, values: dict) -> bytearray:
-        if len(values) != len(self.fields):
-            missing = sorted({f[0] for f in self.fields} - set(values))
-            extra = sorted(set(values) - {f[0] for f in self.fields})
+        if values.keys() != self.names:
+            missing = sorted(self.names - set(values))
+            extra = sorted(set(values) - self.names)
             raise EncodeError(f'message "{self.name}": missing signals {missing}, unknown signals {extra}')
         word = 0
         for name, conversion, lo, hi, shift, mask, raw_lo, raw_hi, minimum, maximum in self.fields:
             value = values[name]
-            if not lo <= value <= hi:
+            try:
+                inside = lo <= value <= hi  # (NaN fails both: refused as out of range)
+            except TypeError:
+                raise EncodeError(f'signal "{name}" of message "{self.name}": {value!r} is not a number') from None
+            if not inside:
                 side = ("greater than or equal to", minimum) if value < lo else ("smaller than or equal to", maximum)
                 raise EncodeError(f'Expected signal "{name}" value {side[0]} {side[1]} in message '
                                   f'"{self.name}", but got {value}.')

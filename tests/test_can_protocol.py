@@ -86,6 +86,19 @@ def test_the_fast_packer_encodes_as_cantools_does(data, name, counter):
         CODEC.encode(name, bad, counter)
 
 
+@pytest.mark.parametrize("values", [
+    {"level": float("nan"), "mode": 1, "frame_seq": 0},
+    {"level": float("inf"), "mode": 1, "frame_seq": 0},
+    {"level": 0.5, "mode": 1},  # a signal missing
+    {"level": 0.5, "mode": 1, "frame_sequence": 0},  # one misspelt: as many signals, not the right ones
+    {"level": 0.5, "mode": None, "frame_seq": 0},
+    {"level": "0.5", "mode": 1, "frame_seq": 0},
+])
+def test_what_cannot_be_encoded_is_refused_with_encode_error(values):
+    with pytest.raises(cantools.database.EncodeError):
+        CODEC.encode(DAMPER_CMD, values, 0)
+
+
 def test_lost_frames_show_as_counter_jumps():
     checker = MessageChecker(CODEC)
     for k in (0, 1, 2, 5, 6, 6):
