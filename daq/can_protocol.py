@@ -72,7 +72,8 @@ class FieldPacker:
     def __init__(self, msg) -> None:
         self.name = msg.name
         self.length = msg.length
-        # (name, conversion, lowest and highest accepted value, shift, mask, lowest and highest raw)
+        # (name, conversion, lowest and highest accepted value, shift, mask, lowest and highest raw
+        # value, the DBC's minimum and maximum for the error message)
         self.fields = []
         for sig in msg.signals:
             slack = abs(sig.conversion.scale) * 1e-6  # cantools' own

@@ -703,8 +703,10 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
     table = Table(title=f"robustness, {spec.identifier}, {'calibrated' if args.calibrate else 'configured'} "
                         f"points, seed {args.seed}: frequencies "
                         + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
+    # "estimate settled": when the estimate came within SETTLE_TOLERANCE of the input for good, after
+    # the step; shown, not judged (a new user read 26 periods beside 100 % right as a miss)
     for col in ("criterion", "step", "mm", "plant", "right setting", "right", "switches", "median err",
-                "settle (periods)", "gain ratio", "ok"):
+                f"estimate within {100 * rb.SETTLE_TOLERANCE:g} % after (periods)", "gain ratio", "ok"):
         table.add_column(col, justify="right" if col not in ("criterion", "plant", "step", "right setting") else "left")
     for r in results[:25]:
         c = r.case
