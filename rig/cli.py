@@ -703,7 +703,7 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
     table = Table(title=f"robustness, {spec.identifier}, {'calibrated' if args.calibrate else 'configured'} "
                         f"points, seed {args.seed}: frequencies "
                         + ", ".join(f"{f:g}" for f in freqs) + f" Hz; {rb.describe_sensors(config.sensors)}")
-    # "estimate settled": when the estimate came within SETTLE_TOLERANCE of the input for good, after
+    # the settling column: when the estimate came within SETTLE_TOLERANCE of the input for good, after
     # the step; shown, not judged (a new user read 26 periods beside 100 % right as a miss)
     for col in ("criterion", "step", "mm", "plant", "right setting", "right", "switches", "median err",
                 f"estimate within {100 * rb.SETTLE_TOLERANCE:g} % after (periods)", "gain ratio", "ok"):
