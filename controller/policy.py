@@ -398,14 +398,15 @@ def _leak_s(f_mean):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _update_points(s, p, input_amp, amp_mean, may_change, f_mean, t):
+def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t):
     """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
     when `may_change`: 0 if they stay, 1 if they were rebuilt, 2 if rebuilt and the setting at the
     estimate's mean f_mean is another (or they were only the default). The reading is a lock-in over
     two periods given only once it is about one input (see controller.input_amplitude): sets that
     blend take it as it is (their points move smoothly with it, and the readings after a step
     converge onto the input within a period or two, which a mean would lag), the choice between
-    sets that do not blend takes the mean of the input's readings, amp_mean (see AMP_MEAN_PERIODS)."""
+    sets that do not blend takes the mean of the input's readings, log_amp_mean (its logarithm, NaN:
+    none; see AMP_MEAN_PERIODS)."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not input_amp > 0.0:
         return 0
@@ -430,7 +431,7 @@ def _update_points(s, p, input_amp, amp_mean, may_change, f_mean, t):
     else:
         # beyond the ends, or a pair that does not blend: the set nearer the readings' mean, the one
         # in force kept until the other is nearer by SET_HYSTERESIS (the first choice: the nearer)
-        xm = math.log(amp_mean) if amp_mean > 0.0 else x
+        xm = log_amp_mean if math.isfinite(log_amp_mean) else x
         near = k if abs(xm - la) <= abs(xm - lb) else k + 1
         cur = int(s[S_SET])
         if s[S_SET_CHOSEN] != 0.0 and cur != near and (cur == k or cur == k + 1):
@@ -446,11 +447,11 @@ def _update_points(s, p, input_amp, amp_mean, may_change, f_mean, t):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _amplitude_mean(s, input_amp, f_mean, dt):
-    """The mean of this input's amplitude readings (m) with the reading input_amp (0: none, and 0 is
-    returned) taken in; see AMP_MEAN_PERIODS."""
+def _log_amplitude_mean(s, input_amp, f_mean, dt):
+    """The mean of the logarithms of this input's amplitude readings with the reading input_amp (m;
+    0: none, and NaN is returned) taken in; see AMP_MEAN_PERIODS."""
     if not input_amp > 0.0:
-        return 0.0
+        return math.nan
     x = math.log(input_amp)
     if s[S_AMP_COUNT] == 0.0 or abs(x - s[S_AMP_MEAN]) > LOG_AMP_JUMP:
         s[S_AMP_COUNT] = 0.0
@@ -459,7 +460,7 @@ def _amplitude_mean(s, input_amp, f_mean, dt):
     s[S_AMP_COUNT] = count
     span = AMP_MEAN_PERIODS / (f_mean * dt) if f_mean > 0.0 else count  # in samples
     s[S_AMP_MEAN] += (x - s[S_AMP_MEAN]) / min(count, span)
-    return math.exp(s[S_AMP_MEAN])
+    return s[S_AMP_MEAN]
 
 
 @njit(cache=True, error_model="numpy")
@@ -517,7 +518,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 prev = s[S_PREV_LOG_AMP]
                 if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
                     # the last rebuild may have read the new input through the old frequency: undone
-                    if _update_points(s, p, math.exp(prev), math.exp(prev), True, mean, t):
+                    if _update_points(s, p, math.exp(prev), prev, True, mean, t):
                         s[S_BAND] = _band_keeping_the_setting(s, S_WORK, f, s[S_U])
                     s[S_PREV_LOG_AMP] = math.nan
                 s[S_F_MEAN] = f
@@ -543,8 +544,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
         # new points' band is taken without hysteresis); the first reading chooses at once
         frozen = t < s[S_FROZEN_UNTIL]
         q = S_WORK
-        amp_mean = _amplitude_mean(s, input_amp, s[S_F_MEAN], dt)
-        rebuilt = _update_points(s, p, input_amp, amp_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0,
+        # (only a schedule reads the mean: without one, no logarithm a sample for it)
+        log_mean = _log_amplitude_mean(s, input_amp, s[S_F_MEAN], dt) if p[P_N_SETS] >= 2.0 else math.nan
+        rebuilt = _update_points(s, p, input_amp, log_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0,
                                  s[S_F_MEAN], t)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
