@@ -269,13 +269,7 @@ class CanDevices(Device):
         return self.codec.frame_id(name), data
 
     def _send(self, name: str, values: dict) -> None:
-        import can
-
-        frame_id, data = self._frame(name, values)
-        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
-        self.sent += 1
-        if self.traffic is not None:
-            self.traffic.append((time.monotonic(), False, frame_id, data))
+        self.send_together([self._frame(name, values)])
 
     def send_together(self, frames: list[tuple[int, bytes]]) -> None:
         """Frames (arbitration id, data) of one tick. On socketcand (TCP) they go in one write: a
