@@ -188,6 +188,139 @@ def _rk4(zb, vb, zw, vw, valve, xv, vv, a1b, a1w, a1v, tau, h, r_prev, r_slope, 
     return zb, vb, zw, vw, valve, xv, vv, eb, ew, ev, f_spring, f_damper, f_fric, f_tyre, f_stick
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def plant_begin(state, p, spring, damper):
+    """The carried state of a run of samples: `state` unpacked, with the derivative at its instant
+    (the derivative at the end of one substep is the first RK4 stage of the next, so it is carried,
+    not evaluated again). Step it with `plant_sample`, put it back with `plant_end`."""
+    zb = state[S_Z_BODY]
+    vb = state[S_V_BODY]
+    zw = state[S_Z_WHEEL]
+    vw = state[S_V_WHEEL]
+    valve = state[S_VALVE]
+    xv = state[S_X_VIB]
+    vv = state[S_V_VIB]
+    r_prev = state[S_SETPOINT]
+    stuck = state[S_STUCK] != 0.0
+    slip_dir = state[S_SLIP_DIR]
+    ab, aw, av, _, _, _, _, f_stick = _derivatives(
+        zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, p, spring, damper)
+    return zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, ab, aw, av, f_stick
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def plant_end(state, c):
+    """Write the carried state `c` back into `state`."""
+    zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, _, _, _, _ = c
+    state[S_Z_BODY] = zb
+    state[S_V_BODY] = vb
+    state[S_Z_WHEEL] = zw
+    state[S_V_WHEEL] = vw
+    state[S_VALVE] = valve
+    state[S_X_VIB] = xv
+    state[S_V_VIB] = vv
+    state[S_SETPOINT] = r_prev
+    state[S_STUCK] = 1.0 if stuck else 0.0
+    state[S_SLIP_DIR] = slip_dir
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def plant_sample(c, p, spring, damper, r_end, u_cmd, out, i):
+    """One sample from the carried state `c` (see `plant_begin`): the set-point ramps to r_end, the
+    command u_cmd is held (NaN counts as 0); row i of `out` gets the plant at its end. Returns the
+    carried state after it."""
+    zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, ab, aw, av, f_stick = c
+    M = p[P_M]
+    mw = p[P_MW]
+    dt = p[P_DT]
+    n_sub = int(p[P_SUBSTEPS])
+    h = dt / n_sub
+    inv_tau = 1.0 / p[P_TAU]
+    f_break = p[P_FC] + p[P_FS]
+    f_spring = f_damper = f_fric = f_tyre = 0.0
+    r_slope = (r_end - r_prev) / dt
+    vb_start = vb  # for the accelerations' means over the sample
+    vw_start = vw
+    if not u_cmd >= 0.0:  # also catches NaN
+        u_cmd = 0.0
+    elif u_cmd > 1.0:
+        u_cmd = 1.0
+    for j in range(n_sub):
+        tau = j * h
+        (nzb, nvb, nzw, nvw, nvalve, nxv, nvv, nab, naw, nav,
+         f_spring, f_damper, f_fric, f_tyre, nf_stick) = _rk4(
+            zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h, r_prev, r_slope, u_cmd, inv_tau,
+            stuck, slip_dir, p, spring, damper)
+        # where in the substep does the friction mode change, if it does?
+        theta = -1.0
+        if stuck:
+            if abs(f_stick) > f_break:
+                theta = 0.0  # already beyond breakaway at the start (e.g. a state set from outside)
+            elif abs(nf_stick) > f_break:
+                theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
+        else:
+            v0 = vw - vb
+            v1 = nvw - nvb
+            if v1 * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
+                theta = v0 / (v0 - v1) if v0 != v1 else 1.0
+        if theta >= 0.0:
+            theta = min(max(theta, 0.0), 1.0)
+            h1 = theta * h
+            if h1 > 0.0:
+                (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
+                 f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
+                    zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h1, r_prev, r_slope, u_cmd,
+                    inv_tau, stuck, slip_dir, p, spring, damper)
+            if stuck:
+                stuck = False
+                slip_dir = 1.0 if f_stick > 0.0 else -1.0
+            elif abs(f_stick) <= f_break:
+                stuck = True
+                v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
+                vb = v_common
+                vw = v_common
+            else:
+                slip_dir = -slip_dir
+            r_mid = r_prev + r_slope * (tau + h1)
+            ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
+                zb, vb, zw, vw, valve, xv, vv, r_mid, stuck, slip_dir, p, spring, damper)
+            h2 = h - h1
+            if h2 > 0.0:
+                (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
+                 f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
+                    zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau + h1, h2, r_prev, r_slope,
+                    u_cmd, inv_tau, stuck, slip_dir, p, spring, damper)
+        else:
+            zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
+            ab, aw, av, f_stick = nab, naw, nav, nf_stick
+    # motion decaying towards exact rest would underflow into subnormal numbers, which cost
+    # x86 cores a hundred times more per operation: anything below 1e-200 is rest
+    zb = _flush(zb)
+    vb = _flush(vb)
+    zw = _flush(zw)
+    vw = _flush(vw)
+    xv = _flush(xv)
+    vv = _flush(vv)
+    valve = _flush(valve)
+    out[i, O_A_BODY] = (vb - vb_start) / dt
+    out[i, O_A_WHEEL] = (vw - vw_start) / dt
+    out[i, O_DEFL_SUSP] = zw - zb
+    out[i, O_DEFL_TYRE] = xv - zw
+    out[i, O_X_INPUT] = xv
+    out[i, O_Z_BODY] = zb
+    out[i, O_V_BODY] = vb
+    out[i, O_Z_WHEEL] = zw
+    out[i, O_V_WHEEL] = vw
+    out[i, O_V_INPUT] = vv
+    out[i, O_DAMPING] = valve
+    out[i, O_SPRING_F] = f_spring
+    out[i, O_DAMPER_F] = f_damper
+    out[i, O_FRICTION_F] = f_fric
+    out[i, O_TYRE_F] = f_tyre
+    out[i, O_STUCK] = 1.0 if stuck else 0.0
+    return zb, vb, zw, vw, valve, xv, vv, r_end, stuck, slip_dir, ab, aw, av, f_stick
+
+
 @njit(cache=True, error_model="numpy")
 def plant_step(state, p, spring, damper, setpoint, command, out):
     """Advance `state` by len(setpoint) samples; row i of `out` is the plant at the end of sample i.
@@ -200,120 +333,10 @@ def plant_step(state, p, spring, damper, setpoint, command, out):
     the stick force passes breakaway) the substep is redone up to the interpolated instant, the
     friction mode is switched there, and the rest of the substep runs in the new mode.
     """
-    M = p[P_M]
-    mw = p[P_MW]
-    dt = p[P_DT]
-    n_sub = int(p[P_SUBSTEPS])
-    h = dt / n_sub
-    inv_tau = 1.0 / p[P_TAU]
-    f_break = p[P_FC] + p[P_FS]
-    zb = state[S_Z_BODY]
-    vb = state[S_V_BODY]
-    zw = state[S_Z_WHEEL]
-    vw = state[S_V_WHEEL]
-    valve = state[S_VALVE]
-    xv = state[S_X_VIB]
-    vv = state[S_V_VIB]
-    r_prev = state[S_SETPOINT]
-    stuck = state[S_STUCK] != 0.0
-    slip_dir = state[S_SLIP_DIR]
-    # the derivative at the end of one substep is the first RK4 stage of the next
-    ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
-        zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, p, spring, damper)
+    c = plant_begin(state, p, spring, damper)
     for i in range(setpoint.shape[0]):
-        r_end = setpoint[i]
-        r_slope = (r_end - r_prev) / dt
-        u_cmd = command[i]
-        vb_start = vb  # for the accelerations' means over the sample
-        vw_start = vw
-        if not u_cmd >= 0.0:  # also catches NaN
-            u_cmd = 0.0
-        elif u_cmd > 1.0:
-            u_cmd = 1.0
-        for j in range(n_sub):
-            tau = j * h
-            (nzb, nvb, nzw, nvw, nvalve, nxv, nvv, nab, naw, nav,
-             f_spring, f_damper, f_fric, f_tyre, nf_stick) = _rk4(
-                zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h, r_prev, r_slope, u_cmd, inv_tau,
-                stuck, slip_dir, p, spring, damper)
-            # where in the substep does the friction mode change, if it does?
-            theta = -1.0
-            if stuck:
-                if abs(f_stick) > f_break:
-                    theta = 0.0  # already beyond breakaway at the start (e.g. a state set from outside)
-                elif abs(nf_stick) > f_break:
-                    theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
-            else:
-                v0 = vw - vb
-                v1 = nvw - nvb
-                if v1 * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
-                    theta = v0 / (v0 - v1) if v0 != v1 else 1.0
-            if theta >= 0.0:
-                theta = min(max(theta, 0.0), 1.0)
-                h1 = theta * h
-                if h1 > 0.0:
-                    (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
-                     f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
-                        zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h1, r_prev, r_slope, u_cmd,
-                        inv_tau, stuck, slip_dir, p, spring, damper)
-                if stuck:
-                    stuck = False
-                    slip_dir = 1.0 if f_stick > 0.0 else -1.0
-                elif abs(f_stick) <= f_break:
-                    stuck = True
-                    v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
-                    vb = v_common
-                    vw = v_common
-                else:
-                    slip_dir = -slip_dir
-                r_mid = r_prev + r_slope * (tau + h1)
-                ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
-                    zb, vb, zw, vw, valve, xv, vv, r_mid, stuck, slip_dir, p, spring, damper)
-                h2 = h - h1
-                if h2 > 0.0:
-                    (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
-                     f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
-                        zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau + h1, h2, r_prev, r_slope,
-                        u_cmd, inv_tau, stuck, slip_dir, p, spring, damper)
-            else:
-                zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
-                ab, aw, av, f_stick = nab, naw, nav, nf_stick
-        r_prev = r_end
-        # motion decaying towards exact rest would underflow into subnormal numbers, which cost
-        # x86 cores a hundred times more per operation: anything below 1e-200 is rest
-        zb = _flush(zb)
-        vb = _flush(vb)
-        zw = _flush(zw)
-        vw = _flush(vw)
-        xv = _flush(xv)
-        vv = _flush(vv)
-        valve = _flush(valve)
-        out[i, O_A_BODY] = (vb - vb_start) / dt
-        out[i, O_A_WHEEL] = (vw - vw_start) / dt
-        out[i, O_DEFL_SUSP] = zw - zb
-        out[i, O_DEFL_TYRE] = xv - zw
-        out[i, O_X_INPUT] = xv
-        out[i, O_Z_BODY] = zb
-        out[i, O_V_BODY] = vb
-        out[i, O_Z_WHEEL] = zw
-        out[i, O_V_WHEEL] = vw
-        out[i, O_V_INPUT] = vv
-        out[i, O_DAMPING] = valve
-        out[i, O_SPRING_F] = f_spring
-        out[i, O_DAMPER_F] = f_damper
-        out[i, O_FRICTION_F] = f_fric
-        out[i, O_TYRE_F] = f_tyre
-        out[i, O_STUCK] = 1.0 if stuck else 0.0
-    state[S_Z_BODY] = zb
-    state[S_V_BODY] = vb
-    state[S_Z_WHEEL] = zw
-    state[S_V_WHEEL] = vw
-    state[S_VALVE] = valve
-    state[S_X_VIB] = xv
-    state[S_V_VIB] = vv
-    state[S_SETPOINT] = r_prev
-    state[S_STUCK] = 1.0 if stuck else 0.0
-    state[S_SLIP_DIR] = slip_dir
+        c = plant_sample(c, p, spring, damper, setpoint[i], command[i], out, i)
+    plant_end(state, c)
     return state, out
 
 

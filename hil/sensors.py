@@ -75,7 +75,9 @@ class SensorChain:
         """The next n samples of noise, (n, 5)."""
         if not np.any(self._std):
             return np.zeros((n, N_SENSORS))
-        return self.rng.standard_normal((n, N_SENSORS)) * self._std
+        noise = self.rng.standard_normal((n, N_SENSORS))
+        noise *= self._std  # in place: one (n, 5) array, not two
+        return noise
 
     def measure(self, true_values: np.ndarray) -> np.ndarray:
         """(n, 5) true values in SENSOR_CHANNELS order -> (n, 5) as the sensors read them."""

@@ -26,9 +26,10 @@ def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command, 
     `measured` (n, 5) receives what the sensors read (the plant's first five outputs through the
     chain), and only that reaches the controller. `log_points_amp_out`: the log of the input
     amplitude whose switching points are in force after each sample."""
+    carried = pk.plant_begin(plant_state, pp, spring, damper)  # as plant_step runs its samples
     for i in range(setpoint.shape[0]):
         u_out[i] = command[0]
-        pk.plant_step(plant_state, pp, spring, damper, setpoint[i:i + 1], command, out[i:i + 1])
+        carried = pk.plant_sample(carried, pp, spring, damper, setpoint[i], command[0], out, i)
         for c in range(N_SENSORS):
             measured[i, c] = measure_one(out[i, c], noise[i, c], sensor_p[0, c], sensor_p[1, c])
         u, f, a, v = dc.step(state, params, t0 + i / fs, measured[i, pk.O_A_WHEEL], measured[i, pk.O_A_BODY],
@@ -38,6 +39,7 @@ def run_closed_loop(plant_state, pp, spring, damper, setpoint, t0, fs, command, 
         valid_out[i] = v
         log_points_amp_out[i] = state[3][S_WORK_LOG_AMP]
         command[0] = u
+    pk.plant_end(plant_state, carried)
 
 
 class PlantLoop:

@@ -161,6 +161,27 @@ def test_block_size_does_not_change_the_result_and_state_replays():
     np.testing.assert_array_equal(plant.step(x[1500:], u[1500:]), first)
 
 
+@settings(max_examples=5, deadline=None)
+@given(f_low=st.floats(1.0, 1.5), f_high=st.floats(3.0, 8.0), amp_m=st.floats(0.001, 0.005))
+def test_the_closed_loop_steps_the_plant_the_block_kernel_steps(mock_config, f_low, f_high, amp_m):
+    # lockstep's closed loop carries the plant between samples as plant_step does (the derivative at
+    # the end of a sample is the first stage of the next): under the same commands, the same bits.
+    # A step across safety's first point, so that the commands switch
+    from hil.sensors import SensorChain
+    from rig.closed_loop import PlantLoop
+    from rig.strategies import make_damping
+
+    t = np.arange(int(12.0 * FS)) / FS
+    f = np.where(t < 6.0, f_low, f_high)
+    x = amp_m * np.clip(t, 0.0, 1.0) * np.sin(2 * np.pi * np.cumsum(f) / FS)
+    plant = Plant(mock_config.plant, FS)
+    out = np.empty((len(x), pk.N_OUT))
+    u, *_ = PlantLoop(make_damping(mock_config, "adaptive", "safety")).run(plant, x, 0.0, out,
+                                                                          SensorChain(mock_config.sensors))
+    assert np.count_nonzero(np.diff(u)) >= 1  # the commands switched: not a fixed run
+    np.testing.assert_array_equal(Plant(mock_config.plant, FS).step(x, u), out)
+
+
 @pytest.mark.parametrize("substeps", [1, 4])
 def test_substeps_agree(substeps):
     x = sine(8.0, 0.002, 2.0)
