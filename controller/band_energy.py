@@ -40,6 +40,11 @@ Q = 2.0  # of each of the two biquads of a band
 # the factor of sqrt 2 the zero crossing's choice of channel allows
 SMOOTH_PERIODS = 0.5
 RIPPLE_BAND = 1.15  # a move of the opinion within this factor is ripple, smoothed (see _steadied)
+# the steeper opinion is formed every LOW_EVERY samples (held between): its peak search,
+# interpolation and smoothing were 36 % of the bank's cost a sample, and what reads it (the zero
+# crossing's test for a weak low input, believed only once its own channel's crossings confirm it
+# within a period) needs it no faster than a few milliseconds
+LOW_EVERY = 4
 
 # parameters: the number of bands, whether the steeper opinion is wanted, then per band (b0, a1, a2,
 # smoothing alpha, centre Hz, the two weights of its energy, the centre's logarithm); b1 = 0, b2 = -b0
@@ -47,9 +52,10 @@ P_N_BANDS, P_WANT_LOW, P_DT = range(3)
 P_BASE = 3
 PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW, PB_LOG_FC = range(8)
 PB_SIZE = 8
-# state: the two opinions (Hz), then per band (two biquads of two delays each, energy)
-S_F, S_F_LOW = range(2)
-S_BASE = 2
+# state: the two opinions (Hz), samples since the steeper one was formed, then per band (two
+# biquads of two delays each, energy)
+S_F, S_F_LOW, S_LOW_SINCE = range(3)
+S_BASE = 3
 SB_Z1, SB_Z2, SB_Z3, SB_Z4, SB_E = range(5)
 SB_SIZE = 5
 
@@ -64,8 +70,8 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
 def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float | None = 3.0
          ) -> tuple[np.ndarray, np.ndarray]:
     """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
-    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`), None if nobody reads
-    it (its search and interpolation are a fifth of the bank's cost)."""
+    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`, every LOW_EVERY
+    samples), None if nobody reads it."""
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
     n = len(fc)
@@ -89,6 +95,7 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
     s = np.zeros(S_BASE + SB_SIZE * n)
     s[S_F] = np.nan
     s[S_F_LOW] = np.nan
+    s[S_LOW_SINCE] = LOW_EVERY - 1  # the first sample forms it
     return p, s
 
 
@@ -122,9 +129,13 @@ def step(s, p, x):
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
-    s[S_F] = _steadied(s[S_F], _interpolated(s, p, k, PB_W), p)
+    s[S_F] = _steadied(s[S_F], _interpolated(s, p, k, PB_W), p[P_DT])
     if p[P_WANT_LOW] == 0.0:
         return s[S_F]
+    s[S_LOW_SINCE] += 1.0
+    if s[S_LOW_SINCE] < LOW_EVERY:
+        return s[S_F]
+    s[S_LOW_SINCE] = 0.0
     k_low = _strongest_peak(s, p, PB_W_LOW)
     # the steeper opinion is a candidate only with a share of the velocity peak's energy: it is for a
     # weak low input beside a ringing (a 0.63 Hz input at 2.3 times the velocity energy of the stuck
@@ -132,19 +143,19 @@ def step(s, p, x):
     # up from 13.3 to 16.8 Hz at 1 mm, 0.39 Hz at a hundredth of 16.8 Hz's won the f^-3 weighting)
     if k_low < 0 or _weighted(s, p, k_low, PB_W) < LOW_MIN_SHARE * _weighted(s, p, k, PB_W):
         k_low = k
-    s[S_F_LOW] = _steadied(s[S_F_LOW], _interpolated(s, p, k_low, PB_W_LOW), p)
+    s[S_F_LOW] = _steadied(s[S_F_LOW], _interpolated(s, p, k_low, PB_W_LOW), LOW_EVERY * p[P_DT])
     return s[S_F]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _steadied(previous, f, p):
+def _steadied(previous, f, dt):
     """The opinion, its energies' ripple smoothed: a move within RIPPLE_BAND of the last opinion is
     followed over a period of it (in logarithm), a larger one at once (a new input, or another peak).
     Why: the estimators' guided low-passes follow the opinion, and its ripple modulated their phase
     (sine fit's RMSE rose from 1.15 to 1.18 x its bound with the energies smoothed over half a period)."""
     if not (previous > 0.0) or not within_factor(f, previous, RIPPLE_BAND):
         return f
-    return previous * math.exp((1.0 - math.exp(-previous * p[P_DT])) * math.log(f / previous))
+    return previous * math.exp((1.0 - math.exp(-previous * dt)) * math.log(f / previous))
 
 
 @njit(cache=True, inline="always")
@@ -178,12 +189,12 @@ def _interpolated(s, p, k, column):
         e0 = _weighted(s, p, k, column)
         ep = _weighted(s, p, k + 1, column)
         if em > 0.0 and ep > 0.0 and e0 > 0.0:
-            la = math.log(em)
-            lb = math.log(e0)
-            lc = math.log(ep)
-            denom = la - 2.0 * lb + lc
+            # the neighbours' logarithms relative to the peak's: two logarithms, not three
+            dm = math.log(em / e0)
+            dp = math.log(ep / e0)
+            denom = dm + dp
             if denom < 0.0:
-                delta = min(max(0.5 * (la - lc) / denom, -0.5), 0.5)
+                delta = min(max(0.5 * (dm - dp) / denom, -0.5), 0.5)
     return math.exp(lf + delta * math.log(2.0) / BANDS_PER_OCTAVE)
 
 
