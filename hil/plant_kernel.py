@@ -224,11 +224,13 @@ def plant_end(state, c):
     state[S_SLIP_DIR] = slip_dir
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def plant_sample(c, p, spring, damper, r_end, u_cmd, out, i):
     """One sample from the carried state `c` (see `plant_begin`): the set-point ramps to r_end, the
     command u_cmd is held (NaN counts as 0); row i of `out` gets the plant at its end. Returns the
-    carried state after it."""
+    carried state after it. Called, not inlined: inlined into plant_step and the closed loop it was
+    compiled twice and doubled both compile times (22 -> 45 s and 49 -> 77 s from a cold cache),
+    for about 3 % of the closed loop's time a sample."""
     zb, vb, zw, vw, valve, xv, vv, r_prev, stuck, slip_dir, ab, aw, av, f_stick = c
     M = p[P_M]
     mw = p[P_MW]
