@@ -23,8 +23,9 @@ class SwitchingPoints:
             # short: a session's events hold 240 bytes, and 13 sets spelt out were cut mid-list
             # (`rig invariants --config FILE` lists every set)
             amps = [a * 1000 for a, _, _ in self.schedule]
-            return (f"{self.source} points for the input amplitude read, {len(amps)} calibrated sets "
-                    f"{min(amps):g}-{max(amps):g} mm, blended between neighbours that pair up")
+            return (f"points by the input's amplitude ({self.source}: {len(amps)} calibrated sets, "
+                    f"{min(amps):g}-{max(amps):g} mm, interpolated between neighbouring sets where "
+                    f"their points pair up)")
         pts = ", ".join(f"{f:.3f}" for f in self.points_hz)
         return f"{self.source} points [{pts}] Hz ({self.first} below the first)"
 
