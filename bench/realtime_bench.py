@@ -8,7 +8,8 @@ without the viewer.
 
 Per session: the loop's own latency (frame read -> command sent, in the process), the latency at
 the devices (the mock board's frame written -> the mock ECU's command received, `hil.device_latency`),
-the tick's CPU time, the overrun rate over every scheduled tick, and the viewer role's CPU share.
+the tick's CPU time (the whole tick's, woke -> its work done, which the target is on; and the part
+before its commands were sent), the overrun rate over every scheduled tick, and the viewer role's CPU share.
 Targets: latency at the devices p99 <= 1 ms with logger and viewer; overruns <= 1.5 x the bare
 loop's; tick CPU p99 <= 150 us; the viewer <= 15 % of a core.
 """
@@ -88,6 +89,8 @@ def _session_with_bare_loop(cfg, out_dir: Path, viewer: str) -> dict:
         "loop_latency_s": {f"p{q:g}": _pct(np.asarray(report.get("latency_s", [])), q) for q in (50, 99, 99.9)},
         "device_latency_ms": device,
         "tick_cpu_s": {f"p{q:g}": _pct(np.asarray(report.get("tick_cpu_s", [])), q) for q in (50, 99)},
+        "tick_cpu_to_command_s": {f"p{q:g}": _pct(np.asarray(report.get("tick_cpu_to_command_s", [])), q)
+                                  for q in (50, 99)},
         "overrun_rate": report.get("overrun_rate", float("nan")),  # the loop's own: over every scheduled tick
         "skipped_ticks": skipped, "ticks": ticks,
         "bare_overrun_rate": float(np.mean(bare_late > period)) if len(bare_late) else float("nan"),
@@ -110,6 +113,7 @@ def _combine(runs: list[dict]) -> dict:
         "device_latency_p50_ms": med(lambda r: r["device_latency_ms"].get("p50_ms", float("nan"))),
         "loop_latency_p99_s": med(lambda r: r["loop_latency_s"]["p99"]),
         "tick_cpu_p99_s": med(lambda r: r["tick_cpu_s"]["p99"]),
+        "tick_cpu_to_command_p99_s": med(lambda r: r["tick_cpu_to_command_s"]["p99"]),
         "overrun_rate": med(lambda r: r["overrun_rate"]),
         "bare_overrun_rate": med(lambda r: r["bare_overrun_rate"]),
         "viewer_cpu_share": med(lambda r: r["viewer_cpu_share"] or 0.0),

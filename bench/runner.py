@@ -242,8 +242,10 @@ def summary_rows(results: dict) -> list[dict]:
         row("real-time loop", f"overruns (% of scheduled ticks), {name}", 100 * v["overrun_rate"],
             "a bare loop beside it (same priority, same roles)", 100 * v["bare_overrun_rate"], None,
             "<= 1.5 x the bare loop", met, ratio_text=f"{ratio:.2f} x the bare loop")
-    row("real-time loop", "tick CPU time p99 (us)", 1e6 * chosen["tick_cpu_p99_s"],
+    row("real-time loop", "tick CPU time p99, the whole tick (us)", 1e6 * chosen["tick_cpu_p99_s"],
         "none: a budget of the issue, not a peer", None, None, "<= 150 us", chosen["tick_cpu_p99_s"] <= 150e-6)
+    row("real-time loop", "tick CPU time p99, woke -> commands sent (us)", 1e6 * chosen["tick_cpu_to_command_p99_s"],
+        "none: the part of the row above before the commands", None, None, "-", None)
     row("viewer role", "CPU (% of a core)", 100 * chosen["viewer_cpu_share"], "none: a budget of the issue, not a peer",
         None, None, "<= 15 % of a core", chosen["viewer_cpu_share"] <= 0.15)
     d = b["daq"]
@@ -344,12 +346,13 @@ def markdown(results: dict, command: str) -> str:
 def _rt_table(r: dict) -> Table:
     t = Table(title=f"real-time sessions, mock hardware, {r['sample_rate_hz']:g} Hz, {r['seconds']:g} s each, "
                     f"{r['repetitions']} interleaved repetitions (medians), a bare loop beside each")
-    for c in ("pacing, viewer", "devices p50 / p99 (ms)", "loop p99 (ms)", "tick CPU p99 (us)", "overruns",
-              "bare loop overruns", "viewer CPU", "faults"):
+    for c in ("pacing, viewer", "devices p50 / p99 (ms)", "loop p99 (ms)", "tick CPU p99 (us): whole / to command",
+              "overruns", "bare loop overruns", "viewer CPU", "faults"):
         t.add_column(c, justify="left" if c == "pacing, viewer" else "right")
     for name, v in r["variants"].items():
         t.add_row(name, f"{v['device_latency_p50_ms']:.3f} / {v['device_latency_p99_ms']:.3f}",
-                  f"{1e3 * v['loop_latency_p99_s']:.3f}", f"{1e6 * v['tick_cpu_p99_s']:.0f}",
+                  f"{1e3 * v['loop_latency_p99_s']:.3f}",
+                  f"{1e6 * v['tick_cpu_p99_s']:.0f} / {1e6 * v['tick_cpu_to_command_p99_s']:.0f}",
                   f"{100 * v['overrun_rate']:.2f} %", f"{100 * v['bare_overrun_rate']:.2f} %",
                   f"{100 * v['viewer_cpu_share']:.1f} %" if "none" not in name else "-", str(len(v["faults"])))
     return t

@@ -1,6 +1,7 @@
 """The backend the real-time process talks to: the sensor board and the CAN devices as one device.
 
-`read(timeout)` gives the samples that have arrived, `command(damping, displacement, enable)` sends
+`read(timeout)` gives the samples that have arrived (and takes the devices' status frames; the
+real-time loop does the two apart, `read_samples` and `poll_status`), `command(damping, displacement, enable)` sends
 the damper command and the vibrator set-point, `health()` gathers every counter and the age of each
 status. Which hardware is behind it is configuration only: the rig's ports, or the endpoints the
 mock hardware's emulator reports (chosen in `rig`, the only package that knows both).
@@ -45,9 +46,18 @@ class RigBackend(Device):
         self.board.start(self.sample_rate_hz)
 
     def read(self, timeout_s: float = 0.0) -> SampleBlock:
+        """The board's samples and the devices' status frames."""
         block = self.board.read(timeout_s)
         self.can.poll()
         return block
+
+    def read_samples(self, timeout_s: float = 0.0) -> SampleBlock:
+        """The board's samples only (a loop that takes the status frames with `poll_status` later)."""
+        return self.board.read(timeout_s)
+
+    def poll_status(self) -> int:
+        """The devices' status frames that have arrived; returns how many were valid."""
+        return self.can.poll()
 
     def command(self, damping: float, displacement_m: float, enable: bool, frame_seq: int = 0) -> None:
         """`frame_seq`: the sequence of the sensor frame the damping was computed from."""

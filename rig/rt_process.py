@@ -5,6 +5,9 @@
                           the limits, the devices' and the link's checks, how the session ends
     write(time, period)   the damper command and the vibrator set-point (from the same profile
                           code as lockstep), and the tick's rows for the rings
+    then, with the commands out: the devices' status frames (for the next tick's checks, whose
+    timeouts are 50 ms and more: reading them first delayed every tenth tick's commands by 100 us),
+    the tick's timing, the status now and then, and Python's cycle collector (`rt_collector`)
 
 Timing per stage, lateness and overruns are measured on every tick (`tick_clock`); nothing here
 touches the disk, the viewer or the network beyond the devices: samples, estimates, commands and
@@ -37,6 +40,7 @@ from hil.profiles import make_profile
 from . import rt_shared as rs
 from . import rt_status
 from .config import build_config
+from .rt_collector import TickCollector
 from .rt_safety import SIGNAL_NAMES, DeviceChecks, Fault, Limits
 from .stop_sequence import StopSequence
 from .strategies import make_damping
@@ -92,6 +96,7 @@ class RealTimeLoop:
         self.limits = Limits(config.run.limits, 1.0 / self.fs, self.event)
         self.ending = StopSequence(self.fs, config.run.taper_s, self.n_total)
         self.record = rt_status.TickRecord(int((self.duration_s + config.run.taper_s + 10.0) * self.fs))
+        self.collector = TickCollector()  # Python's cycle collector, between ticks only
         self.parent = ParentWatch()  # the supervisor: if it goes, the session stops by itself
         self.last_warning = -math.inf
         self.published_at = 0.0  # session time of the last status publication
@@ -113,7 +118,8 @@ class RealTimeLoop:
     def report(self) -> dict:
         c = self.clock
         return {"overruns": c.overruns, "skipped_ticks": c.skipped, "repeated_ticks": c.repeated, "ticks": c.ticks,
-                "overrun_rate": c.overrun_rate, "samples": self.samples, "fault": self.fault}
+                "overrun_rate": c.overrun_rate, "samples": self.samples, "fault": self.fault,
+                "garbage_collector": self.collector.report}
 
     # --- small helpers ---------------------------------------------------------------------
     def event(self, level: str, message: str, t: float | None = None) -> None:
@@ -197,14 +203,21 @@ class RealTimeLoop:
         self.backend.can.traffic = []  # the CAN log: every frame from the session's start on
         self.safety.last_frame = self.t_start
         wait_readable = self.backend.board.wait_readable if by_frames else None
-        while not self.ending.done:
-            woke, lateness = self.clock.wait(wait_readable)
-            time_s, period_s = woke - self.t_start, self.clock.period_s
-            self.stamps = {"woke": woke, "lateness": lateness, "cpu": time.thread_time()}
-            self.read(time_s, period_s)
-            self.update(time_s, period_s)
-            self.write(time_s, period_s)
-            self.end_tick(time_s)
+        self.collector.start()
+        try:
+            while not self.ending.done:
+                woke, lateness = self.clock.wait(wait_readable)
+                time_s, period_s = woke - self.t_start, self.clock.period_s
+                self.stamps = {"woke": woke, "lateness": lateness, "cpu0": time.thread_time()}
+                self.read(time_s, period_s)
+                self.update(time_s, period_s)
+                self.write(time_s, period_s)
+                self.backend.poll_status()
+                self.end_tick(time_s)
+                self.collector.after_tick()
+                self.record.add_cpu(time.thread_time() - self.stamps["cpu0"])
+        finally:
+            self.collector.stop()
         self.backend.safe()
         self.log_can_traffic()
         for b in self.blocks.values():
@@ -213,7 +226,7 @@ class RealTimeLoop:
         return rs.EXIT_OK
 
     def read(self, time_s: float, period_s: float) -> None:
-        self.block = self.backend.read(0.0)
+        self.block = self.backend.read_samples(0.0)
         self.stamps["read"] = time.monotonic()
         if len(self.block.sequence):
             self.safety.last_frame = self.block.received_monotonic
@@ -290,7 +303,7 @@ class RealTimeLoop:
         self.backend.command(u, float(self.setpoints.setpoint_m[self.ending.setpoint_index(k)]) * weight, True,
                              self.last_seq or 0)
         self.stamps["written"] = time.monotonic()
-        self.stamps["cpu"] = time.thread_time() - self.stamps["cpu"]
+        self.stamps["cpu_to_command"] = time.thread_time() - self.stamps["cpu0"]
         self.blocks["control"].add((time_s, u, *self.codes))
         self.ending.after_tick(weight)
         self.log_can_traffic()
@@ -314,7 +327,7 @@ class RealTimeLoop:
         control_s = st["control_s"]
         self.blocks["timing"].add((time_s, latency, float(overrun), st["lateness"], st["read"] - st["woke"],
                                    control_s, st["decided"] - st["read"] - control_s, st["written"] - st["decided"]))
-        self.record.add(latency, st["lateness"], st["cpu"])
+        self.record.add(latency, st["lateness"], st["cpu_to_command"])
         if overrun:
             if self.clock.starved:
                 raise Fault(f"the loop skipped {100 * self.clock.missed_fraction:.0f} % of its ticks over the last "
@@ -399,7 +412,9 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
             report["health"] = loop.backend.health() if loop.backend.is_open else {}
             report["latency_s"] = loop.record.latencies().tolist()
             report["lateness_s"] = loop.record.lateness[:loop.record.n].tolist()
-            report["tick_cpu_s"] = loop.record.cpu[:loop.record.n].tolist()
+            for key, cpu in (("tick_cpu_s", loop.record.cpu), ("tick_cpu_to_command_s", loop.record.cpu_to_command)):
+                cpu = cpu[:loop.record.n]  # woke -> the tick's work done; woke -> the commands sent
+                report[key] = cpu[np.isfinite(cpu)].tolist()  # (a tick a fault ended has no total)
             loop.close()
         report["exit_code"] = code
         try:

@@ -164,6 +164,8 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
             assert r["fault"] is None, (name, r["fault"])
             assert r["device_latency_ms"]["p50_ms"] / 1e3 >= r["loop_latency_s"]["p50"], name
             assert 0 < r["tick_cpu_s"]["p50"] <= r["tick_cpu_s"]["p99"]
+            # a tick's CPU before its commands went out is part of the whole tick's
+            assert 0 < r["tick_cpu_to_command_s"]["p50"] <= r["tick_cpu_s"]["p50"], name
     rec = by_name["recording"]
     for x in (rec["ours"], rec["baseline"]):  # the SDK's own figures of both files, before and after optimising
         assert x["optimize_error"] is None and x["lower_bound"] > 0 and x["chunks_optimized"] <= x["chunks"]

@@ -84,6 +84,7 @@ def test_a_session_of_the_default_sweep(tmp_path):
     device = status["mock_hardware"]["device_latency"]
     assert device["commands"] > 0
     assert "overruns" in status["counters"] and "overruns" in stdout
+    assert "tick CPU time p99" in stdout
     with h5py.File(out / "session.h5", "r") as f:  # opens normally
         assert f.attrs["mode"] == "realtime" and f.attrs["backend"] == "mock"
         sig = read_group(f, "signals")
