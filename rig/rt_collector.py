@@ -9,9 +9,9 @@ a device check that costs 11 us took 186 us on average in the slowest 5 % of tic
 The loop's own garbage (tuples, floats, small lists) is freed by reference counting as it goes;
 only reference cycles need the collector, and the tick makes few. So for the session the heap that
 exists before it is frozen out of the collector's view (`gc.freeze`), automatic collection is off,
-and the young generations are collected once every `every` ticks after the tick's commands have
-gone out, where the collection's time delays no command (the next tick's lateness shows it if it ever
-runs long). Everything is put back at the end.
+and the generations are collected once every `every` ticks after the tick's commands have gone
+out (the older ones less often), where the collection's time delays no command (the next tick's
+lateness shows it if it ever runs long). Everything is put back at the end.
 """
 
 from __future__ import annotations
@@ -23,7 +23,10 @@ import time
 # 12 s session), so a collection finds little, but it still takes up to 60 us; once a second keeps
 # it out of the slowest 1 % of ticks
 COLLECT_EVERY = 1000
-OLDER_EVERY = 10  # of those, every this many also collects the middle generation
+# of those, every OLDER_EVERY-th also collects the middle generation, and every OLDER_EVERY**2-th the
+# oldest: a cycle that outlived two collections is promoted there, and is otherwise kept to the end
+# (the frozen heap is not scanned, so the oldest generation holds only what the session promoted)
+OLDER_EVERY = 10
 PHASE = 50  # the tick of each interval it runs on: clear of the status publications (every 100th)
 
 
@@ -52,7 +55,8 @@ class TickCollector:
         self.ticks += 1
         if not self.active or self.ticks % self.every != PHASE % self.every:
             return
-        generation = 1 if (self.ticks // self.every) % self.older_every == 0 else 0
+        i = self.ticks // self.every
+        generation = 2 if i % self.older_every**2 == 0 else 1 if i % self.older_every == 0 else 0
         t0 = time.perf_counter()
         self.collected += gc.collect(generation)
         self.longest_s = max(self.longest_s, time.perf_counter() - t0)

@@ -141,17 +141,32 @@ class RealTimeLoop:
         self.backend.start()
         self.set_state(rs.ARMED, "devices open, checking them at rest")
         values = []
+        first = last = None  # (sequence, board time) of the first and the last frame
         t0 = time.monotonic()
         frames0 = self.backend.board.decoder.counters.frames
         while time.monotonic() - t0 < cfg.arm_s:
             block = self.backend.read(0.005)
             if len(block.sequence):
                 values.append(block.values[:, :5])
+                first = first or (int(block.sequence[0]), float(block.board_time_s[0]))
+                last = (int(block.sequence[-1]), float(block.board_time_s[-1]))
         elapsed = time.monotonic() - t0
         frames = self.backend.board.decoder.counters.frames - frames0
-        rate = frames / elapsed
+        arrived = frames / elapsed
+        # the board's rate by its own clock: frames numbered per second of its time stamps. By their
+        # arrival the host would judge its own scheduling: on mock hardware arming overlaps the
+        # logger's and the viewer's start, and a mock board starved for half a second (and caught up
+        # after the window) read as 514 frames/s. A board clock that drifts from the host's is the
+        # link check's (`DeviceChecks.link`, every 0.5 s while running)
+        if frames < max(10, 0.1 * self.fs * elapsed) or last[1] <= first[1]:
+            raise Fault(f"arming: the board sent {frames} frames in {elapsed:.2f} s, the session needs "
+                        f"{self.fs:g} a second")
+        rate = ((last[0] - first[0]) & 0xFFFFFFFF) / (last[1] - first[1])
         if abs(rate - self.fs) > 0.1 * self.fs:
-            raise Fault(f"arming: the board sends {rate:.0f} frames/s, the session needs {self.fs:g}")
+            raise Fault(f"arming: the board sends {rate:.0f} frames/s by its clock, the session needs {self.fs:g}")
+        if abs(arrived - self.fs) > 0.1 * self.fs:
+            self.event("warning", f"arming: frames arrived at {arrived:.0f}/s (the board's clock says {rate:.0f}/s): "
+                       "the host or the link was slow")
         for name, age in (("damper", self.backend.can.status_age_s(DAMPER_STATUS)),
                           ("vibrator", self.backend.can.status_age_s(VIB_STATUS))):
             if age > self.config.daq.can.status_timeout_s:

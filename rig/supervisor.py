@@ -124,7 +124,22 @@ class Supervisor:
             "updated": time.time(),
             **({"mock_hardware": self.emulator.final_counters}
                if self.emulator is not None and self.emulator.final_counters else {}),
+            **({"tick": self._tick_summary()} if self.report.get("tick_cpu_s") else {}),
         }
+
+    def _tick_summary(self) -> dict:
+        """The real-time process's final report, the whole session: its ticks' CPU time and the
+        cycle collector's work (after the session only)."""
+        import numpy as np
+
+        r = self.report
+        out = {}
+        for key in ("tick_cpu_s", "tick_cpu_to_command_s"):
+            x = np.asarray(r.get(key, []))
+            if x.size:
+                out[key] = {f"p{q:g}": float(np.percentile(x, q)) for q in (50, 99, 100)}
+        out["garbage_collector"] = r.get("garbage_collector")
+        return out
 
     def _recordings(self) -> list[dict]:
         """This session's .rrd files (not those an earlier session left in the directory) and, once

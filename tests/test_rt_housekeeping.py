@@ -47,6 +47,25 @@ def test_a_cycle_made_between_ticks_is_collected_on_the_collectors_tick_and_not_
     assert gc.isenabled() == was_enabled and gc.get_freeze_count() == 0
 
 
+def test_a_cycle_that_outlives_the_young_collections_is_still_freed_in_the_session():
+    # a cycle kept alive across several collections is promoted to the oldest generation; it must not
+    # wait for the session's end once dropped
+    collector = TickCollector(every=1, older_every=2)
+    collector.start()
+    try:
+        keep = Cycle()
+        ref = weakref.ref(keep)
+        for _ in range(12):  # collections of every generation: it is promoted to the oldest
+            collector.after_tick()
+        assert ref() is not None
+        del keep
+        for _ in range(collector.older_every**2):  # one whole round of the generations
+            collector.after_tick()
+        assert ref() is None
+    finally:
+        collector.stop()
+
+
 def test_the_collector_puts_automatic_collection_back_even_if_it_was_off():
     gc.disable()
     try:

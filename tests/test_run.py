@@ -85,6 +85,9 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert device["commands"] > 0
     assert "overruns" in status["counters"] and "overruns" in stdout
     assert "tick CPU time p99" in stdout
+    tick = status["tick"]  # the whole session's, in status.json too: the part before the commands is in the whole
+    assert 0 < tick["tick_cpu_to_command_s"]["p50"] <= tick["tick_cpu_s"]["p50"] <= tick["tick_cpu_s"]["p99"]
+    assert tick["garbage_collector"]["collections"] >= 15  # a 22 s session, once a second
     with h5py.File(out / "session.h5", "r") as f:  # opens normally
         assert f.attrs["mode"] == "realtime" and f.attrs["backend"] == "mock"
         sig = read_group(f, "signals")
