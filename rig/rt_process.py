@@ -376,6 +376,18 @@ class RealTimeLoop:
                 r.close()
 
 
+def final_report(loop: RealTimeLoop) -> dict:
+    """What the supervisor gets at the end: the counters, every tick's timing, the devices' health."""
+    report = dict(loop.report)
+    report["health"] = loop.backend.health() if loop.backend.is_open else {}
+    report["latency_s"] = loop.record.latencies().tolist()
+    report["lateness_s"] = loop.record.lateness[:loop.record.n].tolist()
+    for key, cpu in (("tick_cpu_s", loop.record.cpu), ("tick_cpu_to_command_s", loop.record.cpu_to_command)):
+        cpu = cpu[:loop.record.n]  # woke -> the tick's work done; woke -> the commands sent
+        report[key] = cpu[np.isfinite(cpu)].tolist()  # (a tick a fault ended has no total)
+    return report
+
+
 def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results, go=None) -> None:
     """Process entry (spawn)."""
     # Ctrl-C reaches the whole process group: here it means "taper", which the supervisor requests
@@ -422,14 +434,8 @@ def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, r
                 pass
         code = code if code != rs.EXIT_OK else rs.EXIT_FAULT
     finally:
-        report = dict(loop.report) if loop is not None else {"fault": "did not start"}
+        report = final_report(loop) if loop is not None else {"fault": "did not start"}
         if loop is not None:
-            report["health"] = loop.backend.health() if loop.backend.is_open else {}
-            report["latency_s"] = loop.record.latencies().tolist()
-            report["lateness_s"] = loop.record.lateness[:loop.record.n].tolist()
-            for key, cpu in (("tick_cpu_s", loop.record.cpu), ("tick_cpu_to_command_s", loop.record.cpu_to_command)):
-                cpu = cpu[:loop.record.n]  # woke -> the tick's work done; woke -> the commands sent
-                report[key] = cpu[np.isfinite(cpu)].tolist()  # (a tick a fault ended has no total)
             loop.close()
         report["exit_code"] = code
         try:
