@@ -345,11 +345,10 @@ def cmd_run(args) -> int:
     if loop_latency.size:
         rows.append(("latency p99 in the loop (frame read -> command sent)",
                      f"{1000 * np.percentile(loop_latency, 99):.3f} ms"))
-    tick_cpu = np.asarray(result.report.get("tick_cpu_s", []))
-    to_command = np.asarray(result.report.get("tick_cpu_to_command_s", []))
-    if tick_cpu.size and to_command.size:
+    tick = status.get("tick", {})  # the supervisor's summary of the session's ticks (status.json's)
+    if "tick_cpu_s" in tick and "tick_cpu_to_command_s" in tick:
         rows.append(("tick CPU time p99 (the whole tick / woke -> commands sent)",
-                     f"{1e6 * np.percentile(tick_cpu, 99):.0f} / {1e6 * np.percentile(to_command, 99):.0f} us"))
+                     f"{1e6 * tick['tick_cpu_s']['p99']:.0f} / {1e6 * tick['tick_cpu_to_command_s']['p99']:.0f} us"))
     device = status.get("mock_hardware", {}).get("device_latency")
     if device and device.get("commands"):
         rows.append(("latency p99 at the devices (frame written -> command received)",

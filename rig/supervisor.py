@@ -21,6 +21,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import psutil
 from rich.console import Console
 from rich.live import Live
@@ -130,8 +131,6 @@ class Supervisor:
     def _tick_summary(self) -> dict:
         """The real-time process's final report, the whole session: its ticks' CPU time and the
         cycle collector's work (after the session only)."""
-        import numpy as np
-
         r = self.report
         out = {}
         for key in ("tick_cpu_s", "tick_cpu_to_command_s"):
