@@ -3,7 +3,7 @@
 Left automatic, the collector runs whenever a generation's allocations outnumber its deallocations
 by its threshold (700 for the youngest): inside whichever tick crosses the count, in whichever call
 it is making (a status check, a CAN poll), and the older generations scan the whole heap the
-process built before the session (numpy, numba's kernels, cantools' database). Measured in a tick:
+process built before the session (numpy, the compiled kernels, cantools' database). Measured in a tick:
 a device check that costs 11 us took 186 us on average in the slowest 5 % of ticks.
 
 The loop's own garbage (tuples, floats, small lists) is freed by reference counting as it goes;
