@@ -12,7 +12,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 # Which output each switching criterion minimises.
 CRITERION_OUTPUT = {"safety": "tyre_defl", "comfort": "body_acc", "travel": "susp_defl"}
@@ -89,6 +88,8 @@ def _grid(f_lo: float, f_hi: float, n: int = 4000) -> np.ndarray:
 
 def crossovers_hz(lp: LinearPlant, criterion: str, f_lo: float = 0.1, f_hi: float = 100.0) -> list[float]:
     """Frequencies where the min- and max-damping gain curves cross (the switching points)."""
+    from scipy.optimize import brentq  # here: scipy.optimize is a third of every rig command's start
+
     output = CRITERION_OUTPUT[criterion]
     f = _grid(f_lo, f_hi)
     r = _log_ratio(lp, output, f)
@@ -100,6 +101,8 @@ def crossovers_hz(lp: LinearPlant, criterion: str, f_lo: float = 0.1, f_hi: floa
 
 def tangent_points_hz(lp: LinearPlant, criterion: str, f_lo: float = 0.1, f_hi: float = 100.0) -> list[float]:
     """Invariant points where the curves touch without crossing (the travel criterion's one)."""
+    from scipy.optimize import minimize_scalar
+
     output = CRITERION_OUTPUT[criterion]
     f = _grid(f_lo, f_hi)
     r = _log_ratio(lp, output, f)

@@ -22,7 +22,7 @@ import hashlib
 import itertools
 import json
 import math
-import multiprocessing
+import threading
 import tomllib
 import warnings
 from collections.abc import Callable
@@ -306,32 +306,40 @@ def code_version() -> str:
     return f"{software_version()}+{digest[:12]}"
 
 
-def run_task(args: tuple) -> dict:
-    """One lockstep session in memory and its metrics (a pure function: a worker needs nothing else)."""
-    spec, task = args
+def session_metrics_of(config, strategy: str, identifier: str | None) -> dict:
+    """One lockstep session of the configuration in memory, and every metric of it."""
     from viewer.metrics import session_metrics
 
     from . import robustness as rb
     from .strategies import make_damping
 
+    signals = rb.simulate(config, make_damping(config, strategy, identifier=identifier))
+    fs = config.session.sample_rate_hz
+    sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
+    return session_metrics(sig, None, {"damping": signals["u"]}, None, fs, config.plant.tyre.stiffness_n_m)
+
+
+def run_task(args: tuple) -> dict:
+    """One task's metrics (a pure function of its configuration: a worker needs nothing else)."""
+    spec, task = args
     try:
         config = resolve(spec, task)
         if spec.matrix is not None:
             m = campaign_matrix.run(config, task.overrides, task.identifier, spec.matrix)
             return {"metrics": {k: float(m[k]) for k in spec.metrics}, "error": ""}
-        signals = rb.simulate(config, make_damping(config, task.strategy, identifier=task.identifier))
-        fs = config.session.sample_rate_hz
-        sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
-        m = session_metrics(sig, None, {"damping": signals["u"]}, None, fs, config.plant.tyre.stiffness_n_m)
+        m = session_metrics_of(config, task.strategy, task.identifier)
         return {"metrics": {k: float(m.get(k, math.nan)) for k in spec.metrics}, "error": ""}
     except Exception as exc:  # noqa: BLE001 - recorded with the task, the campaign goes on
         return {"metrics": {k: math.nan for k in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
 
 
 def make_executor(kind: str, jobs: int, scheduler: str | None = None):
-    """(executor, close) for "local" (processes) or "dask" (a LocalCluster, or `scheduler`)."""
+    """(executor, close) for "local" (processes forked warm: `campaign_pool`) or "dask" (a
+    LocalCluster, or `scheduler`)."""
     if kind == "local":
-        ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        from .campaign_pool import local_executor
+
+        ex = local_executor(jobs)
         return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
     if kind == "dask":
         try:
@@ -381,6 +389,10 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     if progress is not None:
         progress(done, len(spec.tasks))
     if todo:
+        # the parent waits while the workers run: it imports what writing the results needs meanwhile
+        # (matplotlib and pyarrow, 0.5 s, else after the last task)
+        writers = threading.Thread(target=_import_writers, name="import-writers", daemon=True)
+        writers.start()
         ex, close = make_executor(executor, jobs, scheduler)
         try:
             futures = {ex.submit(run_task, (spec, t)): k for k, t in todo}
@@ -409,6 +421,17 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     write_table(out / "results.parquet", rows, spec)
     write_summary(out, rows, spec)
     return CampaignResult(rows, len(todo), cached, sum(1 for r in rows if r["error"]))
+
+
+def _import_writers() -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except Exception:  # noqa: BLE001 - the writers import them again and say what is wrong
+        pass
 
 
 def envelope_metrics(spec: Spec) -> list[str]:

@@ -855,12 +855,15 @@ def cmd_recover(args) -> int:
 # --- rig campaign --------------------------------------------------------------------------------
 
 def cmd_campaign(args) -> int:
-    from .campaign import SpecError, load_spec, run_campaign
-
     if args.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     if args.scheduler and args.executor != "dask":
         raise UsageError("--scheduler needs --executor dask")
+    if args.executor == "local":
+        from .campaign_pool import prestart
+
+        prestart()  # the workers' server loads the kernels while the spec is read
+    from .campaign import SpecError, load_spec, run_campaign
     try:
         spec = load_spec(args.spec)
     except SpecError as exc:

@@ -241,3 +241,31 @@ def test_a_matrix_spec_with_bad_entries_is_refused(tmp_path):
         path.write_text(body.format(base=CONFIGS / "mock.toml"))
         with pytest.raises(SpecError, match=expected.replace(".", r"\.")):
             load_spec(path)
+
+
+def _worker_state(_) -> dict:
+    """In a worker, before it runs anything: which of a session's kernels it already has compiled,
+    and whether the heap it inherited is frozen (its collections do not scan it)."""
+    import gc
+
+    from hil import plant_kernel
+    from rig import closed_loop
+
+    # the kernels Python calls: the closed loop (plant, sensors and controller in one) and the plant
+    # under a fixed command
+    return {"plant": len(plant_kernel.plant_step.overloads) > 0,
+            "controller": len(closed_loop.run_closed_loop.overloads) > 0, "frozen": gc.get_freeze_count() > 0}
+
+
+@pytest.mark.timeout(300)
+def test_local_workers_start_with_the_kernels_loaded():
+    """The local executor's workers are forked from a server that loaded a session's kernels once
+    (rig.campaign_pool): none of them loads or compiles them again."""
+    from rig.campaign import make_executor
+
+    ex, close = make_executor("local", 2)
+    try:
+        states = list(ex.map(_worker_state, range(4)))
+    finally:
+        close()
+    assert all(s == {"plant": True, "controller": True, "frozen": True} for s in states), states

@@ -12,7 +12,13 @@ import functools
 import math
 
 import numpy as np
-from scipy import signal
+
+
+def _signal():
+    """scipy.signal, imported when first used: half a second of every process that reads this module."""
+    from scipy import signal
+
+    return signal
 
 F1, F2 = 0.4, 100.0
 F3, F4, Q4 = 12.5, 12.5, 0.63
@@ -35,7 +41,7 @@ def wk_analog() -> tuple[np.ndarray, np.ndarray]:
 
 def wk_gain(frequency_hz) -> np.ndarray:
     num, den = wk_analog()
-    _, h = signal.freqs(num, den, worN=2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float)))
+    _, h = _signal().freqs(num, den, worN=2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float)))
     return np.abs(h)
 
 
@@ -48,6 +54,7 @@ def _wk_sos(sample_rate_hz: float) -> np.ndarray:
     """Designed once per rate: a campaign computes the metrics of thousands of sessions."""
     if sample_rate_hz < 2.5 * F2:
         raise ValueError(f"W_k needs a sample rate of at least {2.5 * F2:g} Hz, got {sample_rate_hz:g}")
+    signal = _signal()
     num, den = wk_analog()
     z, p, k = signal.tf2zpk(num, den)
     zd, pd, kd = signal.bilinear_zpk(z, p, k, sample_rate_hz)
@@ -55,7 +62,7 @@ def _wk_sos(sample_rate_hz: float) -> np.ndarray:
 
 
 def weighted(acceleration: np.ndarray, sample_rate_hz: float) -> np.ndarray:
-    return signal.sosfilt(wk_sos(sample_rate_hz), np.asarray(acceleration, dtype=float))
+    return _signal().sosfilt(wk_sos(sample_rate_hz), np.asarray(acceleration, dtype=float))
 
 
 def comfort_metrics(acceleration: np.ndarray, sample_rate_hz: float) -> dict[str, float]:

@@ -1,0 +1,34 @@
+"""What the campaign's fork server (`campaign_pool`) imports before it forks any worker: the modules a
+task needs, and one short session of the default configuration per kind of task (a closed loop and
+a fixed damping), which loads their compiled kernels from the cache. Imported for that effect only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import warnings
+
+from . import campaign
+from .config import load_config
+
+WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
+
+
+def _warm() -> None:
+    try:
+        config = load_config(None)
+        config = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=WARM_S))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for strategy in ("adaptive", "min"):
+                campaign.session_metrics_of(config, strategy, None)
+    except Exception:  # noqa: BLE001 - a worker forked cold loads its kernels itself
+        pass
+
+
+_warm()
+# what the server holds now every worker inherits: frozen, the workers' cycle collections do not scan
+# it (each scan wrote to every inherited object's page, copying it: tasks ran 15-35 % slower)
+gc.collect()
+gc.freeze()
