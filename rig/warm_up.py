@@ -2,9 +2,9 @@
 does not spend its start compiling (about 25 s on a 2-core machine). `make setup` runs it.
 
 It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
-(plant, sensor chain, filter bank, estimators, policy) and the mock hardware's plant, into the
-cache directory of this source tree (`controller.kernel_cache`), where every later process finds
-them.
+(plant, sensor chain, filter bank, estimators, policy), the mock hardware's plant and the W_k
+weighting of the metrics, into the cache directory of this source tree (`controller.kernel_cache`),
+where every later process finds them.
 """
 
 from __future__ import annotations
@@ -14,7 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from controller.identifier import ESTIMATORS
+from viewer.iso2631 import weighted
 
 from .config import Config
 from .lockstep import run_lockstep
@@ -36,4 +39,7 @@ def compile_kernels(config: Config, progress=None) -> float:
             if progress is not None:
                 progress(f"the {strategy} strategy")
             run_lockstep(short, Path(tmp) / f"{strategy}.h5", make_damping(short, strategy))
+    if progress is not None:
+        progress("the ISO 2631 weighting of the reports and campaigns")
+    weighted(np.zeros(16), config.session.sample_rate_hz)
     return time.perf_counter() - t0

@@ -84,7 +84,7 @@ def test_compile_leaves_numba_caches_for_every_cached_kernel(tmp_path):
     assert "kernels compiled and cached" in proc.stdout
     cached = {p.name.split(".")[0] for p in (tmp_path / "cache").rglob("*.nbi")}
     assert {"plant_kernel", "sensors", "band_energy", "zero_crossing", "sogi_fll", "notch", "sine_fit",
-            "fft_peak", "policy"} <= cached, cached
+            "fft_peak", "policy", "iso2631"} <= cached, cached
 
 
 # every benchmark once, two 8 s sessions among them: 80 s on a 2 GHz 2-core VM with numba's cache warm, and

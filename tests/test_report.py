@@ -27,6 +27,26 @@ def test_the_digital_filter_applies_the_weighting(freq):
     assert np.sqrt(2 * np.mean(y[10000:] ** 2)) == pytest.approx(float(wk_gain(freq)[0]), rel=0.01)
 
 
+@pytest.mark.parametrize("fs", [500.0, 1000.0, 2048.0])
+def test_the_weighting_filters_as_scipy_would(fs):
+    """Our section-by-section bilinear transform and compiled biquads against scipy.signal's design
+    (tf2zpk, bilinear_zpk, zpk2sos) and sosfilt on the same noise."""
+    from scipy import signal
+
+    from viewer.iso2631 import wk_analog
+
+    z, p, k = signal.tf2zpk(*wk_analog())
+    reference = signal.zpk2sos(*signal.bilinear_zpk(z, p, k, fs))
+    x = np.random.default_rng(7).normal(size=int(60 * fs))
+    expected = signal.sosfilt(reference, x)
+    assert np.max(np.abs(weighted(x, fs) - expected)) <= 1e-9 * np.sqrt(np.mean(expected**2))
+
+
+def test_the_weighting_refuses_a_rate_too_low_for_it():
+    with pytest.raises(ValueError, match="at least 250"):
+        weighted(np.zeros(10), 200.0)
+
+
 def test_vdv_and_mtvv_of_a_steady_sine():
     t = np.arange(60000) / 1000.0
     m = comfort_metrics(np.sin(2 * np.pi * 5.0 * t), 1000.0)
