@@ -17,7 +17,16 @@ from pathlib import Path
 
 from rich.console import Console
 
-from . import campaign_bench, closed_loop_bench, estimators, identifiers, plant_lockstep, realtime_bench, runner
+from . import (
+    campaign_bench,
+    closed_loop_bench,
+    daq_bench,
+    estimators,
+    identifiers,
+    plant_lockstep,
+    realtime_bench,
+    runner,
+)
 
 
 def _config():
@@ -39,6 +48,7 @@ RERUNNABLE = {"estimators": lambda quick, seed, results: estimators.run(quick=qu
               "plant_lockstep": lambda quick, seed, results: plant_lockstep.run(_config(), quick=quick),
               "identifiers": lambda quick, seed, results: identifiers.run(_config(), quick=quick),
               "closed_loop": _closed_loop,
+              "daq": lambda quick, seed, results: daq_bench.run(_config(), quick=quick),
               "realtime": lambda quick, seed, results: realtime_bench.run(_config(), quick=quick)}
 
 

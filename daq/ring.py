@@ -59,18 +59,23 @@ class RingProducer:
         self.header[H_ROWS] = block_rows
         self.header[H_COLS] = n_cols
         self.header[H_MAGIC] = MAGIC  # last: a consumer attaching sees a complete header or none
+        # every page of the slots touched now (a first write into a page of a new segment is a fault),
+        # and the compiled push loaded now, on scratch arrays: not in the producer's first push
+        self.data.fill(0.0)
+        from .ring_push import push
+
+        push(np.zeros(HEADER, dtype=np.int64), np.zeros(2, dtype=np.int64),
+             np.zeros((2, block_rows, n_cols)), np.zeros((block_rows, n_cols)))
+        self._push = push
 
     @property
     def written(self) -> int:
         return int(self.header[H_WRITTEN])
 
     def push(self, block: np.ndarray) -> None:
-        k = int(self.header[H_WRITTEN])
-        slot = k % self.layout.n_blocks
-        self.stamps[slot] = WRITING
-        self.data[slot] = block
-        self.stamps[slot] = k
-        self.header[H_WRITTEN] = k + 1
+        """One (block_rows, n_cols) float64 block (`ring_push`: loaded at creation for a C-contiguous
+        one; any other layout compiles its own on its first push)."""
+        self._push(self.header, self.stamps, self.data, block)
 
     def close(self) -> None:
         """Release and remove the segment (the producer owns it)."""

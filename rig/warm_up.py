@@ -2,8 +2,8 @@
 does not spend its start compiling (about 25 s on a 2-core machine). `make setup` runs it.
 
 It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
-(plant, sensor chain, filter bank, estimators, policy), the mock hardware's plant and the W_k
-weighting of the metrics, into the cache directory of this source tree (`controller.kernel_cache`),
+(plant, sensor chain, filter bank, estimators, policy), the mock hardware's plant, the W_k
+weighting of the metrics and the rings' push, into the cache directory of this source tree (`controller.kernel_cache`),
 where every later process finds them.
 """
 
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.identifier import ESTIMATORS
+from daq.ring import RingProducer
 from viewer.iso2631 import weighted
 
 from .config import Config
@@ -40,6 +41,7 @@ def compile_kernels(config: Config, progress=None) -> float:
                 progress(f"the {strategy} strategy")
             run_lockstep(short, Path(tmp) / f"{strategy}.h5", make_damping(short, strategy))
     if progress is not None:
-        progress("the ISO 2631 weighting of the reports and campaigns")
+        progress("the ISO 2631 weighting of the reports and campaigns, the rings' push")
     weighted(np.zeros(16), config.session.sample_rate_hz)
+    RingProducer(2, 1, 1).close()  # loads (here: compiles) the push, as the real-time process will
     return time.perf_counter() - t0

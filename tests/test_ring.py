@@ -121,3 +121,17 @@ def test_a_frozen_consumer_never_holds_the_producer_back():
                 proc.kill()
     assert seen == list(range(10000 - 16, 10000))
     assert lost == 10000 - 16
+
+
+def test_a_block_of_another_layout_or_type_is_pushed_as_its_values():
+    """The compiled push is loaded for a C-contiguous float64 block; a strided or integer block of the
+    same shape arrives the same, and a block of another shape is refused."""
+    with RingProducer(4, 3, 2) as prod, RingConsumer(prod.name) as cons:
+        wide = np.arange(12.0).reshape(3, 4)
+        prod.push(wide[:, ::2])  # strided view
+        prod.push(np.arange(6).reshape(3, 2))  # int64
+        got = cons.pop()
+        np.testing.assert_array_equal(got[0], wide[:, ::2])
+        np.testing.assert_array_equal(got[1], np.arange(6.0).reshape(3, 2))
+        with pytest.raises(ValueError):
+            prod.push(np.zeros((2, 2)))
