@@ -53,6 +53,7 @@ def demo_arguments():
     return words[2:]
 
 
+@pytest.mark.timeout(360)
 def test_a_session_of_the_default_sweep(tmp_path):
     out = tmp_path / "s"
     args = demo_arguments()
@@ -61,7 +62,7 @@ def test_a_session_of_the_default_sweep(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen_pids = {}
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 240  # about 35 s with numba's cache warm; a cold one compiles first
         while time.monotonic() < deadline and proc.poll() is None:
             status_file = out / "status.json"
             if status_file.exists():
@@ -172,6 +173,7 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
     assert main(["score", str(out / "session.h5"), "--criterion", "safety"]) == 0
 
 
+@pytest.mark.timeout(360)
 def test_ctrl_c_is_a_tapered_stop(tmp_path):
     out = tmp_path / "s"
     proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0")
@@ -180,7 +182,8 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
             status = status_of(out) or {}
             return status.get("timing", {}).get("elapsed_s") or 0.0 if status.get("state") == "running" else 0.0
 
-        wait_for(lambda: elapsed() >= 5.0, 90, "the session never ran 5 s")
+        # a cold numba cache compiles for over a minute before the session starts
+        wait_for(lambda: elapsed() >= 5.0, 240, "the session never ran 5 s")
         proc.send_signal(signal.SIGINT)
     finally:
         g = finished_session(proc, out, 60)
