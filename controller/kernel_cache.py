@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -39,11 +40,18 @@ def tree_hash(root: Path, packages, seed: str, only=lambda text: True) -> str:
     return h.hexdigest()
 
 
+# a module that imports numba, however it is written (`import numba`, `import math, numba as nb`,
+# `from numba import njit`, `from numba.core import types`)
+IMPORTS_NUMBA = re.compile(rb"^[ \t]*(?:from[ \t]+numba\b"
+                           rb"|import[ \t]+(?:[\w.]+(?:[ \t]+as[ \t]+\w+)?[ \t]*,[ \t]*)*numba\b)", re.MULTILINE)
+
+
 def source_hash(root: Path) -> str:
-    """Over every module of the packages that mentions numba (kernels, and the constants they
-    freeze, live there; a mention anywhere counts, so no way of importing it is missed): editing a
-    module that does not does not cost a full compile."""
-    return tree_hash(root, PACKAGES, numba.__version__, lambda text: b"numba" in text)[:16]
+    """Over every module of the packages that imports numba (kernels, and the constants they
+    freeze, live there): editing a module that does not does not cost a full compile. Not every
+    module that mentions it: the CLI's and the supervisor's help texts did, and each edit of them
+    threw every compiled kernel away."""
+    return tree_hash(root, PACKAGES, numba.__version__, lambda text: IMPORTS_NUMBA.search(text) is not None)[:16]
 
 
 def _base() -> Path:

@@ -31,7 +31,15 @@ def test_any_change_of_a_kernel_module_moves_the_cache(tmp_path):
     (tmp_path / "rig" / "new.py").write_text("import math, numba\n")  # however it is imported
     assert kernel_cache.source_hash(tmp_path) != before
     (tmp_path / "rig" / "new.py").unlink()
+    (tmp_path / "rig" / "new.py").write_text("import math as m, numba as nb\n")
+    assert kernel_cache.source_hash(tmp_path) != before
+    (tmp_path / "rig" / "new.py").write_text("x = 1\nfrom numba.core import types\n")
+    assert kernel_cache.source_hash(tmp_path) != before
+    (tmp_path / "rig" / "new.py").unlink()
     (tmp_path / "rig" / "cli.py").write_text("print('no kernels here')\n")  # not every edit recompiles
+    assert kernel_cache.source_hash(tmp_path) == before
+    # nor a module that only names numba (a help text, a docstring, a comment, another package)
+    (tmp_path / "rig" / "cli.py").write_text('"""compiles the numba kernels"""\nimport numbalsoda\n# numba\n')
     assert kernel_cache.source_hash(tmp_path) == before
 
 
