@@ -45,6 +45,9 @@ STRATEGIES = ("adaptive", "smooth", "min", "max", "passive", "skyhook", "groundh
 LOWER_IS_BETTER = ("rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "mtvv_m_s2", "vdv_m_s1_75",
                    "rms_suspension_travel_m", "max_suspension_travel_m", "rms_a_body_m_s2")
 ENVELOPE = "_over_envelope"
+# a local worker process that dies (killed, out of memory) breaks its pool and every task still in it:
+# those run again in a new pool, this many times, then are recorded as failed (Dask retries its own)
+LOST_WORKER_RETRIES = 2
 
 
 class SpecError(ValueError):
@@ -333,6 +336,39 @@ def run_task(args: tuple) -> dict:
         return {"metrics": {k: math.nan for k in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
 
 
+def _failed(spec: Spec, error: str) -> dict:
+    return {"metrics": {m: math.nan for m in spec.metrics}, "error": error}
+
+
+def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler: str | None, cache: Path,
+                 results: dict, tick: Callable[[], None]) -> dict:
+    """Run the pending tasks ({key: task}) on a new executor, each result into `results` and the
+    cache as it comes; returns {key: exception} of the tasks whose local worker process died (the pool
+    is broken then: every task still in it is lost, not only the one that was running)."""
+    lost = {}
+    ex, close = make_executor(executor, jobs, scheduler)
+    try:
+        futures = {ex.submit(run_task, (spec, t)): k for k, t in pending.items()}
+        for fut in cf.as_completed(futures):
+            key = futures[fut]
+            try:
+                result = fut.result()
+            except cf.process.BrokenProcessPool as exc:
+                lost[key] = exc
+                continue
+            except Exception as exc:  # noqa: BLE001 - e.g. Dask's worker lost after its retries: recorded
+                result = _failed(spec, f"{type(exc).__name__}: {exc}")
+            if not result["error"]:  # errors are not cached: a rerun tries them again
+                tmp = cache / f"{key}.json.tmp"
+                tmp.write_text(json.dumps(result))
+                tmp.replace(cache / f"{key}.json")
+            results[key] = result
+            tick()
+    finally:
+        close()
+    return lost
+
+
 def make_executor(kind: str, jobs: int, scheduler: str | None = None):
     """(executor, close) for "local" (processes forked warm: `campaign_pool`) or "dask" (a
     LocalCluster, or `scheduler`)."""
@@ -385,33 +421,32 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
                 results[key] = cached_result
     todo = [(k, t) for k, t in zip(keys, spec.tasks, strict=True) if k not in results]
     cached = len(spec.tasks) - len(todo)
-    done = cached
     if progress is not None:
-        progress(done, len(spec.tasks))
+        progress(cached, len(spec.tasks))
     if todo:
         # the parent waits while the workers run: it imports what writing the results needs meanwhile
         # (matplotlib and pyarrow, 0.5 s, else after the last task)
         writers = threading.Thread(target=_import_writers, name="import-writers", daemon=True)
         writers.start()
-        ex, close = make_executor(executor, jobs, scheduler)
-        try:
-            futures = {ex.submit(run_task, (spec, t)): k for k, t in todo}
-            for fut in cf.as_completed(futures):
-                key = futures[fut]
-                try:
-                    result = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker lost for good: recorded, not retried again
-                    result = {"metrics": {m: math.nan for m in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
-                if not result["error"]:  # errors are not cached: a rerun tries them again
-                    tmp = cache / f"{key}.json.tmp"
-                    tmp.write_text(json.dumps(result))
-                    tmp.replace(cache / f"{key}.json")
-                results[key] = result
-                done += 1
-                if progress is not None:
-                    progress(done, len(spec.tasks))
-        finally:
-            close()
+        total = len(spec.tasks)
+
+        def tick() -> None:
+            if progress is not None:
+                progress(len(results), total)
+
+        pending = dict(todo)
+        for attempt in range(LOST_WORKER_RETRIES + 1):
+            lost = _run_pending(spec, pending, executor, jobs, scheduler, cache, results, tick)
+            pending = {k: pending[k] for k in lost}
+            if not pending:
+                break
+            final = attempt == LOST_WORKER_RETRIES
+            warnings.warn(f"{len(pending)} tasks lost their worker process ({next(iter(lost.values()))}): "
+                          + ("recorded as failed" if final else "running them again in new workers"), stacklevel=2)
+        for key, exc in lost.items():  # lost on every attempt
+            results[key] = _failed(spec, f"lost its worker {LOST_WORKER_RETRIES + 1} times: "
+                                         f"{type(exc).__name__}: {exc}")
+        tick()
     rows = []
     for key, t in zip(keys, spec.tasks, strict=True):
         r = results[key]
@@ -525,14 +560,17 @@ MAX_PANELS = 12  # beyond that many combinations of the non-numeric axes, one pa
 POSITIVE_SPAN = 20.0  # values spanning more than this ratio are plotted on a log scale
 
 
-def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: str) -> None:
+def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: str) -> bool:
     """The metric against a numeric axis, averaged over the other numeric axes: a panel per value of
     the axes that are not numbers (a road class each), a line per strategy in one colour throughout,
-    one legend beside them; a log scale where the values span more than POSITIVE_SPAN."""
+    one legend beside them; a log scale where the values span more than POSITIVE_SPAN. False (and no
+    file) when no task gave a result."""
     import matplotlib.pyplot as plt
 
     labelled = [a.key for a in spec.axes if not _numeric(a)]
     ok = [r for r in rows if not r["error"]]
+    if not ok:
+        return False
     by_combo: dict[tuple, list[dict]] = {}
     for r in ok:
         by_combo.setdefault(tuple(_text(r[k]) for k in labelled), []).append(r)
@@ -573,6 +611,7 @@ def _plot_against(path: Path, rows: list[dict], spec: Spec, axis: str, metric: s
         fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=7)
     fig.savefig(path, dpi=90)
     plt.close(fig)
+    return True
 
 
 def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title: str) -> None:
@@ -623,8 +662,7 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
             if v.size:
                 lines.append(f"| {name} | {v.mean():.4g} | {v.min():.4g} | {v.max():.4g} |")
         lines.append("")
-        if numeric:
-            _plot_against(out / f"{metric}.png", rows, spec, numeric[0].key, metric)
+        if numeric and _plot_against(out / f"{metric}.png", rows, spec, numeric[0].key, metric):
             lines += [f"![{metric}]({metric}.png)", ""]
     if len(numeric) >= 2 and "adaptive" in spec.strategies:
         for metric in envelope_metrics(spec):

@@ -269,3 +269,98 @@ def test_local_workers_start_with_the_kernels_loaded():
     finally:
         close()
     assert all(s == {"plant": True, "controller": True, "frozen": True} for s in states), states
+
+
+def _start_campaign(tmp_path: Path, n_values: int, duration_s: float, jobs: int = 2):
+    """`rig campaign` in its own process on n_values x 2 tasks; (process, out, total tasks) once three
+    results are on disk (what a kill half-way needs)."""
+    import subprocess
+    import sys
+    import time
+
+    body = SMALL.replace("values = [330.0, 400.0]", f"range = {{ start = 300.0, stop = 440.0, num = {n_values} }}")
+    path = write_spec(tmp_path, body)
+    path.write_text(path.read_text().replace("duration_s = 2.0", f"duration_s = {duration_s}"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs",
+                             str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
+    while len(list((out / "tasks").glob("*.json"))) < 3 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return proc, out, 2 * n_values
+
+
+@pytest.mark.timeout(300)
+def test_a_campaign_killed_outright_leaves_no_process_behind(tmp_path):
+    """SIGKILL of `rig campaign` alone (not its process group): its fork server, workers and
+    resource tracker end by themselves (the workers watch the campaign's process)."""
+    import signal
+    import time
+
+    import psutil
+
+    proc, out, total = _start_campaign(tmp_path, 40, 40.0)
+    descendants = []
+    try:
+        assert proc.poll() is None, "the campaign ended before the kill: nothing was tested"
+        descendants = psutil.Process(proc.pid).children(recursive=True)
+        assert len(descendants) >= 3  # the fork server, two workers (and the resource tracker)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+
+        def running():
+            try:
+                return [p.pid for p in descendants if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+            except psutil.NoSuchProcess:
+                return running()
+
+        deadline = time.monotonic() + 20.0
+        while running():
+            assert time.monotonic() < deadline, f"still running 20 s after the kill: {running()}"
+            time.sleep(0.05)
+    finally:
+        for p in descendants:  # orphans are no longer this test's children: by the pids taken
+            try:
+                p.kill()
+            except psutil.NoSuchProcess:
+                pass
+    assert 0 < len(list((out / "tasks").glob("*.json"))) < total
+
+
+@pytest.mark.timeout(300)
+def test_a_lost_local_worker_is_replaced_and_its_tasks_run_again(tmp_path):
+    """A worker killed while the campaign runs (as the OOM killer would): every task still in its pool
+    runs again in new workers, none is recorded as failed, and the table is complete."""
+    import signal
+
+    import psutil
+
+    proc, out, total = _start_campaign(tmp_path, 40, 40.0)
+    try:
+        assert proc.poll() is None, "the campaign ended before the kill: nothing was tested"
+        campaign = psutil.Process(proc.pid)
+        # the workers are the fork server's children (the campaign's grandchildren)
+        workers = [p for p in campaign.children(recursive=True) if p.ppid() != proc.pid]
+        assert workers, "no worker found"
+        workers[0].send_signal(signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "lost their worker process" in stderr and "running them again" in stderr
+    rows = table(out).to_pylist()
+    assert len(rows) == total and all(r["error"] == "" for r in rows)
+    assert f"{total} tasks ran, 0 were done already, 0 failed" in stdout.replace("\n", " ")
+
+
+@pytest.mark.timeout(300)
+def test_a_campaign_whose_every_task_fails_still_writes_its_summary(tmp_path):
+    """Every task fails (W_k needs 250 Hz; the sessions run at 200): the table and summary.md list
+    the errors, no plot is drawn of nothing, and the command says so and exits 1."""
+    spec = write_spec(tmp_path, 'set = ["session.sample_rate_hz=200.0"]\n' + SMALL)
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
+    rows = table(tmp_path / "out").to_pylist()
+    assert rows and all("250 Hz" in r["error"] for r in rows)
+    summary = (tmp_path / "out" / "summary.md").read_text()
+    assert "Failed tasks" in summary and ".png" not in summary
