@@ -33,7 +33,7 @@ import numpy as np
 
 from . import campaign_matrix
 from .campaign_matrix import MatrixSettings
-from .config import CalibrationWarning, ConfigError, load_config
+from .config import OVERRIDE_SOURCE, CalibrationWarning, ConfigError, load_config
 from .lockstep import software_version
 
 # what viewer.metrics.session_metrics gives of a session (ISO 2631-1 W_k: weighted_rms, MTVV, VDV)
@@ -132,6 +132,10 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
         values = _generated(path, where, entry, "range", "{start = A, stop = B, num = N}", "num",
                             lambda r, n: np.linspace(float(r["start"]), float(r["stop"]), n))
     else:
+        r = entry["random"]
+        if isinstance(r, dict) and isinstance(r.get("low"), int | float) and isinstance(r.get("high"), int | float) \
+                and not r["low"] < r["high"]:
+            raise SpecError(path, where, f"random: low must be below high, got low = {r['low']}, high = {r['high']}")
         values = _generated(path, where, entry, "random", "{low = A, high = B, n = N}", "n",
                             lambda r, n: rng.uniform(float(r["low"]), float(r["high"]), n))
     return Axis(key, tuple(values))
@@ -152,6 +156,7 @@ def _generated(path: Path, where: str, entry: dict, form: str, usage: str, count
 
 CAMPAIGN_ENTRIES = {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers", "metrics",
                     "seed", "matrix"}
+SPEC_ENTRY_OF_FLAG = {"--duration": "duration_s", "--profile": "profile"}  # how the spec's reach load_config
 
 
 def _campaign_table(path: Path) -> dict:
@@ -167,7 +172,8 @@ def _campaign_table(path: Path) -> dict:
         raise SpecError(path, "[campaign]", "the spec needs a [campaign] table")
     unknown = sorted(set(c) - CAMPAIGN_ENTRIES)
     if unknown:
-        raise SpecError(path, unknown[0], "unknown entry of [campaign]")
+        raise SpecError(path, unknown[0], "unknown entry of [campaign]; expected some of "
+                                          + ", ".join(sorted(CAMPAIGN_ENTRIES)))
     for entry in ("axis", "set", "strategies", "identifiers", "metrics"):
         if entry in c and not isinstance(c[entry], list):
             raise SpecError(path, entry, "must be a list" + (" of [[campaign.axis]] tables" if entry == "axis" else ""))
@@ -225,9 +231,15 @@ def _resolved_combination(spec: Spec, overrides: tuple):
             warnings.simplefilter("always", CalibrationWarning)
             config = resolve(spec, Task(overrides, "", ""), quiet=False)
     except ConfigError as exc:
-        axis = next((k for k, _ in overrides if k == exc.key), exc.key)
-        where = (f"axis {axis!r}" if axis in axis_keys else f"key {exc.key!r}" if exc.key else "base / profile")
-        raise SpecError(spec.path, where, str(exc)) from None
+        # the spec's axes and `set` reach the configuration as --set overrides, its duration_s and
+        # profile as --duration and --profile: named here by the spec's own words, not the flags'
+        if exc.source == OVERRIDE_SOURCE:
+            where, message = (f"axis {exc.key!r}" if exc.key in axis_keys else f"set {exc.key!r}"), exc.message
+        elif exc.source in SPEC_ENTRY_OF_FLAG:
+            where, message = SPEC_ENTRY_OF_FLAG[exc.source], exc.message
+        else:  # the base configuration's own files
+            where, message = "base", str(exc)
+        raise SpecError(spec.path, where, message) from None
     if spec.matrix is not None:
         stroke = config.plant.vibrator.stroke_m
         if max(spec.matrix.amplitudes_m) > stroke:
@@ -244,8 +256,9 @@ def load_spec(path: str | Path) -> Spec:
     base = (path.parent / c.get("base", "../mock.toml")).resolve()
     rng = np.random.default_rng(int(c.get("seed", 0)))
     axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
-    if len({a.key for a in axes}) != len(axes):
-        raise SpecError(path, "axis", "two axes name the same key")
+    twice = sorted({a.key for a in axes if sum(b.key == a.key for b in axes) > 1})
+    if twice:
+        raise SpecError(path, f"axis {twice[0]!r}", "two axes name this key (one axis, with all its values)")
     matrix = _matrix(path, c)
     strategies, identifiers, metrics = _choices(path, c, matrix)
     spec = Spec(path, str(c.get("name", path.stem)), base, c.get("profile"),

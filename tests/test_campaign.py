@@ -132,6 +132,13 @@ def test_run_task_records_an_error_instead_of_raising(tmp_path):
      "range: unknown entry 'step'"),
     ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [300.0, 300.0]\n', "a value given twice"),
     ('axis = { key = "plant.sprung_mass_kg", values = [300.0] }\n', "axis: must be a list"),
+    # from a review: each message says what is wrong in the spec's own words
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nrandom = { low = 400.0, high = 300.0, n = 3 }\n',
+     "random: low must be below high, got low = 400.0, high = 300.0"),
+    ('duraton_s = 2.0\n', "duraton_s: unknown entry of [campaign]; expected some of axis, base,"),
+    ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [300.0]\n[[campaign.axis]]\n'
+     'key = "plant.sprung_mass_kg"\nvalues = [400.0]\n', "axis 'plant.sprung_mass_kg': two axes name this key"),
+    ('set = ["plant.sprung_mass_kg=-1.0"]\n', "set 'plant.sprung_mass_kg': expected a value > 0"),
 ])
 def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
     spec = write_spec(tmp_path, body)
