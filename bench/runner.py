@@ -195,6 +195,12 @@ def summary_rows(results: dict) -> list[dict]:
         row(f"campaign, {cp['tasks']} tasks of {cp['session_s']:g} s", "the task phase alone, workers started (s)",
             float(np.median(cp["task_phase_s"]["2"])), "1 worker (s)", float(np.median(cp["task_phase_s"]["1"])),
             cp["speedup_task_phase"], "-", None, ratio_text=f"{cp['speedup_task_phase']:.2f} x one worker")
+        sh = cp.get("shipped")
+        if sh:
+            one, two = (float(np.median(sh["end_to_end_s"][j])) for j in ("1", "2"))
+            row(f"campaign, {sh['spec']} ({sh['tasks']} tasks)", f"end to end, 2 local workers (s), median of "
+                f"{sh['repetitions']} interleaved", two, "1 worker (s)", one, sh["speedup_end_to_end"], "-", None,
+                ratio_text=f"{sh['speedup_end_to_end']:.2f} x one worker")
     ident = b["identifiers"]
     est = b["estimators"]
     for r in est["rows"]:
