@@ -156,7 +156,7 @@ def _generated(path: Path, where: str, entry: dict, form: str, usage: str, count
 
 CAMPAIGN_ENTRIES = {"name", "base", "profile", "duration_s", "set", "axis", "strategies", "identifiers", "metrics",
                     "seed", "matrix"}
-SPEC_ENTRY_OF_FLAG = {"--duration": "duration_s", "--profile": "profile"}  # how the spec's reach load_config
+SPEC_ENTRY_OF_FLAG = {"--duration": "duration_s", "--profile": "profile"}  # spec entries load_config gets as flags
 
 
 def _campaign_table(path: Path) -> dict:

@@ -28,7 +28,7 @@ def _warm() -> None:
 
 
 _warm()
-# what the server holds now every worker inherits: frozen, the workers' cycle collections do not scan
-# it (each scan wrote to every inherited object's page, copying it: tasks ran 15-35 % slower)
+# what the server holds now every worker inherits: frozen, the workers' cycle collections neither scan
+# it nor write to its pages, which would copy them one by one (the gc module's advice for forked workers)
 gc.collect()
 gc.freeze()

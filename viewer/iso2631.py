@@ -6,7 +6,7 @@ upward step (f5 = 2.37 Hz, Q5 = 0.91, f6 = 3.35 Hz, Q6 = 0.91). The analog filte
 with the bilinear transform, section by section (the transform is a substitution, so the product of
 the four digital biquads is the transform of the product), and applied by a compiled cascade of
 biquads in transposed direct form II, as scipy.signal's sosfilt does. Not through scipy.signal:
-importing it took a second of every process that computes a session's metrics (a campaign's
+importing it took 0.5-0.8 s of every process that computes a session's metrics (a campaign's
 workers, `rig report`), more than the filtering of a whole session.
 """
 
