@@ -346,7 +346,7 @@ def run_task(args: tuple) -> dict:
         m = session_metrics_of(config, task.strategy, task.identifier)
         return {"metrics": {k: float(m.get(k, math.nan)) for k in spec.metrics}, "error": ""}
     except Exception as exc:  # noqa: BLE001 - recorded with the task, the campaign goes on
-        return {"metrics": {k: math.nan for k in spec.metrics}, "error": f"{type(exc).__name__}: {exc}"}
+        return _failed(spec, f"{type(exc).__name__}: {exc}")
 
 
 def _failed(spec: Spec, error: str) -> dict:

@@ -3,8 +3,8 @@ does not spend its start compiling (about 25 s on a 2-core machine). `make setup
 
 It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
 (plant, sensor chain, filter bank, estimators, policy), the mock hardware's plant, the W_k
-weighting of the metrics and the rings' push, into the cache directory of this source tree (`controller.kernel_cache`),
-where every later process finds them.
+weighting of the metrics and the rings' push, into the cache directory of this source tree
+(`controller.kernel_cache`), where every later process finds them.
 """
 
 from __future__ import annotations
