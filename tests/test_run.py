@@ -129,7 +129,6 @@ def test_a_session_of_the_default_sweep(tmp_path):
     assert np.mean(control["damping"][(f_at > 2.0) & (f_at < 9.0) & (ct < 20)]) < 0.1
 
 
-@pytest.mark.timeout(300)
 def _changes(time, values):
     """(time, value) wherever a logged column changes, for a failing assertion's message."""
     v = np.nan_to_num(values, nan=-1.0)
@@ -137,10 +136,13 @@ def _changes(time, values):
     return [(round(float(time[i]), 3), float(values[i])) for i in at]
 
 
+@pytest.mark.timeout(300)
 def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp_path):
     # issue 11: the same as lockstep on mock hardware, with the realistic sensor chain of mock.toml:
     # 1.3 Hz (max), 5 Hz (min), 13 Hz (max) at 3 mm, each the table's setting >= 97 % of the time from
-    # 1 s + 2 periods after its step to its end
+    # 1 s + 2 periods after its step to its end. The last step ends where the profile's 1 s fade-out
+    # begins (3 x 6 s): the input fading to nothing, the amplitude gate rightly takes it to minimum
+    # damping near 0.2 mm, 0.14 s of the 5.8 s to the session's end
     out = tmp_path / "s"
     proc = start_run(out, "--profile", "stepped", "--viewer", "none",
                      "--set", "profile.frequencies_hz=[1.3, 5.0, 13.0]", "--set", "profile.amplitude_m=0.003",
@@ -151,15 +153,21 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
     f_true = truth["frequency_hz"][:n]
     ct = control["time"]
     f_at = np.interp(ct, sig["time"], f_true)
+    est = g["estimates"]
+    fade_out_s = 3 * (4.0 + 2.0)
     for f_step, setting in ((1.3, 1.0), (5.0, 0.0), (13.0, 1.0)):
         in_step = np.nonzero(np.isclose(f_at, f_step))[0]
-        start, end = ct[in_step[0]], ct[in_step[-1]]
+        start, end = ct[in_step[0]], min(ct[in_step[-1]], fade_out_s)
         window = (ct >= start + 1.0 + 2.0 / f_step) & (ct <= end)
-        right = np.mean(np.abs(control["damping"][window] - setting) < 0.5)
-        assert right >= 0.97, (f_step, right)
+        wrong = np.abs(control["damping"][window] - setting) >= 0.5
+        # a failure names when the damping was wrong and what the identifier read then
+        when_wrong = ct[window][wrong]
+        read_then = np.interp(when_wrong[::max(1, len(when_wrong) // 8)], est["time"], est["frequency_hz"])
+        assert np.mean(~wrong) >= 0.97, (f_step, np.mean(~wrong), _changes(ct[window], control["damping"][window]),
+                                         list(zip(when_wrong[::max(1, len(when_wrong) // 8)].round(3),
+                                                  read_then.round(2), strict=True)))
         # the input amplitude the points in force are for, in the file: the policy's reading (5 %)
-        est = g["estimates"]  # (to the profile's end at 6 s a step: the taper after it lowers the input)
-        in_window = (est["time"] >= start + 1.0 + 2.0 / f_step) & (est["time"] <= min(end, 18.0))
+        in_window = (est["time"] >= start + 1.0 + 2.0 / f_step) & (est["time"] <= end)
         read = est["points_amplitude_m"][in_window]
         # the first step's first reading takes the lock-in's two periods and 0.3 s of a steady estimate
         assert np.mean(np.isfinite(read)) >= 0.5, f_step
