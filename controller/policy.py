@@ -141,6 +141,15 @@ AMP_MEAN_PERIODS = 8.0
 # a reading this far from the mean is another input (a new amplitude at the same frequency): the mean
 # starts again from it; as it does at every step of the estimate (BLANK_BEYOND)
 LOG_AMP_JUMP = math.log(1.1)
+# a reading within LOG_AMP_JUMP of the points' amplitude moves them only once the readings have been
+# off it (by more than REBUILD_SHARE) on the same side for this many periods of the estimate: the
+# readings after a step beat with the body mode's transient (after 6.676 -> 1.835 Hz at 1.87 mm they
+# ran 1.80, 1.82, 1.88, 1.85 mm over 1.5 s), and points rebuilt on the first, 3.7 % low, moved
+# safety's point from 1.813 to 1.840 Hz, above the input: maximum damping, 5 % worse, decided on them
+# and held for 5 s; and the readings as a step begins demodulate the new input at the old frequency
+# (3.573 -> 1.835 Hz: 1.70 mm, 9 % low, in the 0.4 s before the estimate moved). A move beyond
+# LOG_AMP_JUMP is another input and is taken at once
+AMP_CONFIRM_PERIODS = 2.0
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -163,14 +172,17 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 (S_BAND, S_U, S_LAST_SWITCH, S_GATE_OPEN, S_V_BODY, S_V_BODY_HP, S_DEFL_PREV, S_V_REL, S_SWITCHES,
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
- S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT) = range(32)
+ S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE) = range(34)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
 # rebuild, and when that was (a rebuild just before the estimate moves is undone, see LEAK_PERIODS)
 # S_AMP_MEAN, S_AMP_COUNT: the running mean of the log amplitude readings of this input, and how many
 # samples of readings it holds (see AMP_MEAN_PERIODS)
-S_WORK = 32
+# S_AMP_OFF_SIDE, S_AMP_OFF_SINCE: the side (+1 above, -1 below, 0 neither) the readings are off the
+# points' amplitude by more than REBUILD_SHARE, and since when (see AMP_CONFIRM_PERIODS)
+S_WORK = 34
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -398,10 +410,12 @@ def _leak_s(f_mean):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t):
+def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t, confirm=False):
     """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
-    when `may_change`: 0 if they stay, 1 if they were rebuilt, 2 if rebuilt and the setting at the
-    estimate's mean f_mean is another (or they were only the default). The reading is a lock-in over
+    when `may_change` (and with `confirm`, a move within LOG_AMP_JUMP of the points' amplitude only
+    once the readings have been off it on one side for AMP_CONFIRM_PERIODS): 0 if they stay, 1 if
+    they were rebuilt, 2 if rebuilt and the setting at the estimate's mean f_mean is another (or they
+    were only the default). The reading is a lock-in over
     two periods given only once it is about one input (see controller.input_amplitude): sets that
     blend take it as it is (their points move smoothly with it, and the readings after a step
     converge onto the input within a period or two, which a mean would lag), the choice between
@@ -413,7 +427,14 @@ def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t):
     x = math.log(input_amp)
     s[S_LOG_AMP] = x
     built = s[S_WORK_LOG_AMP]
-    if not may_change or (math.isfinite(built) and abs(x - built) <= LOG_REBUILD):
+    side = 0.0 if not math.isfinite(built) or abs(x - built) <= LOG_REBUILD else math.copysign(1.0, x - built)
+    if side != s[S_AMP_OFF_SIDE]:
+        s[S_AMP_OFF_SIDE] = side
+        s[S_AMP_OFF_SINCE] = t
+    if not may_change or side == 0.0 and math.isfinite(built):
+        return 0
+    if (confirm and math.isfinite(built) and abs(x - built) <= LOG_AMP_JUMP
+            and not (f_mean > 0.0 and (t - s[S_AMP_OFF_SINCE]) * f_mean >= AMP_CONFIRM_PERIODS)):
         return 0
     before = _setting(s, S_WORK, _band_without_hysteresis(s, S_WORK, f_mean))
     leak_s = _leak_s(f_mean)
@@ -507,6 +528,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
             s[S_F_STEP] = f
             s[S_STEP_AT] = t
             s[S_AMP_COUNT] = 0.0  # the amplitude's mean starts again with the new input's readings
+            s[S_AMP_OFF_SIDE] = 0.0  # ... and so does their time off the points' amplitude
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -547,7 +569,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
         # (only a schedule reads the mean: without one, no logarithm a sample for it)
         log_mean = _log_amplitude_mean(s, input_amp, s[S_F_MEAN], dt) if p[P_N_SETS] >= 2.0 else math.nan
         rebuilt = _update_points(s, p, input_amp, log_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0,
-                                 s[S_F_MEAN], t)
+                                 s[S_F_MEAN], t, True)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:

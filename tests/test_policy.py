@@ -418,10 +418,14 @@ def test_a_slow_swing_of_the_readings_around_a_point_switches_once_at_most(point
     assert np.count_nonzero(np.diff(u)) <= 1
 
 
-def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
+@pytest.mark.parametrize("leak_s", [0.05, 0.15])
+def test_a_reading_taken_just_before_the_estimate_moves_is_undone(leak_s):
     # after 14.8 -> 1.92 Hz at 1.7 mm the lock-in read 1.55 mm within 0.1 s of the step, before the
     # identifier moved (the new input demodulated at the old frequency); the policy kept that
-    # reading's points for 1.8 s. A rebuild that close before the estimate leaves its band is undone
+    # reading's points for 1.8 s. Required: after the estimate moves, the points are the 1.7 mm
+    # input's. A leak shorter than AMP_CONFIRM_PERIODS (9 % low: a move within LOG_AMP_JUMP) never
+    # moves them; a longer one does, and the rebuild that close before the estimate leaves its band
+    # is undone
     schedule = [(0.0015, [1.96, 13.5], "max"), (0.0017, [1.88, 13.5], "max")]
     p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
                        schedule=schedule, settled_hysteresis=0.005)
@@ -430,10 +434,11 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone():
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
-    for _ in range(50):  # the leak: 9 % low, the estimate not yet moved
+    for _ in range(int(leak_s * FS)):  # the leak: 9 % low, the estimate not yet moved
         policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155, 0.0)
         t += 1.0 / FS
-    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155)
+    confirmed = leak_s * 14.8 >= policy.AMP_CONFIRM_PERIODS
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155 if confirmed else 0.0017)
     policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
 
@@ -497,3 +502,35 @@ def test_settled_decisions_follow_the_inputs_frequency_read_from_the_tyre_force(
             assert u == right, (f"input {f_true:.4f} Hz, readings about {f_read:.4f} Hz, point {point:.4f} Hz: "
                                 f"u = {u:g} {t - step:.2f} s after the step")
         t += 1.0 / FS
+
+
+@settings(max_examples=30, deadline=None)
+@given(f=st.floats(0.8, 12.0), depth=st.floats(0.015, 0.09), phase=st.floats(0.0, 2.0 * math.pi),
+       beat_share=st.floats(0.3, 0.95), held_off=st.floats(0.015, 0.09), low=st.booleans())
+def test_amplitude_readings_move_the_points_only_when_held_off_them(f, depth, phase, beat_share, held_off, low):
+    # after a step the input amplitude's readings beat with the body mode's transient (3.7 % low,
+    # then 0.8 % high, over 1.5 s after 6.676 -> 1.835 Hz at 1.87 mm), and points rebuilt on a beat's
+    # trough put safety's point above the input for 5 s. Required: readings within LOG_AMP_JUMP of the
+    # points' amplitude that never stay on one side of it for AMP_CONFIRM_PERIODS (a beat whose half
+    # period is shorter) leave the points as they are; a reading held off them (on one side, still
+    # within LOG_AMP_JUMP) for longer moves them
+    schedule = [(0.0015, [1.96, 13.5], "max"), (0.0025, [1.70, 13.5], "max")]
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    amp = 0.002
+    t = 0.0
+    for _ in range(int(3.0 * FS)):  # a steady input read at 2 mm: the points are built at 2 mm
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0)
+        t += 1.0 / FS
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(amp)
+    beat_s = 2.0 * beat_share * policy.AMP_CONFIRM_PERIODS / f  # half a beat: shorter than the confirmation
+    for i in range(int(6.0 * FS)):
+        reading = amp * (1.0 + depth * math.sin(2.0 * math.pi * i / FS / beat_s + phase))
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, 0.0)
+        t += 1.0 / FS
+        assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(amp), (i / FS, reading)
+    held = amp * (1.0 - held_off if low else 1.0 + held_off)
+    for _ in range(int((policy.AMP_CONFIRM_PERIODS / f + 0.3) * FS)):
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, held, 0.0)
+        t += 1.0 / FS
+    assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(held)
