@@ -22,6 +22,8 @@ import hashlib
 import itertools
 import json
 import math
+import shutil
+import tempfile
 import threading
 import tomllib
 import warnings
@@ -395,18 +397,27 @@ def make_executor(kind: str, jobs: int, scheduler: str | None = None):
             from distributed import Client, LocalCluster
         except ImportError:
             raise RuntimeError("--executor dask needs Dask distributed: pip install '.[dask]'") from None
+        scratch = None
         if scheduler:
             client = Client(scheduler)
             cluster = None
         else:
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None)
+            # the workers' scratch space in a directory of this campaign's, removed with the cluster
+            # (Dask's default, $TMPDIR/dask-scratch-space, outlives every run)
+            import dask
+
+            scratch = tempfile.mkdtemp(prefix="rig-campaign-dask-")
+            with dask.config.set({"temporary-directory": scratch}):  # the scheduler's (made here)
+                cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=None, local_directory=scratch)
             client = Client(cluster)
 
         def close():
             client.close()
             if cluster is not None:
                 cluster.close()
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
         return client.get_executor(retries=2, pure=False), close
     raise ValueError(f"unknown executor {kind!r}; expected local or dask")
 
@@ -502,7 +513,10 @@ def add_envelope_ratios(rows: list[dict], spec: Spec) -> None:
         lo, hi = fixed.get((where, r["identifier"], "min")), fixed.get((where, r["identifier"], "max"))
         for m in metrics:
             bound = min(lo[m], hi[m]) if lo and hi and not lo["error"] and not hi["error"] else math.nan
-            r[m + ENVELOPE] = r[m] / bound if bound > 0 else math.nan
+            if bound == 0.0:  # a fixed setting's zero (no travel, no load): matched only by a zero
+                r[m + ENVELOPE] = 1.0 if r[m] == 0.0 else math.inf
+            else:
+                r[m + ENVELOPE] = r[m] / bound if bound > 0 else math.nan
 
 
 def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
@@ -528,7 +542,7 @@ def _envelope_summary(rows: list[dict], spec: Spec) -> list[str]:
         if s in ("min", "max"):
             continue
         for m in metrics:
-            ok = [r for r in rows if r["strategy"] == s and math.isfinite(r.get(m + ENVELOPE, math.nan))]
+            ok = [r for r in rows if r["strategy"] == s and not math.isnan(r.get(m + ENVELOPE, math.nan))]
             if ok:
                 v = np.array([r[m + ENVELOPE] for r in ok])
                 worst = ok[int(np.argmax(v))]
@@ -542,7 +556,7 @@ def _envelope_summary(rows: list[dict], spec: Spec) -> list[str]:
             cells = []
             for m in metrics:
                 v = [r[m + ENVELOPE] for r in rows if r["strategy"] == "adaptive" and r[a.key] == value
-                     and math.isfinite(r.get(m + ENVELOPE, math.nan))]
+                     and not math.isnan(r.get(m + ENVELOPE, math.nan))]  # inf: worse than a fixed 0
                 cells.append(f"{max(v):.3f}" if v else "-")
             lines.append(f"| {_text(value)} | " + " | ".join(cells) + " |")
         lines.append("")

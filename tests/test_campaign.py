@@ -150,6 +150,31 @@ def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expe
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.timeout(600)
+def test_dask_local_cluster_gives_the_local_table_row_for_row(tmp_path, monkeypatch):
+    """Issue 15: a Dask LocalCluster campaign gives the local executor's table row for row, and
+    leaves no scratch space behind (Dask's default is a dask-scratch-space under $TMPDIR)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        if os.environ.get("RIG_REQUIRE_DASK"):  # CI installs it (.ci/run): missing there is a failure
+            pytest.fail("dask[distributed] is required here (pip install '.[dask]')")
+        pytest.skip("dask[distributed] not installed")
+    import tempfile
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.setattr(tempfile, "tempdir", None)  # read TMPDIR again
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    run_campaign(spec, tmp_path / "local", jobs=2)
+    result = run_campaign(spec, tmp_path / "dask", executor="dask", jobs=2)
+    assert result.ran == 4 and result.failed == 0
+    assert table(tmp_path / "dask").equals(table(tmp_path / "local"))
+    # (multiprocessing's own pymp-* directory goes when this interpreter exits)
+    assert [p.name for p in tmp.iterdir() if not p.name.startswith("pymp-")] == []
+
+
 def test_the_shipped_specs_load():
     import warnings
 
@@ -371,3 +396,21 @@ def test_a_campaign_whose_every_task_fails_still_writes_its_summary(tmp_path):
     assert rows and all("250 Hz" in r["error"] for r in rows)
     summary = (tmp_path / "out" / "summary.md").read_text()
     assert "Failed tasks" in summary and ".png" not in summary
+
+
+def test_an_envelope_of_zero_is_matched_only_by_zero(tmp_path):
+    """A fixed setting whose metric is 0 (no travel at a wheel that never moves): the ratio is 1 for
+    a 0 and infinite for anything more, not NaN (which the summary would drop as a failed task)."""
+    from rig.campaign import ENVELOPE, add_envelope_ratios
+
+    metric = "rms_dynamic_tyre_load_n"
+    spec = load_spec(write_spec(tmp_path, f'strategies = ["adaptive", "min", "max"]\nmetrics = ["{metric}"]\n'
+                                '[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [330.0, 400.0]\n'))
+    values = {(330.0, "min"): 0.0, (330.0, "max"): 5.0, (330.0, "adaptive"): 0.0,
+              (400.0, "min"): 0.0, (400.0, "max"): 0.0, (400.0, "adaptive"): 2.0}
+    rows = [{"plant.sprung_mass_kg": m, "identifier": "zero_crossing", "strategy": s, "error": "", metric: v}
+            for (m, s), v in values.items()]
+    add_envelope_ratios(rows, spec)
+    ratio = {(r["plant.sprung_mass_kg"], r["strategy"]): r[metric + ENVELOPE] for r in rows}
+    assert ratio[330.0, "adaptive"] == 1.0 and ratio[330.0, "max"] == math.inf
+    assert ratio[400.0, "adaptive"] == math.inf and ratio[400.0, "min"] == 1.0
