@@ -40,11 +40,12 @@ Q = 2.0  # of each of the two biquads of a band
 # the factor of sqrt 2 the zero crossing's choice of channel allows
 SMOOTH_PERIODS = 0.5
 RIPPLE_BAND = 1.15  # a move of the opinion within this factor is ripple, smoothed (see _steadied)
-# the steeper opinion is formed every LOW_EVERY samples (held between): its peak search,
-# interpolation and smoothing were 36 % of the bank's cost a sample, and what reads it (the zero
-# crossing's test for a weak low input, believed only once its own channel's crossings confirm it
-# within a period) needs it no faster than a few milliseconds
-LOW_EVERY = 4
+# the opinions are formed every OPINION_EVERY samples (held between): the peak search, the
+# interpolation and the smoothing (six logarithms and exponentials) were 72 % of the bank's cost a
+# sample (145 of 201 ns, the filters 56), and what reads them (the estimators' guides, the zero
+# crossing's test for a weak low input) needs them no faster than a few milliseconds: the bands'
+# energies are smoothed over half a period of their centres, 16 ms at the highest
+OPINION_EVERY = 4
 
 # parameters: the number of bands, whether the steeper opinion is wanted, then per band (b0, a1, a2,
 # smoothing alpha, centre Hz, the two weights of its energy, the centre's logarithm); b1 = 0, b2 = -b0
@@ -54,7 +55,7 @@ PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW, PB_LOG_FC = range(8)
 PB_SIZE = 8
 # state: the two opinions (Hz), samples since the steeper one was formed, then per band (two
 # biquads of two delays each, energy)
-S_F, S_F_LOW, S_LOW_SINCE = range(3)
+S_F, S_F_LOW, S_SINCE = range(3)
 S_BASE = 3
 SB_Z1, SB_Z2, SB_Z3, SB_Z4, SB_E = range(5)
 SB_SIZE = 5
@@ -70,7 +71,7 @@ def centres_hz(f_min: float, f_max: float) -> np.ndarray:
 def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low: float | None = 3.0
          ) -> tuple[np.ndarray, np.ndarray]:
     """`weight`: the energies are compared times f^-weight (2: as velocities); `weight_low`: a
-    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`, every LOW_EVERY
+    second, steeper weighting whose strongest peak is kept beside (`S_F_LOW`, every OPINION_EVERY
     samples), None if nobody reads it."""
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
@@ -95,7 +96,7 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
     s = np.zeros(S_BASE + SB_SIZE * n)
     s[S_F] = np.nan
     s[S_F_LOW] = np.nan
-    s[S_LOW_SINCE] = LOW_EVERY - 1  # the first sample forms it
+    s[S_SINCE] = OPINION_EVERY - 1  # the first sample forms them
     return p, s
 
 
@@ -124,18 +125,18 @@ def step(s, p, x):
     # at the ends of the range, and only a local maximum is an input: a velocity jump (a step down
     # from 20 Hz) leaves every band ringing, lowest longest, a slope falling from the lowest band
     # that held the estimate near 0.4 Hz for seconds, while a sine makes a peak of its own
+    s[S_SINCE] += 1.0
+    if s[S_SINCE] < OPINION_EVERY:
+        return s[S_F]
+    s[S_SINCE] = 0.0
     k = _strongest_peak(s, p, PB_W)
     if k < 0:  # no band has energy yet
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
-    s[S_F] = _steadied(s[S_F], _interpolated(s, p, k, PB_W), p[P_DT])
+    s[S_F] = _steadied(s[S_F], _interpolated(s, p, k, PB_W), OPINION_EVERY * p[P_DT])
     if p[P_WANT_LOW] == 0.0:
         return s[S_F]
-    s[S_LOW_SINCE] += 1.0
-    if s[S_LOW_SINCE] < LOW_EVERY:
-        return s[S_F]
-    s[S_LOW_SINCE] = 0.0
     k_low = _strongest_peak(s, p, PB_W_LOW)
     # the steeper opinion is a candidate only with a share of the velocity peak's energy: it is for a
     # weak low input beside a ringing (a 0.63 Hz input at 2.3 times the velocity energy of the stuck
@@ -143,7 +144,7 @@ def step(s, p, x):
     # up from 13.3 to 16.8 Hz at 1 mm, 0.39 Hz at a hundredth of 16.8 Hz's won the f^-3 weighting)
     if k_low < 0 or _weighted(s, p, k_low, PB_W) < LOW_MIN_SHARE * _weighted(s, p, k, PB_W):
         k_low = k
-    s[S_F_LOW] = _steadied(s[S_F_LOW], _interpolated(s, p, k_low, PB_W_LOW), LOW_EVERY * p[P_DT])
+    s[S_F_LOW] = _steadied(s[S_F_LOW], _interpolated(s, p, k_low, PB_W_LOW), OPINION_EVERY * p[P_DT])
     return s[S_F]
 
 
