@@ -613,14 +613,16 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
             # (or would carry it across one in as long again: after 1.38 -> 13.339 Hz it came down
             # from 13.68 to 13.54 Hz in 0.3 s above the point at 13.444 Hz, and maximum damping taken
             # there was 2 s wrong)
-            # The readings themselves leaving the mean across a point by more than the margin say the
-            # same: the mean of a plain average since the step lags converging readings
+            # The readings themselves leaving the mean across a point by more than half the margin say
+            # the same: the mean of a plain average since the step lags converging readings (by the
+            # whole margin, one reading's scatter within it let a decision through: 1 Hz readings
+            # converged 0.3 % below a point, the mean still 0.26 % above it)
             band_now = _band_without_hysteresis(s, q, s[S_F_MEAN])
             margin = p[P_SETTLED_HYST] * s[S_F_MEAN]
             drifting = (abs(s[S_F_MEAN] - s[S_F_LAG]) > margin and (
                 band_now != _band_without_hysteresis(s, q, s[S_F_LAG])
                 or band_now != _band_without_hysteresis(s, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
-                abs(f - s[S_F_MEAN]) > margin and band_now != _band_without_hysteresis(s, q, f))
+                abs(f - s[S_F_MEAN]) > 0.5 * margin and band_now != _band_without_hysteresis(s, q, f))
             tight = t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT]
             calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]

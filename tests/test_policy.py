@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from controller import policy
@@ -306,6 +306,9 @@ def test_readings_converging_on_one_side_of_a_point_get_that_sides_setting(point
 @given(point=st.floats(0.8, 15.0), start=st.floats(0.01, 0.025), end=st.floats(0.003, 0.02),
        below=st.booleans(), tau_s=st.floats(0.02, 0.07), scatter=st.floats(0.0, 0.0005),
        seed=st.integers(0, 2**31 - 1))
+# drawn once outside CI: one reading whose scatter brought it within the settled margin of the mean
+# let a decision through on the side the readings had left (the readings' check now takes half it)
+@example(point=1.0, start=0.01, end=0.003, below=True, tau_s=0.0625, scatter=0.00035901894021761276, seed=1)
 def test_readings_converging_across_a_point_are_decided_where_they_settle(point, start, end, below, tau_s,
                                                                          scatter, seed):
     # after a step into the wheel mode the readings come down for half a second (13.69 -> 13.54 ->
