@@ -192,9 +192,14 @@ def summary_rows(results: dict) -> list[dict]:
             f"{cp['repetitions']} interleaved", two, "1 worker (s)", one, cp["speedup_end_to_end"],
             ">= 1.8 x one worker", cp["speedup_end_to_end"] >= cp["targets"]["speedup_min"],
             ratio_text=f"{cp['speedup_end_to_end']:.2f} x one worker")
+        ph1, ph2 = (cp["task_phase_s"][j] for j in ("1", "2"))
+        phase_text = (f"{cp['speedup_task_phase']:.2f} x one worker (runs {min(ph1):.2f}-{max(ph1):.2f} s and "
+                      f"{min(ph2):.2f}-{max(ph2):.2f} s)")
+        if cp["speedup_task_phase"] > 2.0:  # two workers on two cores cannot be more than twice one
+            phase_text += f"; beyond the bound of 2: noise, the best runs' ratio is {min(ph1) / min(ph2):.2f}"
         row(f"campaign, {cp['tasks']} tasks of {cp['session_s']:g} s", "the task phase alone, workers started (s)",
-            float(np.median(cp["task_phase_s"]["2"])), "1 worker (s)", float(np.median(cp["task_phase_s"]["1"])),
-            cp["speedup_task_phase"], "-", None, ratio_text=f"{cp['speedup_task_phase']:.2f} x one worker")
+            float(np.median(ph2)), "1 worker (s)", float(np.median(ph1)),
+            cp["speedup_task_phase"], "-", None, ratio_text=phase_text)
         sh = cp.get("shipped")
         if sh:
             one, two = (float(np.median(sh["end_to_end_s"][j])) for j in ("1", "2"))
