@@ -541,7 +541,13 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
                     # the last rebuild may have read the new input through the old frequency: undone
                     if _update_points(s, p, math.exp(prev), prev, True, mean, t):
-                        s[S_BAND] = _band_keeping_the_setting(s, S_WORK, f, s[S_U])
+                        # the band of the estimate, or while frozen after a switch that of the
+                        # estimate at the switch: the readings across a switch read off (after a
+                        # switch at 10.97 Hz the sweep's reading dipped to 9.9 Hz, below 10.62 Hz,
+                        # and the points undone on it took minimum damping for 0.44 s near the
+                        # wheel mode, where maximum was right)
+                        f_now = s[S_F_AT_SWITCH] if t < s[S_FROZEN_UNTIL] and s[S_F_AT_SWITCH] > 0.0 else f
+                        s[S_BAND] = _band_keeping_the_setting(s, S_WORK, f_now, s[S_U])
                     s[S_PREV_LOG_AMP] = math.nan
                 s[S_F_MEAN] = f
                 s[S_F_LAG] = f
