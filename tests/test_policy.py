@@ -537,3 +537,29 @@ def test_amplitude_readings_move_the_points_only_when_held_off_them(f, depth, ph
         policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, held, 0.0)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(held)
+
+
+@pytest.mark.parametrize("dip_hz", [9.0, 9.9, 10.4])
+def test_points_undone_while_frozen_after_a_switch_keep_its_setting(dip_hz):
+    # the default sweep near the wheel mode: the amplitude reading moved the points, the estimate
+    # then passed the point (minimum -> maximum at 10.9 Hz), and the switch's own transient read
+    # 9.9 Hz: leaving its band so soon after the rebuild undid the points, and the band of that
+    # reading took minimum damping for 0.44 s where maximum was right. Required: a reading across
+    # the point while the band is frozen after a switch switches nothing back, whatever it undoes
+    schedule = [(0.0025, [10.62], "min"), (0.0030, [10.60], "min")]
+    p, s = policy.make("adaptive", FS, [], "min", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    t, us = 0.0, []
+    n_ramp = int(1.4 * FS)
+    for i in range(int(3.0 * FS) + n_ramp):  # 10.3 Hz steady, then a ramp to 11 Hz over 1 s
+        tr = max(i - int(3.0 * FS), 0) / FS
+        f = 10.3 + 0.7 * min(tr, 1.0)
+        if 1.0 <= tr < 1.05:
+            f = dip_hz  # the switch's transient, 0.1 s after it
+        amp = 0.0027 if tr < 0.64 else 0.0028  # the points rebuilt at 2.8 mm just before the switch
+        us.append(policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0))
+        t += 1.0 / FS
+    after = np.array(us[-n_ramp:])
+    switched = int(np.argmax(after == 1.0))
+    assert 0 < switched < int(1.0 * FS)  # maximum taken on the ramp, before the dip
+    assert np.all(after[switched:] == 1.0), (switched / FS, np.nonzero(after[switched:] == 0.0)[0][0] / FS)
