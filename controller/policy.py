@@ -415,12 +415,11 @@ def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t, confirm
     when `may_change` (and with `confirm`, a move within LOG_AMP_JUMP of the points' amplitude only
     once the readings have been off it on one side for AMP_CONFIRM_PERIODS): 0 if they stay, 1 if
     they were rebuilt, 2 if rebuilt and the setting at the estimate's mean f_mean is another (or they
-    were only the default). The reading is a lock-in over
-    two periods given only once it is about one input (see controller.input_amplitude): sets that
-    blend take it as it is (their points move smoothly with it, and the readings after a step
-    converge onto the input within a period or two, which a mean would lag), the choice between
-    sets that do not blend takes the mean of the input's readings, log_amp_mean (its logarithm, NaN:
-    none; see AMP_MEAN_PERIODS)."""
+    were only the default). The reading is a lock-in over two periods given only once it is about
+    one input (see controller.input_amplitude): sets that blend take it as it is (their points move
+    smoothly with it, and the readings after a step converge onto the input within a period or two,
+    which a mean would lag), the choice between sets that do not blend takes the mean of the input's
+    readings, log_amp_mean (its logarithm, NaN: none; see AMP_MEAN_PERIODS)."""
     n_sets = int(p[P_N_SETS])
     if n_sets < 2 or not input_amp > 0.0:
         return 0
@@ -431,7 +430,7 @@ def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t, confirm
     if side != s[S_AMP_OFF_SIDE]:
         s[S_AMP_OFF_SIDE] = side
         s[S_AMP_OFF_SINCE] = t
-    if not may_change or side == 0.0 and math.isfinite(built):
+    if not may_change or (side == 0.0 and math.isfinite(built)):
         return 0
     if (confirm and math.isfinite(built) and abs(x - built) <= LOG_AMP_JUMP
             and not (f_mean > 0.0 and (t - s[S_AMP_OFF_SINCE]) * f_mean >= AMP_CONFIRM_PERIODS)):
