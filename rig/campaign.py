@@ -128,6 +128,9 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
         values = entry["values"]
         if not isinstance(values, list) or not values:
             raise SpecError(path, where, "values: a non-empty list")
+        if any(isinstance(v, list | dict) for v in values):  # (its rows, plots and cache keys take scalars)
+            raise SpecError(path, where, "values: numbers, strings or booleans; a list-valued key (such as "
+                                         "profile.frequencies_hz) cannot be an axis: set it in [campaign] set")
         if len({json.dumps(v) for v in values}) != len(values):
             raise SpecError(path, where, "values: a value given twice (its tasks would be run twice)")
     elif "range" in entry:
@@ -172,6 +175,10 @@ def _campaign_table(path: Path) -> dict:
     c = data.get("campaign")
     if not isinstance(c, dict):
         raise SpecError(path, "[campaign]", "the spec needs a [campaign] table")
+    others = sorted(set(data) - {"campaign"})
+    if others:  # a misspelt table ([campain]) or an entry above [campaign] would be dropped silently
+        raise SpecError(path, others[0], "unknown top-level entry; a spec is one [campaign] table "
+                                         "(with its [campaign.matrix] and [[campaign.axis]] tables)")
     unknown = sorted(set(c) - CAMPAIGN_ENTRIES)
     if unknown:
         raise SpecError(path, unknown[0], "unknown entry of [campaign]; expected some of "

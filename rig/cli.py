@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 import tomllib
@@ -854,6 +855,10 @@ def cmd_recover(args) -> int:
 
 # --- rig campaign --------------------------------------------------------------------------------
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def cmd_campaign(args) -> int:
     if args.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
@@ -877,10 +882,16 @@ def cmd_campaign(args) -> int:
         shape = (f"{shape} axis values x " if shape else "") + f"{len(spec.strategies)} strategies"
     console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({shape} x {len(spec.identifiers)} identifiers), "
                   f"{args.executor} executor, {args.jobs} workers")
-    with _progress_bar() as bar:
-        task = bar.add_task("campaign", total=len(spec.tasks))
-        result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
-                              progress=lambda done, total: bar.update(task, completed=done, total=total))
+    # a kill (SIGTERM) ends the campaign as Ctrl-C does: its executor closed, a Dask cluster's scratch
+    # space and the process pool's files removed (killed outright they stayed in /tmp)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        with _progress_bar() as bar:
+            task = bar.add_task("campaign", total=len(spec.tasks))
+            result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
+                                  progress=lambda done, total: bar.update(task, completed=done, total=total))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     console.print(f"{result.ran} tasks ran, {result.cached} were done already, {result.failed} failed; "
                   f"wrote {Path(args.out) / 'results.parquet'} and summary.md")
     return 1 if result.failed else 0

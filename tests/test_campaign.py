@@ -92,6 +92,47 @@ def test_a_campaign_killed_half_way_reruns_only_what_is_missing(tmp_path):
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.parametrize("executor", ["local", "dask"])
+def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor):
+    """`kill PID` (SIGTERM to the campaign's own process) ends it as Ctrl-C does: exit 130, the
+    executor closed, and nothing of its own left in $TMPDIR (a Dask cluster's scratch space, the
+    process pool's pymp directory: both stayed when the kill ended the process outright)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if executor == "dask":
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            if os.environ.get("RIG_REQUIRE_DASK"):
+                pytest.fail("dask[distributed] is required here (pip install '.[dask]')")
+            pytest.skip("dask[distributed] not installed")
+    body = SMALL.replace("values = [330.0, 400.0]", "values = [300.0, 330.0, 360.0, 400.0, 430.0, 460.0]")
+    path = write_spec(tmp_path, body)
+    path.write_text(path.read_text().replace("duration_s = 2.0", "duration_s = 40.0"))
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "2",
+                             "--executor", executor], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
+        while not list((out / "tasks").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    assert code == 130
+    assert sorted(p.name for p in tmp.iterdir()) == []
+
+
+@pytest.mark.timeout(300)
 def test_a_failing_task_is_recorded_and_the_campaign_goes_on(tmp_path, capsys):
     # a configuration that loads, and an identifier that cannot run on it (the notch runs at fs / 10:
     # 100 Hz cannot track up to 60 Hz); fixed min needs no identifier and runs
@@ -139,6 +180,10 @@ def test_run_task_records_an_error_instead_of_raising(tmp_path):
     ('[[campaign.axis]]\nkey = "plant.sprung_mass_kg"\nvalues = [300.0]\n[[campaign.axis]]\n'
      'key = "plant.sprung_mass_kg"\nvalues = [400.0]\n', "axis 'plant.sprung_mass_kg': two axes name this key"),
     ('set = ["plant.sprung_mass_kg=-1.0"]\n', "set 'plant.sprung_mass_kg': expected a value > 0"),
+    # from a second review: a misspelt table was dropped silently, a list-valued axis raised a TypeError
+    ('[campain]\nseed = 3\n', "campain: unknown top-level entry; a spec is one [campaign] table"),
+    ('[[campaign.axis]]\nkey = "profile.frequencies_hz"\nvalues = [[1.0, 2.0], [3.0, 4.0]]\n',
+     "axis 'profile.frequencies_hz': values: numbers, strings or booleans"),
 ])
 def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
     spec = write_spec(tmp_path, body)
