@@ -121,7 +121,7 @@ def _combine(runs: list[dict]) -> dict:
 
 
 def run(config, quick: bool = False) -> dict:
-    seconds = 6.0 if quick else 20.0
+    seconds = 3.0 if quick else 20.0  # (quick: a check of the figures, not a measurement)
     repetitions = 1 if quick else 3
     viewers = ("rrd",) if quick else ("rrd", "none")
     runs: dict[tuple[str, str], list[dict]] = {(p, v): [] for p in PACINGS for v in viewers}

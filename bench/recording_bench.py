@@ -58,7 +58,7 @@ def one(seconds: float, file_batch_s: float, directory: Path) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    seconds = 60.0 if quick else 600.0
+    seconds = 30.0 if quick else 600.0
     with tempfile.TemporaryDirectory(prefix="rig-bench-rrd-") as tmp:
         ours = one(seconds, FILE_BATCH_S, Path(tmp))
         (Path(tmp) / f"batch_{FILE_BATCH_S:g}.rrd").unlink()
