@@ -459,3 +459,21 @@ def test_an_envelope_of_zero_is_matched_only_by_zero(tmp_path):
     ratio = {(r["plant.sprung_mass_kg"], r["strategy"]): r[metric + ENVELOPE] for r in rows}
     assert ratio[330.0, "adaptive"] == 1.0 and ratio[330.0, "max"] == math.inf
     assert ratio[400.0, "adaptive"] == math.inf and ratio[400.0, "min"] == 1.0
+
+
+def test_a_matrix_beyond_the_calibrated_amplitudes_is_warned_of(tmp_path):
+    """From a review: a matrix at 7 mm ran without a word, though the points are calibrated at 1-5 mm
+    (the 5 mm set serves there); rig robustness notes it, and so does the campaign's spec."""
+    import warnings
+
+    from rig.config import CalibrationWarning
+
+    path = tmp_path / "m.toml"
+    spec = MATRIX.format(base=CONFIGS / "mock.toml")
+    path.write_text(spec.replace("amplitudes_mm = [2.0]", "amplitudes_mm = [2.0, 7.0]"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CalibrationWarning)
+        load_spec(path)
+    messages = [str(w.message) for w in caught if issubclass(w.category, CalibrationWarning)]
+    assert any("matrix.amplitudes_mm 7 mm beyond" in m and "1-5 mm" in m for m in messages), messages
+    assert not any("2 mm" in m for m in messages)
