@@ -425,7 +425,8 @@ def make_executor(kind: str, jobs: int, scheduler: str | None = None):
             scratch = tempfile.mkdtemp(prefix="rig-campaign-dask-")
             with dask.config.set({"temporary-directory": scratch}):  # the scheduler's (made here)
                 cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, local_directory=scratch)
+                                       dashboard_address=None, local_directory=scratch,
+                                       preload=["rig.campaign_dask_preload"])  # Ctrl-C is the campaign's
             client = Client(cluster)
 
         def close():

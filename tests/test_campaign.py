@@ -92,11 +92,13 @@ def test_a_campaign_killed_half_way_reruns_only_what_is_missing(tmp_path):
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("executor", ["local", "dask"])
-def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor):
+@pytest.mark.parametrize(("executor", "how"), [("local", "SIGTERM"), ("dask", "SIGTERM"), ("dask", "Ctrl-C")])
+def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, how):
     """`kill PID` (SIGTERM to the campaign's own process) ends it as Ctrl-C does: exit 130, the
     executor closed, and nothing of its own left in $TMPDIR (a Dask cluster's scratch space, the
-    process pool's pymp directory: both stayed when the kill ended the process outright)."""
+    process pool's pymp directory: both stayed when the kill ended the process outright). Ctrl-C
+    (SIGINT to the whole process group) on a Dask campaign says so in a few lines: its workers
+    printed about 70 lines of their own tracebacks."""
     import signal
     import subprocess
     import sys
@@ -116,20 +118,24 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor):
     tmp.mkdir()
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "2",
-                             "--executor", executor], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             "--executor", executor], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=True)
     try:
         deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
         while not list((out / "tasks").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.005)
-        proc.send_signal(signal.SIGTERM)
-        code = proc.wait(timeout=60)
+        if how == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)
+        else:  # what a terminal's Ctrl-C does: SIGINT to every process of the group
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
-    assert code == 130
+    assert proc.returncode == 130, err
     assert sorted(p.name for p in tmp.iterdir()) == []
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err  # the campaign's one line says it
 
 
 @pytest.mark.timeout(300)
