@@ -13,7 +13,7 @@ import pytest
 
 from rig.cli import main as rig_main
 
-from .harness import assert_contiguous, read_session, record, run_cli
+from .harness import assert_contiguous, read_session, record, run_cli, status_of, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -40,13 +40,18 @@ def small_disk(tmp_path, request):
         yield tmp_path, {"preexec_fn": limit_file_size}, "File too large", "RLIMIT_FSIZE"
 
 
+@pytest.mark.timeout(360)
 @pytest.mark.parametrize("small_disk", ["tmpfs", "file size limit"], indirect=True)
 def test_a_full_disk_is_a_clear_error_a_safe_stop_and_readable_data(small_disk, tmp_path):
     where, popen, cause, kind = small_disk
     out = where / "s"
-    started = time.monotonic()
     proc = run_cli(out, "--duration", "60", "--viewer", "none", "--set", "run.taper_s=0.5", **popen)
     try:
+        # the session's own start, not the command's: a cold numba cache compiles first (it took
+        # 55 s from the command here, the session itself about 15)
+        wait_for(lambda: proc.poll() is not None or (status_of(out) or {}).get("state") == "running", 240,
+                 "the session never started")
+        started = time.monotonic()
         stdout, stderr = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
