@@ -113,7 +113,9 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
             pytest.skip("dask[distributed] not installed")
     body = SMALL.replace("values = [330.0, 400.0]", "values = [300.0, 330.0, 360.0, 400.0, 430.0, 460.0]")
     path = write_spec(tmp_path, body)
-    path.write_text(path.read_text().replace("duration_s = 2.0", "duration_s = 40.0"))
+    # tasks of about 0.3 s: the campaign is still running its tasks when the signal comes (with
+    # 40 s sessions, 50 ms each, it had once finished them and was closing the cluster)
+    path.write_text(path.read_text().replace("duration_s = 2.0", "duration_s = 240.0"))
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "out"
@@ -133,6 +135,8 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
+    done = len(list((out / "tasks").glob("*.json")))
+    assert done < 12, "the signal came after every task had run: nothing was tested"
     assert proc.returncode == 130, err
     assert sorted(p.name for p in tmp.iterdir()) == []
     # the workers' own Ctrl-C tracebacks end in KeyboardInterrupt; the campaign's one line says it
