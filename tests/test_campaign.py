@@ -119,9 +119,15 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "out"
+    def as_from_a_terminal():
+        # an ignored SIGINT is inherited, and Python then keeps it ignored: somewhere in the suite
+        # the test process ignores it (the campaign ran to its end in every full-suite run)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "2",
                              "--executor", executor], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=True)
+                            env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=True,
+                            preexec_fn=as_from_a_terminal)
     try:
         deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
         while not list((out / "tasks").glob("*.json")) and proc.poll() is None and time.monotonic() < deadline:
