@@ -248,53 +248,71 @@ def plant_sample(c, p, spring, damper, r_end, u_cmd, out, i):
     elif u_cmd > 1.0:
         u_cmd = 1.0
     for j in range(n_sub):
+        # one call site of the inlined RK4 (three inlined copies took 25 s of a cold compile): the
+        # substep is tried whole (segment 0); if the friction mode changes within it, it is done
+        # again as the part up to the change (1) and the rest after it (2)
         tau = j * h
-        (nzb, nvb, nzw, nvw, nvalve, nxv, nvv, nab, naw, nav,
-         f_spring, f_damper, f_fric, f_tyre, nf_stick) = _rk4(
-            zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h, r_prev, r_slope, u_cmd, inv_tau,
-            stuck, slip_dir, p, spring, damper)
-        # where in the substep does the friction mode change, if it does?
-        theta = -1.0
-        if stuck:
-            if abs(f_stick) > f_break:
-                theta = 0.0  # already beyond breakaway at the start (e.g. a state set from outside)
-            elif abs(nf_stick) > f_break:
-                theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
-        else:
-            v0 = vw - vb
-            v1 = nvw - nvb
-            if v1 * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
-                theta = v0 / (v0 - v1) if v0 != v1 else 1.0
-        if theta >= 0.0:
-            theta = min(max(theta, 0.0), 1.0)
-            h1 = theta * h
-            if h1 > 0.0:
-                (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
-                 f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
-                    zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau, h1, r_prev, r_slope, u_cmd,
-                    inv_tau, stuck, slip_dir, p, spring, damper)
-            if stuck:
-                stuck = False
-                slip_dir = 1.0 if f_stick > 0.0 else -1.0
-            elif abs(f_stick) <= f_break:
-                stuck = True
-                v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
-                vb = v_common
-                vw = v_common
-            else:
-                slip_dir = -slip_dir
-            r_mid = r_prev + r_slope * (tau + h1)
-            ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
-                zb, vb, zw, vw, valve, xv, vv, r_mid, stuck, slip_dir, p, spring, damper)
-            h2 = h - h1
-            if h2 > 0.0:
-                (zb, vb, zw, vw, valve, xv, vv, ab, aw, av,
-                 f_spring, f_damper, f_fric, f_tyre, f_stick) = _rk4(
-                    zb, vb, zw, vw, valve, xv, vv, ab, aw, av, tau + h1, h2, r_prev, r_slope,
-                    u_cmd, inv_tau, stuck, slip_dir, p, spring, damper)
-        else:
+        segment = 0
+        t_seg = tau
+        h_seg = h
+        h1 = 0.0
+        while True:
+            (nzb, nvb, nzw, nvw, nvalve, nxv, nvv, nab, naw, nav,
+             nf_spring, nf_damper, nf_fric, nf_tyre, nf_stick) = _rk4(
+                zb, vb, zw, vw, valve, xv, vv, ab, aw, av, t_seg, h_seg, r_prev, r_slope, u_cmd, inv_tau,
+                stuck, slip_dir, p, spring, damper)
+            if segment == 0:
+                # where in the substep does the friction mode change, if it does?
+                theta = -1.0
+                if stuck:
+                    if abs(f_stick) > f_break:
+                        theta = 0.0  # already beyond breakaway at the start (e.g. a state set from outside)
+                    elif abs(nf_stick) > f_break:
+                        theta = (f_break - abs(f_stick)) / (abs(nf_stick) - abs(f_stick))
+                else:
+                    v0 = vw - vb
+                    v1 = nvw - nvb
+                    if v1 * slip_dir <= 0.0:  # relative velocity reversed (or reached zero)
+                        theta = v0 / (v0 - v1) if v0 != v1 else 1.0
+                if theta < 0.0:
+                    zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
+                    ab, aw, av, f_stick = nab, naw, nav, nf_stick
+                    f_spring, f_damper, f_fric, f_tyre = nf_spring, nf_damper, nf_fric, nf_tyre
+                    break
+                h1 = min(max(theta, 0.0), 1.0) * h
+                segment = 1
+                h_seg = h1
+                if h_seg > 0.0:
+                    continue
+            if segment == 1:
+                if h_seg > 0.0:
+                    zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
+                    ab, aw, av, f_stick = nab, naw, nav, nf_stick
+                    f_spring, f_damper, f_fric, f_tyre = nf_spring, nf_damper, nf_fric, nf_tyre
+                if stuck:
+                    stuck = False
+                    slip_dir = 1.0 if f_stick > 0.0 else -1.0
+                elif abs(f_stick) <= f_break:
+                    stuck = True
+                    v_common = (M * vb + mw * vw) / (M + mw)  # momentum kept
+                    vb = v_common
+                    vw = v_common
+                else:
+                    slip_dir = -slip_dir
+                r_mid = r_prev + r_slope * (tau + h1)
+                ab, aw, av, f_spring, f_damper, f_fric, f_tyre, f_stick = _derivatives(
+                    zb, vb, zw, vw, valve, xv, vv, r_mid, stuck, slip_dir, p, spring, damper)
+                segment = 2
+                t_seg = tau + h1
+                h_seg = h - h1
+                if h_seg > 0.0:
+                    continue
+                break
+            # segment 2: the rest of the substep after the change
             zb, vb, zw, vw, valve, xv, vv = nzb, nvb, nzw, nvw, nvalve, nxv, nvv
             ab, aw, av, f_stick = nab, naw, nav, nf_stick
+            f_spring, f_damper, f_fric, f_tyre = nf_spring, nf_damper, nf_fric, nf_tyre
+            break
     # motion decaying towards exact rest would underflow into subnormal numbers, which cost
     # x86 cores a hundred times more per operation: anything below 1e-200 is rest
     zb = _flush(zb)
