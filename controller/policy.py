@@ -409,7 +409,7 @@ def _leak_s(f_mean):
     return (min(LEAK_PERIODS / f_mean, LEAK_MAX_S) if f_mean > 0.0 else 0.0) + LEAK_S
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _update_points(s, p, input_amp, log_amp_mean, may_change, f_mean, t, confirm=False):
     """The points in force for the input's displacement amplitude (m; 0: no reading, they stay), only
     when `may_change` (and with `confirm`, a move within LOG_AMP_JUMP of the points' amplitude only
