@@ -37,6 +37,22 @@ def short_mock_run(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def short_study(tmp_path_factory) -> tuple[Path, str]:
+    """One short `rig study` (safety; six frequencies around and between both switching points, 6 s to
+    settle, 2 s measured, 4 s of random road) and what it printed, shared by the tests of the study and
+    of its report (a study is about a minute of sessions)."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("study") / "study"
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "study", "--criterion", "safety", "--out", str(out),
+                           "--frequencies", "1.0,1.3,2.5,5.0,13.0,17.0", "--settle", "6", "--measure", "2",
+                           "--random-duration", "4"], cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc.stdout
+
+
 @pytest.fixture
 def configs_dir() -> Path:
     return CONFIGS

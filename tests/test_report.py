@@ -70,10 +70,9 @@ def test_report_of_a_session(tmp_path, capsys):
     assert "weighted_rms_m_s2" in (tmp_path / "r" / "report.md").read_text()
 
 
-def test_report_of_a_study(tmp_path, capsys):
-    study = tmp_path / "study"
-    assert main(["study", "--out", str(study), "--frequencies", "1.0,3.0,13.0", "--settle", "4", "--measure", "2",
-                 "--random-duration", "3"]) == 0
+@pytest.mark.timeout(420)
+def test_report_of_a_study(short_study, capsys):
+    study, _ = short_study
     assert main(["report", str(study)]) == 0
     capsys.readouterr()
     assert (study / "report" / "gain_curves.png").stat().st_size > 20_000

@@ -77,11 +77,9 @@ def test_calibrate_measures_the_safety_points(tmp_path, capsys):
     assert (tmp_path / "cal-sessions" / "min.h5").exists() and (tmp_path / "cal-sessions" / "max.h5").exists()
 
 
-def test_short_study_puts_adaptive_on_the_lower_envelope(tmp_path, capsys):
-    out = tmp_path / "study"
-    assert main(["study", "--criterion", "safety", "--out", str(out), "--frequencies", "1.0,1.3,2.5,5.0,13.0,17.0",
-                 "--settle", "6", "--measure", "2", "--random-duration", "4"]) == 0
-    printed = capsys.readouterr().out
+@pytest.mark.timeout(420)
+def test_short_study_puts_adaptive_on_the_lower_envelope(short_study):
+    out, printed = short_study
     assert "adaptive" in printed
     for name in ("min", "max", "adaptive", "adaptive-computed", "smooth", "skyhook"):
         assert (out / f"{name}.h5").exists(), name
