@@ -285,14 +285,12 @@ def load_spec(path: str | Path) -> Spec:
     if not tasks:
         raise SpecError(path, "[campaign.matrix]", "no pair of its frequencies crosses a switching point")
     if matrix is not None:  # as rig robustness notes it: beyond the calibrated amplitudes the nearest set serves
+        from .robustness import beyond_calibration
+
         sw = next(iter(resolved.values())).controller.switching
-        if sw.source == "config" and sw.amplitudes_m:
-            lo, hi = min(sw.amplitudes_m), max(sw.amplitudes_m)
-            beyond = [a for a in matrix.amplitudes_m if not lo * (1 - 1e-9) <= a <= hi * (1 + 1e-9)]
-            if beyond:
-                warnings.warn(f"{path}: matrix.amplitudes_mm {', '.join(f'{1000 * a:g}' for a in beyond)} mm beyond "
-                              f"the amplitudes the switching points were calibrated at ({1000 * lo:g}-{1000 * hi:g} "
-                              "mm): the nearest set serves there", CalibrationWarning, stacklevel=2)
+        beyond = beyond_calibration(sw, matrix.amplitudes_m) if sw.source == "config" else None
+        if beyond:
+            warnings.warn(f"{path}: matrix.amplitudes_mm {beyond}", CalibrationWarning, stacklevel=2)
     if drifted:  # once for the campaign, not once per task: plant axes drift the plant on purpose
         warnings.warn(f"{path}: {drifted} of {len(resolved)} axis combinations switch at points calibrated on "
                       f"another plant (the base's calibration, kept while the plant axes drift it)",

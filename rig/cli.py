@@ -675,14 +675,10 @@ def _robustness_spec(args, config):
         raise UsageError(f"--jobs must be >= 0 (0: every CPU), got {args.jobs}")
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    sw = config.controller.switching
-    if sw.amplitudes_m and not args.calibrate:
-        lo, hi = 1000.0 * min(sw.amplitudes_m), 1000.0 * max(sw.amplitudes_m)
-        beyond = [a for a in args.amplitudes if not lo * (1 - 1e-9) <= a <= hi * (1 + 1e-9)]
-        if beyond:
-            print(f"rig {args.command}: note: {', '.join(f'{a:g}' for a in beyond)} mm beyond the amplitudes the "
-                  f"switching points were calibrated at ({lo:g}-{hi:g} mm): the nearest set serves there",
-                  file=sys.stderr)
+    beyond = None if args.calibrate else rb.beyond_calibration(config.controller.switching,
+                                                                 [a / 1000.0 for a in args.amplitudes])
+    if beyond:
+        print(f"rig {args.command}: note: {beyond}", file=sys.stderr)
     variants = (rb.PlantVariant(),)
     if args.spread:
         variants += (rb.PlantVariant(friction=0.0), rb.PlantVariant(friction=2.0),

@@ -100,6 +100,20 @@ class CaseResult:
                 and self.gain_ratio <= GAIN_TARGET)
 
 
+def beyond_calibration(switching, amplitudes_m) -> str | None:
+    """What to tell of input amplitudes (m) outside those the switching points were calibrated at
+    (`switching`: the controller's switching configuration), or None if all are inside or the points
+    have no amplitudes: beyond them the nearest set serves, which was not measured there."""
+    if not switching.amplitudes_m:
+        return None
+    lo, hi = min(switching.amplitudes_m), max(switching.amplitudes_m)
+    beyond = [a for a in amplitudes_m if not lo * (1 - 1e-9) <= a <= hi * (1 + 1e-9)]
+    if not beyond:
+        return None
+    return (f"{', '.join(f'{1000 * a:g}' for a in beyond)} mm beyond the amplitudes the switching points were "
+            f"calibrated at ({1000 * lo:g}-{1000 * hi:g} mm): the nearest set serves there")
+
+
 def draw_frequencies(n: int, seed: int, f_lo: float = 0.5, f_hi: float = 20.0) -> list[float]:
     """n frequencies, one drawn log-uniformly in each of n equal strata of [f_lo, f_hi]."""
     if n < 2:

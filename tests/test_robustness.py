@@ -143,3 +143,13 @@ def test_the_sensor_description_names_each_channel_with_its_unit(mock_config):
 def test_a_negative_seed_is_refused_by_name(capsys):
     assert main(["robustness", "--seed", "-5", "--frequencies", "3"]) == 2
     assert "--seed" in capsys.readouterr().err
+
+
+def test_amplitudes_beyond_the_calibrated_ones_are_named_with_the_range(mock_config):
+    sw = mock_config.controller.switching
+    lo, hi = min(sw.amplitudes_m), max(sw.amplitudes_m)
+    assert rb.beyond_calibration(sw, [lo, hi, 0.5 * (lo + hi)]) is None  # the ends count as inside
+    told = rb.beyond_calibration(sw, [0.5 * lo, lo, 2.0 * hi])
+    assert told.startswith(f"{500 * lo:g}, {2000 * hi:g} mm beyond") and f"({1000 * lo:g}-{1000 * hi:g} mm)" in told
+    from types import SimpleNamespace
+    assert rb.beyond_calibration(SimpleNamespace(amplitudes_m=()), [9.0]) is None  # one set for all amplitudes
