@@ -150,6 +150,14 @@ LOG_AMP_JUMP = math.log(1.1)
 # (3.573 -> 1.835 Hz: 1.70 mm, 9 % low, in the 0.4 s before the estimate moved). A move beyond
 # LOG_AMP_JUMP is another input and is taken at once
 AMP_CONFIRM_PERIODS = 2.0
+# before the first amplitude reading of a session the middle set's points are in force; where the
+# sets disagree on the setting at the steady mean, a settled decision on them waits for that reading,
+# up to AMP_WAIT_PERIODS periods from when the readings began to hold steady (it took about three).
+# After 15.439 -> 1.734 Hz at 5 mm (comfort; the tyre had left the road at 15.4 Hz, so no reading
+# before the step) the 2 mm set's point took maximum damping 1.7 s after the step, 0.4 s before the
+# first reading moved the points to the 5 mm set's, where minimum was right; the switch's freeze and
+# transient held maximum 1.1 s longer
+AMP_WAIT_PERIODS = 4.0
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -341,6 +349,18 @@ def _band_without_hysteresis(ws, q, f):
     while b < n and f >= ws[q + Q_POINTS + b]:
         b += 1
     return b
+
+
+@njit(cache=True)
+def _sets_agree(p, f):
+    """Whether every calibrated set of the parameters takes the same setting at f."""
+    n_sets = int(p[P_N_SETS])
+    first = _setting(p, P_SETS, _band_without_hysteresis(p, P_SETS, f))
+    for k in range(1, n_sets):
+        q = P_SETS + SET_SIZE * k
+        if _setting(p, q, _band_without_hysteresis(p, q, f)) != first:
+            return False
+    return True
 
 
 @njit(cache=True, inline="always")
@@ -631,7 +651,13 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
             tight = t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT]
             calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
-            if steady and not drifting and (first_after_step or calm or not within_factor(
+            # (see AMP_WAIT_PERIODS)
+            waiting = (steady and s[S_SET_CHOSEN] == 0.0 and p[P_N_SETS] >= 2.0
+                       and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
+                       and not _sets_agree(p, s[S_F_MEAN]))
+            if waiting:
+                pass  # the band stays
+            elif steady and not drifting and (first_after_step or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 # the input's frequency from the tyre force where the lock-in reads it: the wheel's
                 # own ringing, which can hold the identifier's mean on the setting's side of a point
@@ -644,9 +670,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step or tight:
                     h_cap *= FIRST_DECISION_SHARE
-            while band < n and f_band > s[q + Q_POINTS + band] * (1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):
+            while not waiting and band < n and f_band > s[q + Q_POINTS + band] * (
+                    1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):
                 band += 1
-            while band > 0 and f_band < s[q + Q_POINTS + band - 1] * (
+            while not waiting and band > 0 and f_band < s[q + Q_POINTS + band - 1] * (
                     1.0 - min(s[q + Q_POINT_HYST + band - 1], h_cap)):
                 band -= 1
             s[S_BAND] = band

@@ -563,3 +563,36 @@ def test_points_undone_while_frozen_after_a_switch_keep_its_setting(dip_hz):
     switched = int(np.argmax(after == 1.0))
     assert 0 < switched < int(1.0 * FS)  # maximum taken on the ramp, before the dip
     assert np.all(after[switched:] == 1.0), (switched / FS, np.nonzero(after[switched:] == 0.0)[0][0] / FS)
+
+
+@settings(max_examples=30, deadline=None)
+@given(f=st.floats(1.945, 1.985), reading_periods=st.floats(1.5, 3.5), reading=st.sampled_from([None, 0.002, 0.005]))
+def test_before_the_first_amplitude_reading_a_decision_the_sets_disagree_on_waits_for_it(f, reading_periods, reading):
+    # 15.439 -> 1.734 Hz at 5 mm (comfort): the tyre had left the road at 15.4 Hz, so no amplitude
+    # reading had come, and the middle set's point took maximum damping 1.7 s after the step, 0.4 s
+    # before the first reading moved the points to the 5 mm set's, where minimum was right.
+    # Required: with no reading yet, a settled decision that the sets disagree on waits for one (up
+    # to AMP_WAIT_PERIODS periods from when the readings began to hold steady), then takes that
+    # reading's set; without one it takes the middle set's
+    schedule = [(0.001, [2.4], "max"), (0.002, [2.0], "max"), (0.005, [1.6], "max")]
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    t = 0.0
+    for _ in range(int(3.0 * FS)):  # above every point, no amplitude reading (the tyre leaves the road)
+        assert policy.decide(s, p, t, 5.0, 1.0, True, 0.0, 0.0, 0.0, 0.0) in (0.0, 1.0)
+        t += 1.0 / FS
+    assert s[policy.S_U] == 0.0
+    # the step onto f, inside the 2 mm point's wide hysteresis (its settled margin takes maximum), above
+    # the 5 mm set's point (minimum)
+    step, us = t, []
+    first_reading = step + reading_periods / f
+    wait_over = step + policy.AMP_WAIT_PERIODS / f  # (the readings held steady from the step on)
+    while t < step + (policy.AMP_WAIT_PERIODS + 2.0) / f:
+        amp = reading if reading is not None and t >= first_reading else 0.0
+        us.append((t, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0)))
+        t += 1.0 / FS
+    until = first_reading if reading is not None else wait_over - 2.0 / FS
+    assert all(u == 0.0 for tu, u in us if tu < until), "a decision before the reading (or the wait's end)"
+    right = 0.0 if reading == 0.005 else 1.0  # 5 mm: minimum; 2 mm, or none (the middle set): maximum
+    assert us[-1][1] == right
+    assert sum(1 for (_, a), (_, b) in zip(us, us[1:], strict=False) if a != b) <= 1
