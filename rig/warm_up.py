@@ -1,5 +1,6 @@
 """`rig compile`: compile numba's kernels now and keep what it caches, so that the first session
-does not spend its start compiling (about 25 s on a 2-core machine). `make setup` runs it.
+does not spend its start compiling (64 s from an empty cache on a 2-core VM, 76 s before the plant
+kernel kept one inlined RK4 step). `make setup` runs it.
 
 It runs what a session runs, briefly: a lockstep closed loop with every identifier and strategy
 (plant, sensor chain, filter bank, estimators, policy), the mock hardware's plant, the W_k
