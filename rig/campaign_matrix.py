@@ -3,9 +3,10 @@
 Each case of the matrix (a criterion, an ordered pair of seeded frequencies that crosses one of its
 switching points, an amplitude) is one task, for every combination of the spec's axes (any
 configuration key: the plant spread of a matrix, or anything else). A task runs the case's two-step
-session at fixed min and max damping and adaptive (`robustness.fixed_gains`, `robustness.run_case`),
-so it is a pure function of its configuration like any campaign task: cached, resumed, retried,
-run on local processes or Dask.
+session adaptive, its second step again from the state at the step at fixed min and max, and the
+gain curves' values at its second frequency (`robustness.curve_gains`, `robustness.run_case`), so it
+is a pure function of its configuration like any campaign task: cached, resumed, retried, run on
+local processes or Dask.
 
     [campaign.matrix]
     seed = 2026                 # the frequencies: stratified log-uniform in [f_lo_hz, f_hi_hz]
@@ -107,13 +108,13 @@ def is_case(overrides) -> bool:
 
 
 def run(config, overrides, identifier: str, m: MatrixSettings) -> dict[str, float]:
-    """One case: fixed min and max, then adaptive; the matrix's figures of it."""
+    """One case: adaptive, then its second step at fixed min and max; the matrix's figures of it."""
     from . import robustness as rb
 
     p = {k[len(PREFIX):]: v for k, v in overrides if k.startswith(PREFIX)}
     case = rb.Case(p["criterion"], p["f1_hz"], p["f2_hz"], p["amplitude_m"], rb.PlantVariant(), identifier)
-    gains = rb.fixed_gains(config, case.f1_hz, case.f2_hz, case.amplitude_m, m.settle_s, m.measure_s)
-    r = rb.run_case(config, case, m.settle_s, m.measure_s, gains)
+    curves = rb.curve_gains(config, case.f2_hz, case.amplitude_m, m.settle_s, m.measure_s)
+    r = rb.run_case(config, case, m.settle_s, m.measure_s, curves)
     return {"right_fraction": r.right_fraction, "switches_after_settling": float(r.switches),
             "median_error": r.median_error, "settle_s": r.settle_s, "settle_periods": r.settle_periods,
             "gain_over_envelope": r.gain_ratio, "passed": float(r.passed)}

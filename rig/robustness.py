@@ -2,18 +2,32 @@
 
 Each case is one lockstep session of two stepped-sine steps (f1 then f2, phase-continuous) that cross
 a switching point of the criterion, at one amplitude, on one plant of the spread, with the sensor
-chain of the configuration. The same two steps are run at fixed minimum and fixed maximum damping
-(shared by every criterion and identifier), and the second step's first-harmonic gains of the three
-runs are compared by lock-in over its measuring window.
+chain of the configuration. Two references judge its second step (first-harmonic gains, by
+lock-in over the step's measuring window):
+- which setting is right: the gain curves' values at f2, fixed minimum and fixed maximum damping in
+  steady state (one step at f2 settled for at least REFERENCE_SETTLE_S; shared by every first
+  frequency, criterion and identifier): the lower envelope the method switches along;
+- what the adaptive gain is compared with: the session branched at the step, its second step run
+  again from the adaptive run's state at that instant (plant, sensor noise) at fixed minimum and at
+  fixed maximum damping: the better of the fixed settings from the same history. Where the tyre
+  leaves the road the response depends on where it came from (13.971 -> 11.713 Hz at 5 mm, comfort:
+  the adaptive run, at minimum throughout, had 1.75 x the body gain of a steady fixed-minimum run,
+  and exactly that of the branch at minimum).
+Fixed sessions of the two steps of their own (as the matrix ran before) carried the first step's
+transient into the second: at the body mode it decays slowly at minimum damping, and 1.546 ->
+1.157 Hz at 5 mm (comfort) read a fixed-minimum gain of 60.4 after 6 s, against 56.0-56.5 settled
+12-40 s (maximum 57.0 either way); the judge took maximum for the only right setting, and an
+adaptive run holding minimum at 56.25 was 0 % right.
 
 Per case:
 - right state: the fraction of samples, from 1 s + 2 periods after the step to its end, whose
-  command is a setting whose fixed-damping gain of the criterion's output is within GAIN_TARGET of
-  the lower envelope min(g_min, g_max) (so near an invariant point, where both are, both are right);
+  command is a setting whose gain curve's value of the criterion's output is within GAIN_TARGET of
+  the lower envelope min(curve_min, curve_max) (so near an invariant point, where both are, both are
+  right);
 - switches of the command in that window;
 - the estimate's median relative error in that window, and its settling time: the last time after
   the step it was off by more than SETTLE_TOLERANCE (seconds and periods of f2);
-- the gain ratio: the adaptive gain over the lower envelope.
+- the gain ratio: the adaptive gain over the better branch, min(g_min, g_max).
 Frequencies are drawn from a seed (stratified log-uniform over [f_lo, f_hi]), so every run can use a
 grid nobody tuned on.
 """
@@ -47,6 +61,7 @@ RIGHT_TARGET = 0.97
 SWITCH_TARGET = 1
 GAIN_TARGET = 1.03
 SETTLE_TOLERANCE = 0.03
+REFERENCE_SETTLE_S = 20.0  # the gain curves' values: 20 s at f2 (1.157 Hz at 5 mm: within 0.5 % of 40 s)
 BLOCK = 2000
 
 
@@ -93,6 +108,8 @@ class CaseResult:
     gain_min: float
     gain_max: float
     gain_adaptive: float
+    curve_min: float
+    curve_max: float
 
     @property
     def passed(self) -> bool:
@@ -149,10 +166,21 @@ def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s
     return dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
 
 
-def simulate(config: Config, damping, as_measured: bool = False) -> dict[str, np.ndarray]:
+@dataclass(frozen=True)
+class Branch:
+    """The closed loop's state at a sample (the plant's, the sensor noise's): a run started from it
+    continues the session from there with another damping."""
+    sample: int
+    plant_state: np.ndarray
+    noise_state: dict
+
+
+def simulate(config: Config, damping, as_measured: bool = False, branch_at: int | None = None,
+             start: Branch | None = None) -> dict[str, np.ndarray]:
     """The whole session in memory (the profile's length, or session.duration_s if shorter): true
     signals (or with `as_measured` what the sensor chain reads, as a session file's /signals),
-    command, estimate."""
+    command, estimate. With `branch_at` (a sample) the state there is kept as signals["branch"];
+    with `start` the run begins at that branch (the samples before it are NaN)."""
     fs = config.session.sample_rate_hz
     loop = PlantLoop(damping)
     plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
@@ -161,27 +189,38 @@ def simulate(config: Config, damping, as_measured: bool = False) -> dict[str, np
     if config.session.duration_s > 0:
         n_total = min(n_total, int(round(config.session.duration_s * fs)))
     sensors = SensorChain(config.sensors)
-    out = np.empty((n_total, pk.N_OUT))
-    measured = np.empty((n_total if as_measured else BLOCK, N_SENSORS))
-    u = np.empty(n_total)
+    out = np.full((n_total, pk.N_OUT), np.nan)
+    measured = np.full((n_total if as_measured else BLOCK, N_SENSORS), np.nan)
+    u = np.full(n_total, np.nan)
     f_est = np.full(n_total, np.nan)
-    for start in range(0, n_total, BLOCK):
-        n = min(BLOCK, n_total - start)
-        setpoint = profile.generate(start, n).setpoint_m
-        meas = measured[start:start + n] if as_measured else measured[:n]
-        u[start:start + n], f_est[start:start + n], _, _ = loop.run(plant, setpoint, start / fs, out[start:start + n],
-                                                                    sensors, meas)
+    first = 0
+    if start is not None:
+        plant.state = start.plant_state.copy()
+        sensors.rng.bit_generator.state = start.noise_state
+        first = start.sample
+    # blocks end at the branch, so that the state there is the state after its sample - 1
+    edges = sorted({*range(first, n_total, BLOCK), *([branch_at] if branch_at is not None and first < branch_at
+                                                     < n_total else []), n_total})
+    branch = None
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if a == branch_at:
+            branch = Branch(a, plant.state.copy(), sensors.rng.bit_generator.state)
+        setpoint = profile.generate(a, b - a).setpoint_m
+        meas = measured[a:b] if as_measured else measured[:b - a]
+        u[a:b], f_est[a:b], _, _ = loop.run(plant, setpoint, a / fs, out[a:b], sensors, meas)
     source = measured if as_measured else out
     signals = {name: source[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
     signals["u"] = u
     signals["f_est"] = f_est
     signals["time"] = np.arange(n_total) / fs
+    if branch is not None:
+        signals["branch"] = branch
     return signals
 
 
-def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str) -> float:
+def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str, step: int = 1) -> float:
     fs = config.session.sample_rate_hz
-    s = make_profile(config.profile, fs, config.plant.vibrator).steps()[1]
+    s = make_profile(config.profile, fs, config.plant.vibrator).steps()[step]
     window, _ = whole_periods(Step(s.frequency_hz, s.measure_start_s, s.end_s), fs, len(signals["time"]))
     return abs(hann_gain(signals["time"][window], signals["x_input"][window], signals[name][window],
                          s.frequency_hz))
@@ -210,44 +249,52 @@ def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
     return float(np.mean(right)), int(np.count_nonzero(np.diff(u) != 0))
 
 
-def fixed_gains(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float
+def curve_gains(config: Config, f2: float, amplitude_m: float, settle_s: float, measure_s: float
                 ) -> dict[str, dict[str, float]]:
-    """Second-step gains of every criterion's output at fixed min and max damping."""
-    cfg = _two_step(config, f1, f2, amplitude_m, settle_s, measure_s)
+    """The gain curves' values at f2 of every criterion's output, at fixed min and max damping: one
+    step at f2 settled for max(settle_s, REFERENCE_SETTLE_S), measured over at least three periods."""
+    profile = SteppedSineProfileConfig(frequencies_hz=[f2], amplitude_m=amplitude_m,
+                                       settle_s=max(settle_s, REFERENCE_SETTLE_S),
+                                       measure_s=measure_window_s(f2, f2, measure_s), fade_s=0.5)
+    cfg = dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
     gains = {}
     for setting in ("min", "max"):
         signals = simulate(cfg, make_damping(cfg, setting))
-        gains[setting] = {c: _second_step_gain(cfg, signals, name) for c, name in CRITERION_SIGNAL.items()}
+        gains[setting] = {c: _second_step_gain(cfg, signals, name, step=0) for c, name in CRITERION_SIGNAL.items()}
     return gains
 
 
 def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
-             gains: dict[str, dict[str, float]]) -> CaseResult:
-    """`config`: the case's plant already (its variant applied), and the switching points to use."""
+             curves: dict[str, dict[str, float]]) -> CaseResult:
+    """`config`: the case's plant already (its variant applied), and the switching points to use;
+    `curves`: `curve_gains` at the case's f2 and amplitude. The adaptive run, then its second step again
+    from the state at the step at fixed min and max."""
     cfg = _two_step(config, case.f1_hz, case.f2_hz, case.amplitude_m, settle_s, measure_s)
     fs = cfg.session.sample_rate_hz
+    step_start = settle_s + measure_window_s(case.f1_hz, case.f2_hz, measure_s)
+    i_step = int(round(step_start * fs))
     damping = make_damping(cfg, "adaptive", case.criterion, case.identifier)
-    signals = simulate(cfg, damping)
+    signals = simulate(cfg, damping, branch_at=i_step)
     name = CRITERION_SIGNAL[case.criterion]
-    g_min = gains["min"][case.criterion]
-    g_max = gains["max"][case.criterion]
+    g_min, g_max = (_second_step_gain(cfg, simulate(cfg, make_damping(cfg, setting), start=signals["branch"]), name)
+                    for setting in ("min", "max"))
     lower = min(g_min, g_max)
     g_ad = _second_step_gain(cfg, signals, name)
-    right_states = right_levels(g_min, g_max)
-    step_start = settle_s + measure_window_s(case.f1_hz, case.f2_hz, measure_s)
+    c_min, c_max = curves["min"][case.criterion], curves["max"][case.criterion]
+    right_states = right_levels(c_min, c_max)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
     right, switches = judge_window(signals["u"][i0:i1], right_states)
     f_est = signals["f_est"]
     err = np.abs(f_est / case.f2_hz - 1.0)
-    after = err[int(round(step_start * fs)):i1]
+    after = err[i_step:i1]
     off = np.nonzero(~(after <= SETTLE_TOLERANCE))[0]
     settle = (off[-1] + 1) / fs if off.size else 0.0
     window_err = err[i0:i1]
     return CaseResult(case, right, switches,
                       float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
                       settle, settle * case.f2_hz, g_ad / lower if lower > 0 else (1.0 if g_ad == 0 else math.inf),
-                      g_min, g_max, g_ad)
+                      g_min, g_max, g_ad, c_min, c_max)
 
 
 @dataclass(frozen=True)
@@ -269,14 +316,13 @@ def _points(config: Config, criterion: str) -> list[float]:
     return crossovers_hz(linearised(config.plant), criterion)
 
 
-def _gains_task(args):
-    config, f1, f2, amp, variant, settle_s, measure_s = args
-    return (f1, f2, amp, variant), fixed_gains(config, f1, f2, amp, settle_s, measure_s)
+def _curves_task(args):
+    config, f2, amp, variant, settle_s, measure_s = args
+    return (f2, amp, variant), curve_gains(config, f2, amp, settle_s, measure_s)
 
 
 def _case_task(args):
-    config, case, settle_s, measure_s, gains = args
-    return run_case(config, case, settle_s, measure_s, gains)
+    return run_case(*args)
 
 
 def _calibrated_task(args):
@@ -299,7 +345,6 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
             raise ValueError(f"unknown criterion {criterion!r}; expected one of {sorted(CRITERION_SIGNAL)}")
     plants = {v: v.apply(config) for v in spec.variants}
     jobs = jobs or os.cpu_count() or 1
-    gains: dict = {}
     results: list[CaseResult] = []
     pool = ProcessPoolExecutor(jobs) if jobs > 1 else None
     try:
@@ -320,17 +365,17 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
                 for amp in spec.amplitudes_m:
                     for variant in spec.variants:
                         cases.append(Case(criterion, f1, f2, amp, variant, spec.identifier))
-        keys = sorted({(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant) for c in cases},
-                      key=lambda k: (k[0], k[1], k[2], k[3].label))
+        keys = sorted({(c.f2_hz, c.amplitude_m, c.variant) for c in cases}, key=lambda k: (k[0], k[1], k[2].label))
         total = len(keys) + len(cases)
         done = 0
-        for key, g in mapper(_gains_task, [(plants[k[3]], *k, spec.settle_s, spec.measure_s) for k in keys]):
-            gains[key] = g
+        curves = {}
+        for key, g in mapper(_curves_task, [(plants[k[2]], *k, spec.settle_s, spec.measure_s) for k in keys]):
+            curves[key] = g
             done += 1
             if progress:
                 progress(done, total)
-        tasks = [(plants[c.variant], c, spec.settle_s, spec.measure_s,
-                  gains[(c.f1_hz, c.f2_hz, c.amplitude_m, c.variant)]) for c in cases]
+        tasks = [(plants[c.variant], c, spec.settle_s, spec.measure_s, curves[(c.f2_hz, c.amplitude_m, c.variant)])
+                 for c in cases]
         for r in mapper(_case_task, tasks):
             results.append(r)
             done += 1
@@ -345,7 +390,7 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
 
 CSV_HEADER = ("criterion", "identifier", "f1_hz", "f2_hz", "amplitude_m", "plant", "right_fraction", "switches",
               "median_error", "settle_s", "settle_periods", "gain_ratio", "gain_min", "gain_max", "gain_adaptive",
-              "passed")
+              "passed", "curve_min", "curve_max")
 
 
 def write_csv(path: Path, results: list[CaseResult]) -> None:
@@ -361,7 +406,7 @@ def write_csv(path: Path, results: list[CaseResult]) -> None:
                         c.variant.label,
                         f"{r.right_fraction:.4f}", r.switches, f"{r.median_error:.4g}", f"{r.settle_s:.3f}",
                         f"{r.settle_periods:.2f}", f"{r.gain_ratio:.4f}", f"{r.gain_min:.5g}", f"{r.gain_max:.5g}",
-                        f"{r.gain_adaptive:.5g}", int(r.passed)])
+                        f"{r.gain_adaptive:.5g}", int(r.passed), f"{r.curve_min:.5g}", f"{r.curve_max:.5g}"])
 
 
 def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:

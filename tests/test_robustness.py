@@ -22,9 +22,8 @@ def config():
 
 
 def _case(config, f1, f2, amplitude_m, criterion="safety"):
-    gains = rb.fixed_gains(config, f1, f2, amplitude_m, 6.0, 2.0)
     return rb.run_case(config, rb.Case(criterion, f1, f2, amplitude_m, rb.PlantVariant(), "zero_crossing"),
-                       6.0, 2.0, gains)
+                       6.0, 2.0, rb.curve_gains(config, f2, amplitude_m, 6.0, 2.0))
 
 
 def test_the_issue_case_is_right_after_the_step(config):
@@ -153,3 +152,29 @@ def test_amplitudes_beyond_the_calibrated_ones_are_named_with_the_range(mock_con
     assert told.startswith(f"{500 * lo:g}, {2000 * hi:g} mm beyond") and f"({1000 * lo:g}-{1000 * hi:g} mm)" in told
     from types import SimpleNamespace
     assert rb.beyond_calibration(SimpleNamespace(amplitudes_m=()), [9.0]) is None  # one set for all amplitudes
+
+
+@settings(max_examples=8, deadline=None)
+@given(f1=st.floats(0.5, 20.0), f2=st.floats(0.5, 20.0), amplitude_mm=st.floats(1.0, 5.0),
+       setting=st.sampled_from(["min", "max"]))
+def test_a_branch_continues_the_session_exactly(config, f1, f2, amplitude_mm, setting):
+    # the gain references are the second step run again from the adaptive run's state at the step:
+    # a run that holds one setting throughout must get exactly its branch's second step
+    from rig.strategies import make_damping
+
+    cfg = rb._two_step(config, f1, f2, amplitude_mm / 1000.0, 6.0, 2.0)
+    i_step = int(round((6.0 + rb.measure_window_s(f1, f2, 2.0)) * cfg.session.sample_rate_hz))
+    whole = rb.simulate(cfg, make_damping(cfg, setting), branch_at=i_step)
+    branch = rb.simulate(cfg, make_damping(cfg, setting), start=whole["branch"])
+    assert np.all(np.isnan(branch["a_body"][:i_step]))
+    for name in ("a_body", "defl_tyre", "defl_susp", "u"):
+        np.testing.assert_array_equal(branch[name][i_step:], whole[name][i_step:], err_msg=name)
+
+
+def test_the_right_setting_is_the_gain_curves_not_a_fixed_runs_transient(config):
+    # at the body mode the free transient of the step decays slowly at minimum damping: a fixed-minimum
+    # session's second step 1.546 -> 1.157 Hz at 5 mm still read 60.4 (comfort), 6 % above maximum's
+    # 57.0, settled for 20 s it reads within 3 % of it, and the adaptive run holding minimum is right
+    r = _case(config, 1.546, 1.157, 0.005, "comfort")
+    assert r.curve_min <= rb.GAIN_TARGET * r.curve_max and r.curve_max <= rb.GAIN_TARGET * r.curve_min
+    assert r.passed, r
