@@ -389,8 +389,11 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
 
 
 CSV_HEADER = ("criterion", "identifier", "f1_hz", "f2_hz", "amplitude_m", "plant", "right_fraction", "switches",
-              "median_error", "settle_s", "settle_periods", "gain_ratio", "gain_min", "gain_max", "gain_adaptive",
-              "passed", "curve_min", "curve_max")
+              "median_error", "settle_s", "settle_periods", "gain_ratio", "branch_gain_min", "branch_gain_max",
+              "gain_adaptive", "passed", "curve_gain_min", "curve_gain_max", "right_setting")
+# (amplitude_m in metres; branch_gain_*: the second step again from the adaptive run's state at the step at
+# fixed min / max, what gain_ratio divides by; curve_gain_*: the gain curves at f2, fixed damping settled
+# REFERENCE_SETTLE_S, which decide right_setting: min, max or min+max)
 
 
 def write_csv(path: Path, results: list[CaseResult]) -> None:
@@ -406,7 +409,8 @@ def write_csv(path: Path, results: list[CaseResult]) -> None:
                         c.variant.label,
                         f"{r.right_fraction:.4f}", r.switches, f"{r.median_error:.4g}", f"{r.settle_s:.3f}",
                         f"{r.settle_periods:.2f}", f"{r.gain_ratio:.4f}", f"{r.gain_min:.5g}", f"{r.gain_max:.5g}",
-                        f"{r.gain_adaptive:.5g}", int(r.passed), f"{r.curve_min:.5g}", f"{r.curve_max:.5g}"])
+                        f"{r.gain_adaptive:.5g}", int(r.passed), f"{r.curve_min:.5g}", f"{r.curve_max:.5g}",
+                        "+".join(right_settings(r.curve_min, r.curve_max))])
 
 
 def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:

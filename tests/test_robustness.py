@@ -75,6 +75,8 @@ def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, ca
         ok = (float(r["right_fraction"]) >= rb.RIGHT_TARGET and int(r["switches"]) <= rb.SWITCH_TARGET
               and float(r["gain_ratio"]) <= rb.GAIN_TARGET)
         assert (r["passed"] == "1") == ok
+        # the right setting is the gain curves' (within GAIN_TARGET of their lower envelope)
+        assert r["right_setting"] == "+".join(rb.right_settings(float(r["curve_gain_min"]), float(r["curve_gain_max"])))
 
 
 def test_cli_refuses_a_bad_identifier(capsys):
