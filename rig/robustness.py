@@ -159,11 +159,17 @@ def measure_window_s(f1: float, f2: float, measure_s: float) -> float:
     return max(measure_s, 3.0 / min(f1, f2))
 
 
-def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float):
-    measure_s = measure_window_s(f1, f2, measure_s)
-    profile = SteppedSineProfileConfig(frequencies_hz=[f1, f2], amplitude_m=amplitude_m, settle_s=settle_s,
-                                       measure_s=measure_s, fade_s=0.5)
+def _stepped(config: Config, frequencies_hz: list[float], amplitude_m: float, settle_s: float, measure_s: float):
+    """`config` with a stepped sine of these steps (each measured over at least three periods of the
+    slowest) as its whole session."""
+    profile = SteppedSineProfileConfig(frequencies_hz=frequencies_hz, amplitude_m=amplitude_m, settle_s=settle_s,
+                                       measure_s=measure_window_s(min(frequencies_hz), max(frequencies_hz),
+                                                                  measure_s), fade_s=0.5)
     return dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
+
+
+def _two_step(config: Config, f1: float, f2: float, amplitude_m: float, settle_s: float, measure_s: float):
+    return _stepped(config, [f1, f2], amplitude_m, settle_s, measure_s)
 
 
 @dataclass(frozen=True)
@@ -218,7 +224,8 @@ def simulate(config: Config, damping, as_measured: bool = False, branch_at: int 
     return signals
 
 
-def _second_step_gain(config: Config, signals: dict[str, np.ndarray], name: str, step: int = 1) -> float:
+def _step_gain(config: Config, signals: dict[str, np.ndarray], name: str, step: int = 1) -> float:
+    """The first-harmonic gain of `name` over the measuring window of the profile's `step` (the second)."""
     fs = config.session.sample_rate_hz
     s = make_profile(config.profile, fs, config.plant.vibrator).steps()[step]
     window, _ = whole_periods(Step(s.frequency_hz, s.measure_start_s, s.end_s), fs, len(signals["time"]))
@@ -253,14 +260,11 @@ def curve_gains(config: Config, f2: float, amplitude_m: float, settle_s: float, 
                 ) -> dict[str, dict[str, float]]:
     """The gain curves' values at f2 of every criterion's output, at fixed min and max damping: one
     step at f2 settled for max(settle_s, REFERENCE_SETTLE_S), measured over at least three periods."""
-    profile = SteppedSineProfileConfig(frequencies_hz=[f2], amplitude_m=amplitude_m,
-                                       settle_s=max(settle_s, REFERENCE_SETTLE_S),
-                                       measure_s=measure_window_s(f2, f2, measure_s), fade_s=0.5)
-    cfg = dataclasses.replace(config, profile=profile, session=dataclasses.replace(config.session, duration_s=0.0))
+    cfg = _stepped(config, [f2], amplitude_m, max(settle_s, REFERENCE_SETTLE_S), measure_s)
     gains = {}
     for setting in ("min", "max"):
         signals = simulate(cfg, make_damping(cfg, setting))
-        gains[setting] = {c: _second_step_gain(cfg, signals, name, step=0) for c, name in CRITERION_SIGNAL.items()}
+        gains[setting] = {c: _step_gain(cfg, signals, name, step=0) for c, name in CRITERION_SIGNAL.items()}
     return gains
 
 
@@ -276,10 +280,10 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     damping = make_damping(cfg, "adaptive", case.criterion, case.identifier)
     signals = simulate(cfg, damping, branch_at=i_step)
     name = CRITERION_SIGNAL[case.criterion]
-    g_min, g_max = (_second_step_gain(cfg, simulate(cfg, make_damping(cfg, setting), start=signals["branch"]), name)
+    g_min, g_max = (_step_gain(cfg, simulate(cfg, make_damping(cfg, setting), start=signals["branch"]), name)
                     for setting in ("min", "max"))
     lower = min(g_min, g_max)
-    g_ad = _second_step_gain(cfg, signals, name)
+    g_ad = _step_gain(cfg, signals, name)
     c_min, c_max = curves["min"][case.criterion], curves["max"][case.criterion]
     right_states = right_levels(c_min, c_max)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))

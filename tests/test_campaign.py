@@ -120,8 +120,9 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
     tmp.mkdir()
     out = tmp_path / "out"
     def as_from_a_terminal():
-        # an ignored SIGINT is inherited, and Python then keeps it ignored: somewhere in the suite
-        # the test process ignores it (the campaign ran to its end in every full-suite run)
+        # an ignored SIGINT is inherited, and Python then keeps it ignored: a suite started as a
+        # background job of a shell without job control runs with SIGINT ignored (the campaign then
+        # ran to its end)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "2",
