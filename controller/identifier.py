@@ -54,7 +54,8 @@ C_BANK = 6
 # estimator code: every one is guided by the same bank, run once here
 GUIDE_SLOTS = np.array([zero_crossing.S_GUIDE, sogi_fll.S_GUIDE, notch.S_GUIDE, sine_fit.S_GUIDE,
                         fft_peak.S_GUIDE], dtype=np.int64)
-GUIDE_LOW_SLOTS = np.array([zero_crossing.S_GUIDE_LOW, -1, -1, -1, -1], dtype=np.int64)
+GUIDE_LOW_SLOTS = np.array([zero_crossing.S_GUIDE_LOW, sogi_fll.S_ZC + zero_crossing.S_GUIDE_LOW, -1, -1, -1],
+                           dtype=np.int64)
 
 
 @njit(cache=True)

@@ -5,6 +5,15 @@ quadrature. The FLL moves w by -gamma * k * w * e * q / (v^2 + q^2): normalised 
 squared (independent of the signal level) and scaled with w, so it settles in about the same number
 of periods at every frequency. Discretised with symplectic Euler, whose oscillator runs at
 2 asin(w dt / 2) / dt rather than w: the estimate is corrected for that.
+
+Acquisition and tracking are separate: the FLL tracks (its smooth estimate is the output), and a
+frequency counter acquires. The FLL alone crosses a large step slowly (its pull shrinks as the
+SOGI's band leaves the input: 4-6 periods to come within 2 % after 0.92 -> 1.73 Hz, against a target
+of 3) and the filter bank's coarse opinion, which re-seeded it before, wanders by 20 % while the old
+and the new bands trade energy. So the zero-crossing identifier (`zero_crossing`, with the same
+guides) runs beside it, and when its frequency and the FLL's disagree by more than REACQUIRE the
+FLL is re-seeded at the counter's frequency (and its output smoothing restarts there). Between steps
+the two agree and the FLL is left alone: its noise and ripple are its own, not the counter's.
 """
 
 from __future__ import annotations
@@ -14,34 +23,52 @@ import math
 import numpy as np
 from numba import njit
 
+from . import zero_crossing
 from .dsp import dc_block, guided_lowpass, highpass_pole, within_factor
 
 P_FS, P_WMIN, P_WMAX, P_K, P_GAMMA, P_HP = range(6)
-N_PARAMS = 6
+P_ZC = 6  # then the frequency counter's parameters
+N_PARAMS = P_ZC + zero_crossing.N_PARAMS
 S_V, S_Q, S_W, S_X_PREV, S_HP, S_GUIDE = range(6)
 S_LP = 6  # four one-pole low-pass states
 S_F_OUT = 10  # the estimate, smoothed over half a period (the FLL ripples at twice the input)
-N_STATE = 11
-# the identifier's filter bank writes its coarse frequency into S_GUIDE: an estimate further than
-# this factor from it is re-seeded there (a step the loop would follow slowly, or a harmonic it
-# was pulled onto: at minimum damping friction's 3rd harmonic can be twice the fundamental)
-GUIDE_AGREE = 1.4
+S_HOLD = 11  # periods left of the FLL's hold after a re-seed
+S_CORNER = 12  # the prefilter's corner (Hz), set at each re-seed
+S_ZC = 13  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
+N_STATE = S_ZC + zero_crossing.N_STATE
+# the FLL is re-seeded at the counter's frequency when the two differ by more than this factor:
+# above the counter's own jitter between steps (its error's 99th percentile at 20 dB is below 1 %),
+# below the 2 % an estimate must come within after a step. The counter follows the filter bank's
+# coarse opinion where its crossings do not (a harmonic, an octave error), so a harmonic the FLL was
+# pulled onto (at minimum damping friction's 3rd can be twice the fundamental) is left this way too
+REACQUIRE = 1.03
+HOLD_PERIODS = 1.0  # after a re-seed the FLL holds the counter's frequency while the SOGI settles
+DC_BLOCK = 0.5  # the input DC blocker corner, times f_min (as the counter's)
 PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
 # twice the fundamental in the wheel acceleration, comes out at a fifth of it
 
 
 def make(fs: float, f_min: float, f_max: float, k: float = 1.0, gamma: float = 0.3,
          f_start: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    zc_p, zc_s = zero_crossing.make(fs, f_min, f_max)
     p = np.zeros(N_PARAMS)
+    p[P_ZC:] = zc_p
     p[P_FS] = fs
     p[P_WMIN] = 2.0 * math.pi * f_min
     p[P_WMAX] = 2.0 * math.pi * f_max
     p[P_K] = k
     p[P_GAMMA] = gamma
-    p[P_HP] = highpass_pole(0.1 * f_min, fs)
+    p[P_HP] = highpass_pole(DC_BLOCK * f_min, fs)
     s = np.zeros(N_STATE)
+    s[S_ZC:] = zc_s
     s[S_W] = 2.0 * math.pi * (f_start if f_start is not None else math.sqrt(f_min * f_max))
     return p, s
+
+
+@njit(cache=True, inline="always")
+def _estimate_hz(w, dt):
+    """The frequency the discretised oscillator runs at, for the FLL's w."""
+    return 2.0 * math.asin(min(0.5 * w * dt, 1.0)) / dt / (2.0 * math.pi)
 
 
 @njit(cache=True, error_model="numpy")
@@ -49,28 +76,36 @@ def step(s, p, x):
     dt = 1.0 / p[P_FS]
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     g = s[S_GUIDE]
-    hp = guided_lowpass(s, S_LP, PREFILTER * g, p[P_FS], hp)
+    s[S_ZC + zero_crossing.S_GUIDE] = g
+    f_counter = zero_crossing.step(s[S_ZC:], p[P_ZC:], x)
     v = s[S_V]
     q = s[S_Q]
     w = s[S_W]
-    if g > 0.0:
-        wg = 2.0 * math.pi * g
-        if not within_factor(w, wg, GUIDE_AGREE):
-            w = wg
+    reseeded = False
+    f_now = s[S_F_OUT] if s[S_F_OUT] > 0.0 else _estimate_hz(w, dt)
+    if f_counter > 0.0 and not within_factor(f_now, f_counter, REACQUIRE):
+        w = 2.0 * math.sin(math.pi * f_counter * dt) / dt  # the w whose estimate is f_counter
+        reseeded = True
+        s[S_HOLD] = HOLD_PERIODS
+        s[S_CORNER] = PREFILTER * f_counter
+    corner = s[S_CORNER] if s[S_CORNER] > 0.0 else PREFILTER * g
+    hp = guided_lowpass(s, S_LP, corner, p[P_FS], hp)
     k = p[P_K]
     e = hp - v
     v = v + dt * (k * w * e - w * q)
     q = q + dt * w * v
     norm = v * v + q * q
-    if norm > 0.0:
+    if s[S_HOLD] > 0.0:
+        s[S_HOLD] -= dt * f_now
+    elif norm > 0.0:
         w = w - dt * p[P_GAMMA] * k * w * w * e * q / norm
     w = min(max(w, p[P_WMIN]), p[P_WMAX])
     s[S_V] = v
     s[S_Q] = q
     s[S_W] = w
-    f = 2.0 * math.asin(min(0.5 * w * dt, 1.0)) / dt / (2.0 * math.pi)
+    f = _estimate_hz(w, dt)
     prev = s[S_F_OUT]
-    if prev <= 0.0 or abs(f - prev) > 0.2 * prev:  # a re-seed or a start: no smoothing across it
+    if reseeded or prev <= 0.0:  # no smoothing across a re-seed or from the start
         s[S_F_OUT] = f
     else:
         s[S_F_OUT] = prev + (1.0 - math.exp(-2.0 * dt * f)) * (f - prev)
