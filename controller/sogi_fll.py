@@ -34,14 +34,19 @@ S_LP = 6  # four one-pole low-pass states
 S_F_OUT = 10  # the estimate, smoothed over half a period (the FLL ripples at twice the input)
 S_HOLD = 11  # periods left of the FLL's hold after a re-seed
 S_CORNER = 12  # the prefilter's corner (Hz), set at each re-seed
-S_ZC = 13  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
+S_RESEEDS = 13  # re-seeds so far (how often the counter overruled the FLL)
+S_ZC = 14  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
 N_STATE = S_ZC + zero_crossing.N_STATE
 # the FLL is re-seeded at the counter's frequency when the two differ by more than this factor:
 # above the counter's own jitter between steps (its error's 99th percentile at 20 dB is below 1 %),
 # below the 2 % an estimate must come within after a step. The counter follows the filter bank's
 # coarse opinion where its crossings do not (a harmonic, an octave error), so a harmonic the FLL was
 # pulled onto (at minimum damping friction's 3rd can be twice the fundamental) is left this way too
-REACQUIRE = 1.03
+REACQUIRE = 1.02
+# a counter further than this from the filter bank's coarse opinion is not believed (in broadband
+# noise the counter can fall to the steeper weighting's peak, 0.5 Hz under a 15 Hz input at 10 dB);
+# the FLL is then re-seeded at the coarse opinion only when it is this far from it itself
+GUIDE_AGREE = 1.4
 HOLD_PERIODS = 1.0  # after a re-seed the FLL holds the counter's frequency while the SOGI settles
 DC_BLOCK = 0.5  # the input DC blocker corner, times f_min (as the counter's)
 PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
@@ -81,13 +86,19 @@ def step(s, p, x):
     v = s[S_V]
     q = s[S_Q]
     w = s[S_W]
-    reseeded = False
     f_now = s[S_F_OUT] if s[S_F_OUT] > 0.0 else _estimate_hz(w, dt)
-    if f_counter > 0.0 and not within_factor(f_now, f_counter, REACQUIRE):
-        w = 2.0 * math.sin(math.pi * f_counter * dt) / dt  # the w whose estimate is f_counter
-        reseeded = True
+    seed = 0.0
+    if f_counter > 0.0 and (g <= 0.0 or within_factor(f_counter, g, GUIDE_AGREE)):
+        if not within_factor(f_now, f_counter, REACQUIRE):
+            seed = f_counter
+    elif g > 0.0 and not within_factor(f_now, g, GUIDE_AGREE):
+        seed = g
+    reseeded = seed > 0.0
+    if reseeded:
+        w = 2.0 * math.sin(math.pi * seed * dt) / dt  # the w whose estimate is the seed
         s[S_HOLD] = HOLD_PERIODS
-        s[S_CORNER] = PREFILTER * f_counter
+        s[S_RESEEDS] += 1.0
+        s[S_CORNER] = PREFILTER * seed
     corner = s[S_CORNER] if s[S_CORNER] > 0.0 else PREFILTER * g
     hp = guided_lowpass(s, S_LP, corner, p[P_FS], hp)
     k = p[P_K]

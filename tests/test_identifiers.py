@@ -51,10 +51,11 @@ STEPS = [(10.0, 13.0), (13.0, 10.0), (8.0, 12.0), (18.0, 9.0), (5.0, 8.0), (2.0,
          (1.0, 3.0), (3.0, 1.0), (1.0, 1.5), (1.5, 1.0), (0.7, 1.4), (4.0, 2.0)]
 
 
+@pytest.mark.parametrize("name", ["zero_crossing", "sogi_fll"])
 @pytest.mark.parametrize(("f0", "f1"), STEPS)
-def test_zero_crossing_settles_after_a_step(f0, f1):
+def test_settles_after_a_step(name, f0, f1):
     freq = np.where(np.arange(int(20 * FS)) < 10 * FS, f0, f1)
-    f, _, _ = Identifier("zero_crossing", FS).update(wheel_like(freq, 20.0, snr_db=30))
+    f, _, _ = Identifier(name, FS).update(wheel_like(freq, 20.0, snr_db=30))
     after = f[10000:]
     off = np.nonzero(np.abs(after / f1 - 1) > 0.02)[0]
     settle_s = (off[-1] + 1) / FS if off.size else 0.0
