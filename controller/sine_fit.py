@@ -25,12 +25,17 @@ P_FS, P_FMIN, P_FMAX, P_PERIODS, P_NMIN, P_NMAX, P_EVERY, P_HP, P_MIN_FIT = rang
 N_PARAMS = 9
 S_N, S_W, S_COUNTDOWN, S_F_OUT, S_X_PREV, S_HP, S_GUIDE, S_ACQUIRED_AT = range(8)
 S_LP = 8  # four one-pole low-pass states
-S_BUFFER = 12  # ring buffer of NMAX samples follows
+# the prefilter's corner (Hz), set at the first guide and at each re-acquisition, not moved with
+# the guide in between: a corner that slides turns the window's phase, a frequency offset the fit
+# reads (after 15.4 -> 0.53 Hz the guide slid for 3 s and the fit settled 2 s late)
+S_CORNER = 12
+S_BUFFER = 13  # ring buffer of NMAX samples follows
 # the identifier's filter bank writes its coarse frequency into S_GUIDE: a fit further than this
 # factor from it starts again from it, and a re-acquisition searches only around it (the strongest
 # line of the wheel acceleration can be a harmonic of friction, twice the fundamental)
 GUIDE_AGREE = 1.4
 PREFILTER = 2.0  # four one-pole low-passes at this many times the guide (its 3rd harmonic: a fifth)
+DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min (as the zero-crossing identifier's)
 
 
 def make(fs: float, f_min: float, f_max: float, periods: float = 4.0, min_window_s: float = 0.5,
@@ -43,7 +48,7 @@ def make(fs: float, f_min: float, f_max: float, periods: float = 4.0, min_window
     p[P_NMIN] = max(8, int(round(min_window_s * fs)))
     p[P_NMAX] = max(p[P_NMIN], int(round(max_window_s * fs)))
     p[P_EVERY] = update_every
-    p[P_HP] = highpass_pole(0.1 * f_min, fs)
+    p[P_HP] = highpass_pole(DC_BLOCK * f_min, fs)
     p[P_MIN_FIT] = min_fit
     s = np.zeros(S_BUFFER + int(p[P_NMAX]))
     s[S_F_OUT] = np.nan
@@ -146,7 +151,9 @@ def step(s, p, x):
     nmax = int(p[P_NMAX])
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     g = s[S_GUIDE]
-    hp = guided_lowpass(s, S_LP, PREFILTER * g, p[P_FS], hp)
+    if s[S_CORNER] <= 0.0 and g > 0.0:
+        s[S_CORNER] = PREFILTER * g
+    hp = guided_lowpass(s, S_LP, s[S_CORNER], p[P_FS], hp)
     count = int(s[S_N])
     s[S_BUFFER + count % nmax] = hp
     count += 1
@@ -162,6 +169,7 @@ def step(s, p, x):
             w = 0.0  # re-acquire around the guide
     if w <= 0.0 and g > 0.0:
         s[S_ACQUIRED_AT] = count
+        s[S_CORNER] = PREFILTER * g
     if w > 0.0:
         n = int(p[P_PERIODS] * 2.0 * math.pi / w)
     elif g > 0.0:  # re-acquiring: over the window of the guide's frequency, not the whole (old) buffer
