@@ -32,6 +32,12 @@ from .dsp import within_factor
 
 BANDS_PER_OCTAVE = 3
 LOW_MIN_SHARE = 0.1  # of the velocity peak's energy, for the steeper weighting's peak to count
+# a peak with less than this share of the strongest band's weighted energy is no opinion: after a
+# step down onto the bottom of the range (15.4 -> 0.53 Hz) the new input builds up in the lowest
+# bands as a slope, no peak, for a period or two, while a peak of the noise at 21 Hz, a hundred
+# thousandth of it, was the opinion for 2.5 s (an input's own peak had at least 0.028 of the
+# strongest band in every one of 180 steps with harmonics at 20 dB)
+PEAK_MIN_SHARE = 0.01
 Q = 2.0  # of each of the two biquads of a band
 # a band's energy is smoothed over this many periods of its centre: over one, the lowest bands held
 # what a velocity jump left in them for twice as long (after 15.44 -> 0.534 Hz the 0.32 Hz band led
@@ -130,7 +136,9 @@ def step(s, p, x):
         return s[S_F]
     s[S_SINCE] = 0.0
     k = _strongest_peak(s, p, PB_W)
-    if k < 0:  # no band has energy yet
+    if k >= 0 and _weighted(s, p, k, PB_W) < PEAK_MIN_SHARE * _strongest_band(s, p, PB_W):
+        k = -1
+    if k < 0:  # no band has energy yet, or no peak that counts
         s[S_F] = np.nan
         s[S_F_LOW] = np.nan
         return s[S_F]
@@ -170,6 +178,15 @@ def _strongest_peak(s, p, column):
         if e > best_e and e >= _weighted(s, p, k - 1, column) and e >= _weighted(s, p, k + 1, column):
             best = k
             best_e = e
+    return best
+
+
+@njit(cache=True, inline="always")
+def _strongest_band(s, p, column):
+    """The largest weighted energy of any band, the outermost included."""
+    best = 0.0
+    for k in range(int(p[P_N_BANDS])):
+        best = max(best, _weighted(s, p, k, column))
     return best
 
 
