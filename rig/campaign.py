@@ -28,7 +28,7 @@ import threading
 import tomllib
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -375,9 +375,14 @@ def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler:
     cache as it comes; returns {key: exception} of the tasks whose local worker process died (the pool
     is broken then: every task still in it is lost, not only the one that was running)."""
     lost = {}
+    # each task goes with the spec less its axes' values, tasks and keys, which no task reads (its
+    # own values are in its overrides): with them every submission pickled the whole campaign
+    # (12 kB a task at 200 tasks, 600 kB at 10 000: the main process's pickling grew with the
+    # square of the campaign)
+    shared = replace(spec, axes=(), tasks=(), keys=())
     ex, close = make_executor(executor, jobs, scheduler)
     try:
-        futures = {ex.submit(run_task, (spec, t)): k for k, t in pending.items()}
+        futures = {ex.submit(run_task, (shared, t)): k for k, t in pending.items()}
         for fut in cf.as_completed(futures):
             key = futures[fut]
             try:

@@ -495,3 +495,35 @@ def test_a_matrix_beyond_the_calibrated_amplitudes_is_warned_of(tmp_path):
     messages = [str(w.message) for w in caught if issubclass(w.category, CalibrationWarning)]
     assert any("matrix.amplitudes_mm 7 mm beyond" in m and "1-5 mm" in m for m in messages), messages
     assert not any("2 mm" in m for m in messages)
+
+
+@pytest.mark.timeout(300)
+def test_what_a_task_is_sent_does_not_grow_with_the_campaign(tmp_path, monkeypatch):
+    """Each submission carries its task and what every task shares, not the whole campaign: the
+    main process's pickling must not grow with the square of the number of tasks."""
+    import pickle
+    from concurrent.futures import ThreadPoolExecutor
+
+    import rig.campaign as campaign
+
+    sizes: list[int] = []
+
+    class Recording(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):
+            sizes.append(len(pickle.dumps(args)))
+            return super().submit(fn, *args, **kwargs)
+
+    def recording_executor(kind, jobs, scheduler=None):
+        ex = Recording(1)
+        return ex, lambda: ex.shutdown(wait=True)
+
+    monkeypatch.setattr(campaign, "make_executor", recording_executor)
+    largest = {}
+    for n in (2, 100):
+        values = ", ".join(f"{330.0 + k:.1f}" for k in range(n))
+        spec = load_spec(write_spec(tmp_path, SMALL.replace("[330.0, 400.0]", f"[{values}]"), f"spec{n}.toml"))
+        sizes.clear()
+        done = run_campaign(spec, tmp_path / f"out{n}", jobs=1)
+        assert done.ran == 2 * n and done.failed == 0
+        largest[n] = max(sizes)
+    assert largest[100] < largest[2] + 256, largest
