@@ -31,7 +31,8 @@ class Estimator:
 ESTIMATORS: dict[str, Estimator] = {
     "zero_crossing": Estimator(0, zero_crossing, 1, "the paper's: period between zero crossings of the "
                                                    "acceleration (high f) and a pseudo-velocity (low f)"),
-    "sogi_fll": Estimator(1, sogi_fll, 1, "second-order generalised integrator, frequency-locked loop"),
+    "sogi_fll": Estimator(1, sogi_fll, 1, "second-order generalised integrator, frequency-locked loop; "
+                                         "acquires by the zero-crossing counter"),
     "notch": Estimator(2, notch, 10, "Regalia's lattice adaptive notch filter (at fs / 10)"),
     "sine_fit": Estimator(3, sine_fit, 8, "sliding least-squares sine fit (at fs / 8)"),
     "fft": Estimator(4, fft_peak, 8, "dominant frequency of a sliding Hann DFT, interpolated (at fs / 8)"),
