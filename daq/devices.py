@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import select
+import socket
 import time
 from dataclasses import asdict, dataclass
 
@@ -206,7 +207,10 @@ def socketcand_send_text(frame_id: int, data: bytes) -> str:
     length and each byte in hex without padding)."""
     if not 0 <= frame_id <= 0x7FF:
         raise ValueError(f"CAN id {frame_id:#x} is not a standard (11-bit) id")
-    return f"< send {frame_id:03X} {len(data):X} {' '.join(f'{b:x}' for b in data)} >"
+    return f"< send {frame_id:03X} {len(data):X} {' '.join([_HEX[b] for b in data])} >"
+
+
+_HEX = tuple(f"{b:x}" for b in range(256))  # each byte's digits, formatted once (the tick formats 16)
 
 
 class CanDevices(Device):
@@ -221,6 +225,7 @@ class CanDevices(Device):
         self.codec = CanCodec()
         self.checker = MessageChecker(self.codec)
         self.bus = None
+        self._socket_send = None  # socketcand: its TCP socket's sendall (see send_together)
         self.counters = {DAMPER_CMD: 0, VIB_SETPOINT: 0}
         self.status: dict[str, DeviceStatus] = {}
         self.sent = 0
@@ -254,6 +259,8 @@ class CanDevices(Device):
         except Exception as exc:  # noqa: BLE001 - python-can raises many kinds; one clear error
             where = ", ".join(f"{k}={v}" for k, v in kwargs.items())
             raise DeviceError(f"cannot open the CAN bus ({where}): {exc}") from None
+        sock = getattr(self.bus, "_SocketCanDaemonBus__socket", None)  # python-can < 5, pinned
+        self._socket_send = sock.sendall if isinstance(sock, socket.socket) else None
 
     def _close(self) -> None:
         if self.bus is not None:
@@ -274,12 +281,14 @@ class CanDevices(Device):
     def send_together(self, frames: list[tuple[int, bytes]]) -> None:
         """Frames (arbitration id, data) of one tick. On socketcand (TCP) they go in one write: a
         loopback sendall costs tens of microseconds of the tick's CPU each. python-can has no batch
-        send; its socketcand bus's _tcp_send takes any protocol text (python-can < 5, pinned), which
-        is written here without building a can.Message per frame (`socketcand_send_text`). A bus
-        without it gets the frames one by one."""
-        tcp_send = getattr(self.bus, "_tcp_send", None)
-        if tcp_send is not None:
-            tcp_send("".join(socketcand_send_text(frame_id, data) for frame_id, data in frames))
+        send: the protocol text (`socketcand_send_text`, as its client writes it) goes straight to
+        its bus's socket (python-can < 5, pinned), without a can.Message per frame and without its
+        _tcp_send's debug message, formatted on every call, and TCP_QUICKACK set again after every
+        write (a system call; quick ACKs are for what this end receives, and its recv sets them).
+        A bus without that socket gets the frames one by one."""
+        if self._socket_send is not None:
+            self._socket_send("".join([socketcand_send_text(frame_id, data) for frame_id, data in frames])
+                              .encode("ascii"))
         else:
             import can
 

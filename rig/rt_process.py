@@ -51,6 +51,7 @@ STATUS_EVERY = 100  # ticks between status publications
 # and at least this often: a starved loop that runs few ticks still answers the supervisor's
 # heartbeat, which is for a loop that stopped (a slow one is the overrun fault's)
 STATUS_INTERVAL_S = 0.1
+_NO_BYTES = (0,) * 8  # a CAN log row's unused data bytes
 
 
 class RingBlock:
@@ -256,16 +257,19 @@ class RealTimeLoop:
         block, k = self.block, self.clock.k
         self.action = None
         t_control = 0.0
-        for i in range(len(block.sequence)):
-            values = block.values[i, :5] - self.tare
-            a0 = time.perf_counter()
-            self.bridge_gap(int(block.sequence[i]), values[1], values[0])
-            self.decision = self.controller.update(float(block.board_time_s[i]) - self.board_t0, values[1],
-                                                   values[0], values[2])
-            t_control += time.perf_counter() - a0
-            act = self.limits.check(values, time_s)
-            self.action = act if act is not None else self.action
-            self.log_sample(i, values, k)
+        if len(block.sequence):
+            # the block's rows as Python floats, tared, at once: a numpy scalar a sample and value
+            # cost more than the whole conversion
+            rows = (block.values[:, :5] - self.tare).tolist()
+            times = (block.board_time_s - self.board_t0).tolist()
+            for values, t_sample, seq in zip(rows, times, block.sequence.tolist(), strict=True):
+                a0 = time.perf_counter()
+                self.bridge_gap(seq, values[1], values[0])
+                self.decision = self.controller.update(t_sample, values[1], values[0], values[2])
+                t_control += time.perf_counter() - a0
+                act = self.limits.check(values, time_s)
+                self.action = act if act is not None else self.action
+                self.log_sample(t_sample, seq, values, k)
         self.samples += len(block.sequence)
         self.stamps["control_s"] = t_control
         self.stamps["decided"] = now = time.monotonic()
@@ -284,15 +288,14 @@ class RealTimeLoop:
                                      (1.0 - w) * self.last_a_body + w * a_body)
         self.last_seq, self.last_a_wheel, self.last_a_body = seq, a_wheel, a_body
 
-    def log_sample(self, i: int, values: np.ndarray, k: int) -> None:
-        block, sp, d = self.block, self.setpoints, self.decision
-        t_sample = float(block.board_time_s[i]) - self.board_t0
+    def log_sample(self, t_sample: float, seq: int, values: list, k: int) -> None:
+        sp, d = self.setpoints, self.decision
         truth_i = min(k, self.ending.last_index)
         w = float(self.status[rs.S_TAPER])  # the input as commanded: tapered while stopping
         # rows of Python floats: numpy fills a row from them at half the cost of numpy scalars
-        self.blocks["signals"].add((t_sample, *values.tolist(), float(sp.frequency_hz[truth_i]),
+        self.blocks["signals"].add((t_sample, *values, float(sp.frequency_hz[truth_i]),
                                     w * float(sp.amplitude_m[truth_i]), w * float(sp.setpoint_m[truth_i]),
-                                    float(block.sequence[i])))
+                                    float(seq)))
         self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid),
                                       self.controller.points_amplitude_m))
 
@@ -328,10 +331,10 @@ class RealTimeLoop:
         traffic = self.backend.can.traffic
         if traffic:
             block = self.blocks["can"]
+            t0 = self.t_start
             for t, received, frame_id, data in traffic:
-                row = [t - self.t_start, 1.0 if received else 0.0, float(frame_id), float(len(data))]
-                row += [float(b) for b in data[:8]] + [0.0] * (8 - min(len(data), 8))
-                block.add(row)
+                data = data[:8]
+                block.add((t - t0, received, frame_id, len(data), *data, *_NO_BYTES[len(data):]))
             traffic.clear()
 
     def end_tick(self, time_s: float) -> None:

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 
 from .watchdog_clock import WatchdogClock
@@ -96,12 +94,14 @@ class Limits:
         self.dt = sample_period_s
         self.event = event  # event(level, message, t)
         self.beyond_s = [0.0] * len(limits)  # how long each has been outside its range
+        self.columns = [SIGNAL_NAMES.index(lim.signal) for lim in limits]
 
-    def check(self, values: np.ndarray, t: float) -> str | None:
-        """One sample; returns the strongest action due ("tapered_stop" > "hold" > "indicate")."""
+    def check(self, values, t: float) -> str | None:
+        """One sample (the signals in SIGNAL_NAMES' order); returns the strongest action due
+        ("tapered_stop" > "hold" > "indicate")."""
         action = None
         for i, lim in enumerate(self.limits):
-            v = values[SIGNAL_NAMES.index(lim.signal)]
+            v = values[self.columns[i]]
             if v < lim.low or v > lim.high:
                 self.beyond_s[i] += self.dt
                 if self.beyond_s[i] >= lim.persistence_s:
