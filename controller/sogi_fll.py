@@ -35,18 +35,33 @@ S_F_OUT = 10  # the estimate, smoothed over half a period (the FLL ripples at tw
 S_HOLD = 11  # periods left of the FLL's hold after a re-seed
 S_CORNER = 12  # the prefilter's corner (Hz), set at each re-seed
 S_RESEEDS = 13  # re-seeds so far (how often the counter overruled the FLL)
-S_ZC = 14  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
+S_LAST_COUNTER, S_JITTER = 14, 15  # the counter's last reading; its scatter about the FLL's (relative)
+S_LOW_REF, S_LOW_SINCE = 16, 17  # a counter reading only the bank's low opinion backs, and since when
+S_ZC = 18  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
 N_STATE = S_ZC + zero_crossing.N_STATE
-# the FLL is re-seeded at the counter's frequency when the two differ by more than this factor:
-# above the counter's own jitter between steps (its error's 99th percentile at 20 dB is below 1 %),
-# below the 2 % an estimate must come within after a step. The counter follows the filter bank's
-# coarse opinion where its crossings do not (a harmonic, an octave error), so a harmonic the FLL was
-# pulled onto (at minimum damping friction's 3rd can be twice the fundamental) is left this way too
+# the FLL is re-seeded at the counter's frequency when the two differ by more than this factor,
+# or by JITTER_TIMES the counter's own scatter about the FLL where that is more: at 20 dB the
+# scatter is a few tenths of a percent and the 2 % an estimate must come within after a step
+# decides; at 3 dB the counter's readings scatter by 2 % and more, and re-seeding at every one of
+# them made the output the counter's (its median error 1.41 % at 3.3 Hz, the FLL's own 0.70 %).
+# The scatter is learnt from the readings while the FLL tracks (not held after a re-seed), each
+# off it by less than STEP_CHANGE (a step's own disagreement is none). The counter follows the
+# filter bank's coarse opinion where its crossings do not (a harmonic, an octave error), so a
+# harmonic the FLL was pulled onto (at minimum damping friction's 3rd can be twice the fundamental)
+# is left this way too
 REACQUIRE = 1.02
-# a counter further than this from the filter bank's coarse opinion is not believed (in broadband
-# noise the counter can fall to the steeper weighting's peak, 0.5 Hz under a 15 Hz input at 10 dB);
-# the FLL is then re-seeded at the coarse opinion only when it is this far from it itself
+JITTER_TIMES = 3.0
+JITTER_ALPHA = 0.05  # per reading of the counter (two a period)
+STEP_CHANGE = 0.1  # a reading this far off the FLL's is a step, no scatter
+# a counter further than this from the filter bank's coarse opinion is not believed at once; the
+# FLL is then re-seeded at the coarse opinion when it is this far from it itself. In broadband noise
+# the counter can fall to the bank's steeper weighting's peak (0.5 Hz under a 15 Hz input at 10 dB,
+# for up to 0.8 s at a time); but the same low opinion is right under a suspension stuck by friction,
+# whose ringing at 4.25 Hz wins the velocity weighting over a 0.57 Hz input. So a counter the low
+# opinion backs is believed once it has held within LOW_SAME for LOW_CONFIRM_PERIODS of its period
 GUIDE_AGREE = 1.4
+LOW_SAME = 1.05
+LOW_CONFIRM_PERIODS = 1.0
 HOLD_PERIODS = 1.0  # after a re-seed the FLL holds the counter's frequency while the SOGI settles
 DC_BLOCK = 0.5  # the input DC blocker corner, times f_min (as the counter's)
 PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
@@ -76,6 +91,24 @@ def _estimate_hz(w, dt):
     return 2.0 * math.asin(min(0.5 * w * dt, 1.0)) / dt / (2.0 * math.pi)
 
 
+@njit(cache=True, inline="always")
+def _believed(s, p, f_counter, g):
+    """Whether the counter's reading may re-seed the FLL: it agrees with the bank's coarse opinion
+    g, or (see LOW_CONFIRM_PERIODS) with its low opinion and has held for long enough."""
+    if g <= 0.0 or within_factor(f_counter, g, GUIDE_AGREE):
+        s[S_LOW_REF] = 0.0
+        return True
+    low = s[S_ZC + zero_crossing.S_GUIDE_LOW]
+    if not (f_counter > 0.0 and low > 0.0 and within_factor(f_counter, low, GUIDE_AGREE)):
+        s[S_LOW_REF] = 0.0
+        return False
+    n = s[S_ZC + zero_crossing.S_N]
+    if not (s[S_LOW_REF] > 0.0 and within_factor(f_counter, s[S_LOW_REF], LOW_SAME)):
+        s[S_LOW_REF] = f_counter
+        s[S_LOW_SINCE] = n
+    return (n - s[S_LOW_SINCE]) / p[P_FS] * f_counter >= LOW_CONFIRM_PERIODS
+
+
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     dt = 1.0 / p[P_FS]
@@ -88,14 +121,20 @@ def step(s, p, x):
     w = s[S_W]
     f_now = s[S_F_OUT] if s[S_F_OUT] > 0.0 else _estimate_hz(w, dt)
     seed = 0.0
-    if f_counter > 0.0 and (g <= 0.0 or within_factor(f_counter, g, GUIDE_AGREE)):
-        if not within_factor(f_now, f_counter, REACQUIRE):
+    if f_counter > 0.0 and _believed(s, p, f_counter, g):
+        off = abs(f_counter / f_now - 1.0)
+        if f_counter != s[S_LAST_COUNTER] and s[S_HOLD] <= 0.0 and off < STEP_CHANGE:
+            s[S_JITTER] += JITTER_ALPHA * (off - s[S_JITTER])  # a new reading, the FLL tracking
+        if off > max(REACQUIRE - 1.0, JITTER_TIMES * s[S_JITTER]):
             seed = f_counter
-    elif g > 0.0 and not within_factor(f_now, g, GUIDE_AGREE):
-        seed = g
+    elif g > 0.0 and not within_factor(f_now, g, GUIDE_AGREE) and not (
+            f_counter != f_counter and s[S_LOW_REF] > 0.0 and within_factor(f_now, s[S_LOW_REF], LOW_SAME)):
+        seed = g  # (not when the counter only paused, reading nothing, while the FLL follows its low reading)
+    s[S_LAST_COUNTER] = f_counter
     reseeded = seed > 0.0
     if reseeded:
         w = 2.0 * math.sin(math.pi * seed * dt) / dt  # the w whose estimate is the seed
+        f_now = seed
         s[S_HOLD] = HOLD_PERIODS
         s[S_RESEEDS] += 1.0
         s[S_CORNER] = PREFILTER * seed

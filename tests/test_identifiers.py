@@ -129,6 +129,33 @@ def test_zero_crossing_does_not_lock_onto_the_friction_harmonic():
     assert np.nanmedian(err) < 0.03 and np.nanpercentile(err, 95) < 0.10
 
 
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f0=st.floats(5.0, 15.0), f1=st.floats(0.5, 0.8), amplitude_mm=st.floats(1.0, 1.6))
+def test_a_low_input_under_the_stuck_suspension_s_ringing_is_read(f0, f1, amplitude_mm):
+    """At minimum damping a low input (0.5-0.8 Hz, about 1 mm) leaves the suspension stuck by
+    friction, and the stuck car's ringing near 4.25 Hz wins the filter bank's velocity weighting: the
+    estimators that use the bank's steeper opinion (the counter, and the SOGI-FLL through it) must
+    read the input, not the ringing (the SOGI-FLL read 4.2 Hz for a whole step at 0.57 Hz)."""
+    from hil.plant import Plant
+    from hil.profiles import make_profile
+    from rig.config import load_config
+
+    from .conftest import CONFIGS
+
+    config = load_config(CONFIGS / "mock.toml", [f"profile.frequencies_hz=[{f0}, {f1}]",
+                                                 f"profile.amplitude_m={amplitude_mm * 1e-3}",
+                                                 "profile.settle_s=10.0", "profile.measure_s=2.0"],
+                         profile="stepped")
+    profile = make_profile(config.profile, FS, config.plant.vibrator)
+    block = profile.generate(0, profile.n_samples)
+    out = Plant(config.plant, FS).step(block.setpoint_m, np.zeros(profile.n_samples))
+    last = slice(profile.n_samples - int(5 * FS), profile.n_samples - int(1 * FS))  # the low step's end
+    assert np.all(block.frequency_hz[last] == pytest.approx(f1))
+    for name in ("zero_crossing", "sogi_fll"):
+        f, _, _ = Identifier(name, FS).update(out[:, 1])
+        assert np.nanmedian(f[last]) == pytest.approx(f1, rel=0.03), name
+
+
 def harmonic_step(f0, f1, t0, t1, seed, amplitude_m=1e-3, snr_db=20.0):
     """The wheel-like acceleration of a phase-continuous displacement step f0 -> f1 at t0 (issue 11's
     case): a 2nd harmonic of 10 % and a 3rd of 5 %, white noise at snr_db of the second step."""
