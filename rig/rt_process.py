@@ -257,19 +257,16 @@ class RealTimeLoop:
         block, k = self.block, self.clock.k
         self.action = None
         t_control = 0.0
-        if len(block.sequence):
-            # the block's rows as Python floats, tared, at once: a numpy scalar a sample and value
-            # cost more than the whole conversion
-            rows = (block.values[:, :5] - self.tare).tolist()
-            times = (block.board_time_s - self.board_t0).tolist()
-            for values, t_sample, seq in zip(rows, times, block.sequence.tolist(), strict=True):
-                a0 = time.perf_counter()
-                self.bridge_gap(seq, values[1], values[0])
-                self.decision = self.controller.update(t_sample, values[1], values[0], values[2])
-                t_control += time.perf_counter() - a0
-                act = self.limits.check(values, time_s)
-                self.action = act if act is not None else self.action
-                self.log_sample(t_sample, seq, values, k)
+        for i in range(len(block.sequence)):
+            values = block.values[i, :5] - self.tare
+            a0 = time.perf_counter()
+            self.bridge_gap(int(block.sequence[i]), values[1], values[0])
+            self.decision = self.controller.update(float(block.board_time_s[i]) - self.board_t0, values[1],
+                                                   values[0], values[2])
+            t_control += time.perf_counter() - a0
+            act = self.limits.check(values, time_s)
+            self.action = act if act is not None else self.action
+            self.log_sample(i, values, k)
         self.samples += len(block.sequence)
         self.stamps["control_s"] = t_control
         self.stamps["decided"] = now = time.monotonic()
@@ -288,14 +285,15 @@ class RealTimeLoop:
                                      (1.0 - w) * self.last_a_body + w * a_body)
         self.last_seq, self.last_a_wheel, self.last_a_body = seq, a_wheel, a_body
 
-    def log_sample(self, t_sample: float, seq: int, values: list, k: int) -> None:
-        sp, d = self.setpoints, self.decision
+    def log_sample(self, i: int, values: np.ndarray, k: int) -> None:
+        block, sp, d = self.block, self.setpoints, self.decision
+        t_sample = float(block.board_time_s[i]) - self.board_t0
         truth_i = min(k, self.ending.last_index)
         w = float(self.status[rs.S_TAPER])  # the input as commanded: tapered while stopping
         # rows of Python floats: numpy fills a row from them at half the cost of numpy scalars
-        self.blocks["signals"].add((t_sample, *values, float(sp.frequency_hz[truth_i]),
+        self.blocks["signals"].add((t_sample, *values.tolist(), float(sp.frequency_hz[truth_i]),
                                     w * float(sp.amplitude_m[truth_i]), w * float(sp.setpoint_m[truth_i]),
-                                    float(seq)))
+                                    float(block.sequence[i])))
         self.blocks["estimates"].add((t_sample, d.frequency_hz, d.amplitude, float(d.valid),
                                       self.controller.points_amplitude_m))
 
