@@ -593,6 +593,10 @@ def cmd_identify(args) -> int:
     if not math.isnan(summary.median_error):
         console.print(f"against /truth: median |error| {100 * summary.median_error:.3f} %, within 2 %: "
                       f"{100 * summary.within_2_percent:.1f} % of valid samples")
+        off = summary.longest_off
+        console.print("longest stretch of valid estimates more than 2 % off: " + (
+            "none" if off is None else f"{off.duration_s:.2f} s from {off.start_s:.2f} s "
+                                       f"(read {off.estimate_hz:.3f} Hz, input {off.truth_hz:.3f} Hz)"))
     console.print(f"wrote {args.out}")
     return 0
 

@@ -34,6 +34,53 @@ class IdentifySummary:
     # against /truth where the input has it (NaN otherwise): median |error| and share within 2 %
     median_error: float
     within_2_percent: float
+    # the longest stretch of valid estimates more than 2 % off /truth (None without truth or none):
+    # the summary's shares alone hid a 10 s lock on a stuck suspension's ringing at 4.2 Hz
+    longest_off: OffStretch | None = None
+
+
+@dataclass(frozen=True)
+class OffStretch:
+    start_s: float
+    duration_s: float
+    estimate_hz: float  # the median estimate over the stretch
+    truth_hz: float  # and the input's
+
+
+class _OffStretches:
+    """The longest run of consecutive valid samples more than OFF off the truth, fed block by block
+    (a run may span blocks; an invalid sample, or one within OFF, ends it)."""
+
+    OFF = 0.02
+
+    def __init__(self, sample_rate_hz: float):
+        self.fs = sample_rate_hz
+        self.pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the open run: t, estimate, truth
+        self.longest: OffStretch | None = None
+
+    def feed(self, t: np.ndarray, f: np.ndarray, true_f: np.ndarray, valid: np.ndarray) -> None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            off = valid & np.isfinite(true_f) & (np.abs(f / true_f - 1.0) > self.OFF)
+        if len(off) and not off[0]:
+            self._close()  # the open run ended with the last block
+        edges = np.flatnonzero(np.diff(np.r_[0, off.astype(np.int8), 0]))
+        for a, b in zip(edges[0::2], edges[1::2], strict=True):
+            self.pieces.append((t[a:b], f[a:b], true_f[a:b]))
+            if b < len(off):
+                self._close()
+
+    def _close(self) -> None:
+        if not self.pieces:
+            return
+        t, f, true_f = (np.concatenate(p) for p in zip(*self.pieces, strict=True))
+        self.pieces = []
+        duration = len(t) / self.fs
+        if self.longest is None or duration > self.longest.duration_s:
+            self.longest = OffStretch(float(t[0]), duration, float(np.median(f)), float(np.median(true_f)))
+
+    def result(self) -> OffStretch | None:
+        self._close()
+        return self.longest
 
 
 def identify(source: str | Path, out: str | Path, identifier: str, config: Config,
@@ -58,6 +105,7 @@ def identify(source: str | Path, out: str | Path, identifier: str, config: Confi
         backend = str(f.attrs.get("backend", "mock"))
         valid_count = 0
         errors: list[np.ndarray] = []
+        stretches = _OffStretches(fs)
         with SessionWriter(out, mode=mode if mode in ("lockstep", "realtime") else "lockstep",
                            backend=backend if backend in ("mock", "rig") else "mock", sample_rate_hz=fs,
                            config_toml=config.to_toml(), software_version=software_version()) as writer:
@@ -79,10 +127,12 @@ def identify(source: str | Path, out: str | Path, identifier: str, config: Confi
                     true_f = truth[start:stop]
                     ok = valid & np.isfinite(true_f)
                     errors.append(np.abs(freq[ok] / true_f[ok] - 1.0))
+                    stretches.feed(t, freq, true_f, valid)
                 if progress is not None:
                     progress(stop, n)
     err = np.concatenate(errors) if errors else np.array([])
     return IdentifySummary(
         samples=n, valid_fraction=valid_count / n if n else 0.0, refused_samples=ctrl.identifier.refused_samples,
         median_error=float(np.median(err)) if err.size else float("nan"),
-        within_2_percent=float(np.mean(err < 0.02)) if err.size else float("nan"))
+        within_2_percent=float(np.mean(err < 0.02)) if err.size else float("nan"),
+        longest_off=stretches.result() if truth is not None else None)

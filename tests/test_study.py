@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 
 import h5py
@@ -157,3 +158,45 @@ def test_calibrated_points_are_a_set_the_policy_and_the_loader_take(start, cross
                          safety_first_by_amplitude=["max"], comfort_by_amplitude_hz=[[]],
                          comfort_first_by_amplitude=["max"])
     assert len(sw.travel_by_amplitude_hz[0]) == len(kept)
+
+
+def test_identify_names_the_longest_stretch_off_the_truth(tmp_path, capsys):
+    # the input is at 3 Hz from 10 to 20 s while /truth says 2 Hz: a lock the summary's shares hide
+    fs = 1000.0
+    t = np.arange(int(30 * fs)) / fs
+    actual = np.where((t >= 10) & (t < 20), 3.0, 2.0)
+    src = tmp_path / "in.h5"
+    with h5py.File(src, "w") as f:
+        f.attrs["sample_rate_hz"] = fs
+        f["signals/time"] = t
+        f["signals/a_wheel"] = 2.0 * np.sin(2 * np.pi * np.cumsum(actual) / fs)
+        f["truth/frequency_hz"] = np.full(len(t), 2.0)
+    assert main(["identify", str(src), "--identifier", "zero_crossing", "--out", str(tmp_path / "e.h5")]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("longest stretch"))
+    duration, start, read, truth = (float(v) for v in re.findall(r"(\d+\.\d+)", line))
+    assert 8.0 <= duration <= 10.5 and 10.0 <= start <= 12.0, line
+    assert read == pytest.approx(3.0, rel=0.02) and truth == 2.0
+
+
+@given(cuts=st.lists(st.integers(1, 2999), max_size=6, unique=True), seed=st.integers(0, 2**31 - 1))
+@settings(max_examples=30, deadline=None)
+def test_the_longest_stretch_is_the_same_however_the_blocks_fall(cuts, seed):
+    from rig.identify import _OffStretches
+
+    rng = np.random.default_rng(seed)
+    n = 3000
+    t = np.arange(n) / 1000.0
+    truth = np.full(n, 2.0)
+    f = np.where(rng.random(n) < 0.7, 2.5, 2.0)  # runs of every length, off by 25 %
+    f[rng.random(n) < 0.05] = np.nan
+    valid = rng.random(n) < 0.95
+    whole = _OffStretches(1000.0)
+    whole.feed(t, f, truth, valid)
+    pieces = _OffStretches(1000.0)
+    edges = [0, *sorted(cuts), n]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        pieces.feed(t[a:b], f[a:b], truth[a:b], valid[a:b])
+    assert whole.result() == pieces.result()
+    off = valid & np.isfinite(f) & (np.abs(f / truth - 1) > 0.02)
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0])))[::2]
+    assert whole.result().duration_s == pytest.approx(runs.max() / 1000.0)
