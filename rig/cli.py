@@ -717,7 +717,7 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
         c = r.case
         # where both are right (within the gain target of each other) the setting does not matter, and
         # only the switch count can miss
-        right_setting = " and ".join(rb.right_settings(r.curve_min, r.curve_max))
+        right_setting = " and ".join(rb.right_settings(r.curve_min, r.curve_max, r.gain_floor))
         table.add_row(c.criterion, f"{c.f1_hz:g} -> {c.f2_hz:g} Hz", f"{c.amplitude_m * 1000:g}", c.variant.label,
                       right_setting, f"{100 * r.right_fraction:.1f} %", str(r.switches),
                       f"{100 * r.median_error:.2f} %", f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)",

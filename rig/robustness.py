@@ -60,6 +60,7 @@ from .strategies import linearised, make_damping
 RIGHT_TARGET = 0.97
 SWITCH_TARGET = 1
 GAIN_TARGET = 1.03
+DETECTION_SIGMAS = 3.0  # a gain is seen when it is this many of its fit's noise (see gain_floor)
 SETTLE_TOLERANCE = 0.03
 REFERENCE_SETTLE_S = 20.0  # the gain curves' values: 20 s at f2 (1.157 Hz at 5 mm: within 0.5 % of 40 s)
 BLOCK = 2000
@@ -110,6 +111,7 @@ class CaseResult:
     gain_adaptive: float
     curve_min: float
     curve_max: float
+    gain_floor: float = 0.0  # the smallest gain the sensors resolve (see gain_floor)
 
     @property
     def passed(self) -> bool:
@@ -233,16 +235,37 @@ def _step_gain(config: Config, signals: dict[str, np.ndarray], name: str, step: 
                          s.frequency_hz))
 
 
-def right_levels(g_min: float, g_max: float) -> list[float]:
+def gain_floor(sensors: SensorConfig, criterion: str, amplitude_m: float, n_samples: int) -> float:
+    """The smallest gain of the criterion's output the rig's sensors resolve over a measuring window
+    of n_samples: DETECTION_SIGMAS x the scale of what the Hann-weighted lock-in (`hann_gain`) reads
+    of that channel's noise and ADC step alone (sigma sqrt(3 / n) a quadrature: Hann's noise bandwidth
+    is 1.5 bins), over the input amplitude; noise alone reads above it in 1 % of windows (Rayleigh,
+    exp(-9 / 2)); 0 with ideal sensors. Below it min and max
+    cannot be told apart on the rig: a suspension stuck by friction moves by tens of nanometres, under
+    a deflection sensor's 20 um of noise, and the ratio of two such gains judged an adaptive run 12 x
+    worse than the envelope."""
+    i = SENSOR_CHANNELS.index(CRITERION_SIGNAL[criterion])
+    sigma = math.hypot(sensors.noise_std[i], sensors.resolution[i] / math.sqrt(12.0))
+    return DETECTION_SIGMAS * sigma * math.sqrt(3.0 / max(n_samples, 1)) / amplitude_m
+
+
+def right_levels(g_min: float, g_max: float, floor: float = 0.0) -> list[float]:
     """The settings (0 = min, 1 = max) whose fixed-damping gain is within GAIN_TARGET of the lower
-    envelope: near an invariant point both are."""
-    lower = min(g_min, g_max)
+    envelope: near an invariant point both are; and both where the envelope is below `floor`
+    (`gain_floor`: what the sensors cannot see)."""
+    lower = max(min(g_min, g_max), floor)
     return [level for level, g in ((0.0, g_min), (1.0, g_max)) if g <= GAIN_TARGET * lower]
 
 
-def right_settings(g_min: float, g_max: float) -> tuple[str, ...]:
+def right_settings(g_min: float, g_max: float, floor: float = 0.0) -> tuple[str, ...]:
     """`right_levels` by name: ("min",), ("max",) or ("min", "max")."""
-    return tuple("min" if level == 0.0 else "max" for level in right_levels(g_min, g_max))
+    return tuple("min" if level == 0.0 else "max" for level in right_levels(g_min, g_max, floor))
+
+
+def gain_ratio(g: float, g_min: float, g_max: float, floor: float = 0.0) -> float:
+    """A gain over the lower envelope, each taken no lower than `floor` (see `gain_floor`)."""
+    lower = max(min(g_min, g_max), floor)
+    return max(g, floor) / lower if lower > 0 else (1.0 if g == 0 else math.inf)
 
 
 def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
@@ -282,10 +305,10 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     name = CRITERION_SIGNAL[case.criterion]
     g_min, g_max = (_step_gain(cfg, simulate(cfg, make_damping(cfg, setting), start=signals["branch"]), name)
                     for setting in ("min", "max"))
-    lower = min(g_min, g_max)
     g_ad = _step_gain(cfg, signals, name)
+    floor = gain_floor(cfg.sensors, case.criterion, case.amplitude_m, int(round(measure_s * fs)))
     c_min, c_max = curves["min"][case.criterion], curves["max"][case.criterion]
-    right_states = right_levels(c_min, c_max)
+    right_states = right_levels(c_min, c_max, floor)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
     right, switches = judge_window(signals["u"][i0:i1], right_states)
@@ -297,8 +320,8 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     window_err = err[i0:i1]
     return CaseResult(case, right, switches,
                       float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
-                      settle, settle * case.f2_hz, g_ad / lower if lower > 0 else (1.0 if g_ad == 0 else math.inf),
-                      g_min, g_max, g_ad, c_min, c_max)
+                      settle, settle * case.f2_hz, gain_ratio(g_ad, g_min, g_max, floor),
+                      g_min, g_max, g_ad, c_min, c_max, floor)
 
 
 @dataclass(frozen=True)
@@ -394,10 +417,11 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
 
 CSV_HEADER = ("criterion", "identifier", "f1_hz", "f2_hz", "amplitude_m", "plant", "right_fraction", "switches",
               "median_error", "settle_s", "settle_periods", "gain_ratio", "branch_gain_min", "branch_gain_max",
-              "gain_adaptive", "passed", "curve_gain_min", "curve_gain_max", "right_setting")
+              "gain_adaptive", "passed", "curve_gain_min", "curve_gain_max", "right_setting", "gain_floor")
 # (amplitude_m in metres; branch_gain_*: the second step again from the adaptive run's state at the step at
 # fixed min / max, what gain_ratio divides by; curve_gain_*: the gain curves at f2, fixed damping settled
-# REFERENCE_SETTLE_S, which decide right_setting: min, max or min+max)
+# REFERENCE_SETTLE_S, which decide right_setting: min, max or min+max; gain_floor: the smallest gain the
+# sensors resolve over the measuring window, below which the gains count as equal)
 
 
 def write_csv(path: Path, results: list[CaseResult]) -> None:
@@ -414,7 +438,7 @@ def write_csv(path: Path, results: list[CaseResult]) -> None:
                         f"{r.right_fraction:.4f}", r.switches, f"{r.median_error:.4g}", f"{r.settle_s:.3f}",
                         f"{r.settle_periods:.2f}", f"{r.gain_ratio:.4f}", f"{r.gain_min:.5g}", f"{r.gain_max:.5g}",
                         f"{r.gain_adaptive:.5g}", int(r.passed), f"{r.curve_min:.5g}", f"{r.curve_max:.5g}",
-                        "+".join(right_settings(r.curve_min, r.curve_max))])
+                        "+".join(right_settings(r.curve_min, r.curve_max, r.gain_floor)), f"{r.gain_floor:.3g}"])
 
 
 def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:

@@ -15,7 +15,6 @@ and max damping with the same profile instead (`reference_min`, `reference_max`)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +26,17 @@ from hil.profiles import SteppedSineProfileConfig, make_profile
 from viewer.gains import CRITERION_SIGNAL, Step, hann_gain, whole_periods
 
 from .config import Config
-from .robustness import GAIN_TARGET, RIGHT_TARGET, SWITCH_TARGET, judge_window, right_levels, right_settings, simulate
+from .robustness import (
+    GAIN_TARGET,
+    RIGHT_TARGET,
+    SWITCH_TARGET,
+    gain_floor,
+    gain_ratio,
+    judge_window,
+    right_levels,
+    right_settings,
+    simulate,
+)
 from .strategies import make_damping
 
 
@@ -46,11 +55,11 @@ class StepScore:
     right_settings: tuple[str, ...]  # "min", "max" or both
     right_fraction: float
     switches: int
+    gain_floor: float = 0.0  # the smallest gain the sensors resolve (rig.robustness.gain_floor)
 
     @property
     def gain_ratio(self) -> float:
-        lower = min(self.gain_min, self.gain_max)
-        return self.gain_session / lower if lower > 0 else math.inf
+        return gain_ratio(self.gain_session, self.gain_min, self.gain_max, self.gain_floor)
 
     @property
     def passed(self) -> bool:
@@ -195,10 +204,11 @@ def score_session(path: str | Path, session_config, criterion: str | None = None
             g_session = _gain(rec.signals, s, fs, name)
         except ScoreError as exc:
             raise ScoreError(f"{path}: {exc}") from None
-        levels = right_levels(g_min, g_max)
-        right = right_settings(g_min, g_max)
+        floor = gain_floor(config.sensors, criterion, s.amplitude_m, int(round((s.end_s - s.measure_start_s) * fs)))
+        levels = right_levels(g_min, g_max, floor)
+        right = right_settings(g_min, g_max, floor)
         in_window = (t_cmd >= s.start_s + 1.0 + 2.0 / s.frequency_hz) & (t_cmd < s.end_s)
         fraction, switches = judge_window(u[in_window], levels)
         out.append(StepScore(k + 1, s.frequency_hz, s.amplitude_m, g_min, g_max, g_session, right, fraction,
-                             switches))
+                             switches, floor))
     return SessionScore(path, criterion, reference, out, len(steps) - len(measured))

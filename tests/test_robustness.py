@@ -76,7 +76,8 @@ def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, ca
               and float(r["gain_ratio"]) <= rb.GAIN_TARGET)
         assert (r["passed"] == "1") == ok
         # the right setting is the gain curves' (within GAIN_TARGET of their lower envelope)
-        assert r["right_setting"] == "+".join(rb.right_settings(float(r["curve_gain_min"]), float(r["curve_gain_max"])))
+        assert r["right_setting"] == "+".join(rb.right_settings(float(r["curve_gain_min"]), float(r["curve_gain_max"]),
+                                                                float(r["gain_floor"])))
 
 
 def test_cli_refuses_a_bad_identifier(capsys):
@@ -180,3 +181,40 @@ def test_the_right_setting_is_the_gain_curves_not_a_fixed_runs_transient(config)
     r = _case(config, 1.546, 1.157, 0.005, "comfort")
     assert r.curve_min <= rb.GAIN_TARGET * r.curve_max and r.curve_max <= rb.GAIN_TARGET * r.curve_min
     assert r.passed, r
+
+
+@settings(max_examples=5, deadline=None)
+@given(criterion=st.sampled_from(["safety", "comfort", "travel"]), amplitude_mm=st.floats(0.5, 5.0),
+       f=st.floats(0.5, 20.0), seed=st.integers(0, 2**31 - 1))
+def test_the_gain_floor_is_what_the_lock_in_reads_of_the_sensors_noise_alone(mock_config, criterion, amplitude_mm,
+                                                                               f, seed):
+    """Below the floor the sensors cannot tell two gains apart: the Hann lock-in reads the channel's
+    noise and ADC step alone above it in about 1 % of measuring windows (and in far more below it)."""
+    from hil.sensors import SENSOR_CHANNELS
+    from viewer.gains import CRITERION_SIGNAL, hann_gain
+
+    fs, n = 1000.0, 2000
+    amplitude = amplitude_mm * 1e-3
+    floor = rb.gain_floor(mock_config.sensors, criterion, amplitude, n)
+    i = SENSOR_CHANNELS.index(CRITERION_SIGNAL[criterion])
+    step = mock_config.sensors.resolution[i]
+    assert floor > 0 and mock_config.sensors.noise_std[i] > 0
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    x = amplitude * np.sin(2 * np.pi * f * t)
+    trials = 400
+    noise = rng.normal(0.0, mock_config.sensors.noise_std[i], (trials, n))
+    if step > 0:
+        noise = np.round(noise / step) * step  # the ADC's step on noise about zero
+    reads = np.array([abs(hann_gain(t, x, y, f)) for y in noise])
+    assert np.mean(reads > floor) <= 0.03  # 1.1 % expected
+    assert np.mean(reads > floor / 2) >= 0.2  # and not a floor far above the noise (about 32 %)
+
+
+def test_gains_below_the_floor_count_as_equal():
+    assert rb.right_levels(0.0, 0.0, 1e-3) == [0.0, 1.0]
+    assert rb.right_levels(1e-5, 2e-4, 1e-3) == [0.0, 1.0]  # a stuck suspension's 12 x: both unseen
+    assert rb.right_levels(1e-5, 2e-4) == [0.0]  # without a floor, the ratio decides
+    assert rb.right_levels(1.0, 2.0, 1e-3) == [0.0]  # above it, the floor changes nothing
+    assert rb.gain_ratio(2e-4, 1e-5, 3e-5, 1e-3) == 1.0
+    assert rb.gain_ratio(2.0, 1.0, 3.0, 1e-3) == 2.0
