@@ -61,6 +61,11 @@ from .dsp import highpass_pole, one_pole_alpha, within_factor
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
 BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
 BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies down
+# the lock-in's frequency decides a settled decision only after its readings have stayed within the
+# settled margin for this many periods: its first readings after a switch converge from a few
+# percent off (3.325 -> 1.598 Hz at 5 mm: 1.656 Hz, then 1.637, 1.624, 1.611 within 0.25 s), and
+# the first, across the point at 1.646 Hz, took minimum damping for 1.2 s where maximum was right
+INPUT_CALM_PERIODS = 0.5
 BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
 # step of the input, not the switch's few percent
 # a steady estimate: every reading within STEADY_TOL of their running mean (over MEAN_PERIODS
@@ -181,7 +186,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE) = range(34)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_FIN_REF, S_FIN_SINCE) = range(36)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -190,7 +195,9 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # samples of readings it holds (see AMP_MEAN_PERIODS)
 # S_AMP_OFF_SIDE, S_AMP_OFF_SINCE: the side (+1 above, -1 below, 0 neither) the readings are off the
 # points' amplitude by more than REBUILD_SHARE, and since when (see AMP_CONFIRM_PERIODS)
-S_WORK = 34
+# S_FIN_REF, S_FIN_SINCE: the input's frequency from the lock-in, and since when its readings have
+# stayed within the settled margin of it (see INPUT_CALM_PERIODS)
+S_WORK = 36
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -507,6 +514,9 @@ def _log_amplitude_mean(s, input_amp, f_mean, dt):
 def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
     mode = int(p[P_MODE])
     dt = p[P_DT]
+    if not (f_input > 0.0 and within_factor(f_input, s[S_FIN_REF], 1.0 + p[P_SETTLED_HYST])):
+        s[S_FIN_REF] = f_input if f_input > 0.0 else 0.0  # (within_factor of 0: never)
+        s[S_FIN_SINCE] = t
     # velocity estimates from measured signals (kept current in every mode)
     vb_int = p[P_LEAK] * s[S_V_BODY] + a_body * dt
     vb = p[P_HP] * (s[S_V_BODY_HP] + vb_int - s[S_V_BODY])
@@ -665,7 +675,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 # the mean than the wide margin: the lock-in's turn check passes readings up to 5 %
                 # off in frequency (the first after 18.518 -> 1.711 Hz at 2.6 mm turned as 1.789 Hz
                 # would, the mean at 1.730 Hz), and that far the two are about different inputs
-                f_band = f_input if (f_input > 0.0 and input_amp > 0.0 and within_factor(
+                # Only once its readings have held still for INPUT_CALM_PERIODS (see there)
+                calm_input = (t - s[S_FIN_SINCE]) * s[S_F_MEAN] >= INPUT_CALM_PERIODS
+                f_band = f_input if (calm_input and f_input > 0.0 and input_amp > 0.0 and within_factor(
                     f_input, s[S_F_MEAN], 1.0 + p[P_HYST])) else s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step or tight:
