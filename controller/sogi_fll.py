@@ -128,7 +128,7 @@ def step(s, p, x):
         if off > max(REACQUIRE - 1.0, JITTER_TIMES * s[S_JITTER]):
             seed = f_counter
     elif g > 0.0 and not within_factor(f_now, g, GUIDE_AGREE) and not (
-            f_counter != f_counter and s[S_LOW_REF] > 0.0 and within_factor(f_now, s[S_LOW_REF], LOW_SAME)):
+            math.isnan(f_counter) and s[S_LOW_REF] > 0.0 and within_factor(f_now, s[S_LOW_REF], LOW_SAME)):
         seed = g  # (not when the counter only paused, reading nothing, while the FLL follows its low reading)
     s[S_LAST_COUNTER] = f_counter
     reseeded = seed > 0.0
