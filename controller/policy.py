@@ -57,14 +57,18 @@ import numpy as np
 from numba import njit
 
 from .dsp import highpass_pole, one_pole_alpha, within_factor
+from .input_amplitude import WINDOW_PERIODS as INPUT_WINDOW_PERIODS  # how far back the input's lock-in looks
 
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
 BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
 BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies down
-# the lock-in's frequency decides a settled decision only after its readings have stayed within the
-# settled margin for this many periods: its first readings after a switch converge from a few
-# percent off (3.325 -> 1.598 Hz at 5 mm: 1.656 Hz, then 1.637, 1.624, 1.611 within 0.25 s), and
-# the first, across the point at 1.646 Hz, took minimum damping for 1.2 s where maximum was right
+# within its window and the blank of a switch, the lock-in's frequency decides a settled decision
+# only after its readings have stayed within the settled margin for this many periods: its first
+# readings after a switch converge from a few percent off (3.325 -> 1.598 Hz at 5 mm: 1.656 Hz,
+# then 1.637, 1.624, 1.611 within 0.25 s), and the first, across the point at 1.646 Hz, took
+# minimum damping for 1.2 s where maximum was right. Elsewhere it decides at once: waiting for
+# every reading to calm let the identifier's mean decide first, and the lock-in take it back
+# (2 switches at an input on a point, 1.734 Hz at 2 mm under twice the friction)
 INPUT_CALM_PERIODS = 0.5
 BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
 # step of the input, not the switch's few percent
@@ -675,8 +679,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 # the mean than the wide margin: the lock-in's turn check passes readings up to 5 %
                 # off in frequency (the first after 18.518 -> 1.711 Hz at 2.6 mm turned as 1.789 Hz
                 # would, the mean at 1.730 Hz), and that far the two are about different inputs
-                # Only once its readings have held still for INPUT_CALM_PERIODS (see there)
-                calm_input = (t - s[S_FIN_SINCE]) * s[S_F_MEAN] >= INPUT_CALM_PERIODS
+                # After a switch, only once its readings have held still for INPUT_CALM_PERIODS (see
+                # there); its window then spans no switch, and its first reading decides at once
+                after_switch = (t - s[S_LAST_SWITCH]) * s[S_F_MEAN] < INPUT_WINDOW_PERIODS + BLANK_PERIODS
+                calm_input = not after_switch or (t - s[S_FIN_SINCE]) * s[S_F_MEAN] >= INPUT_CALM_PERIODS
                 f_band = f_input if (calm_input and f_input > 0.0 and input_amp > 0.0 and within_factor(
                     f_input, s[S_F_MEAN], 1.0 + p[P_HYST])) else s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
