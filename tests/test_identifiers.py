@@ -153,7 +153,7 @@ def test_a_low_input_under_the_stuck_suspension_s_ringing_is_read(f0, f1, amplit
     assert np.all(block.frequency_hz[last] == pytest.approx(f1))
     for name in ("zero_crossing", "sogi_fll"):
         f, _, _ = Identifier(name, FS).update(out[:, 1])
-        assert np.nanmedian(f[last]) == pytest.approx(f1, rel=0.03), name
+        assert np.nanmedian(f[last]) == pytest.approx(f1, rel=0.01), name  # issue 11: median error <= 1 %
 
 
 def harmonic_step(f0, f1, t0, t1, seed, amplitude_m=1e-3, snr_db=20.0):
