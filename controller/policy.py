@@ -514,13 +514,21 @@ def _log_amplitude_mean(s, input_amp, f_mean, dt):
     return s[S_AMP_MEAN]
 
 
+@njit(cache=True, inline="always")
+def _held_since(s, i_ref, i_since, x, factor, t):
+    """Since when x has stayed within `factor` of one value: s[i_ref] is that value, s[i_since] when
+    x came to it (taken again whenever x leaves it)."""
+    if not within_factor(x, s[i_ref], factor):
+        s[i_ref] = x
+        s[i_since] = t
+
+
 @njit(cache=True, error_model="numpy")
 def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
     mode = int(p[P_MODE])
     dt = p[P_DT]
-    if not (f_input > 0.0 and within_factor(f_input, s[S_FIN_REF], 1.0 + p[P_SETTLED_HYST])):
-        s[S_FIN_REF] = f_input if f_input > 0.0 else 0.0  # (within_factor of 0: never)
-        s[S_FIN_SINCE] = t
+    # (f_input 0 is no reading: S_FIN_SINCE matters from the first one on, which leaves a ref of 0)
+    _held_since(s, S_FIN_REF, S_FIN_SINCE, f_input, 1.0 + p[P_SETTLED_HYST], t)
     # velocity estimates from measured signals (kept current in every mode)
     vb_int = p[P_LEAK] * s[S_V_BODY] + a_body * dt
     vb = p[P_HP] * (s[S_V_BODY_HP] + vb_int - s[S_V_BODY])
@@ -596,9 +604,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 s[S_F_LAG] += dt * min(f, 1.0 / STEADY_MIN_S) * (s[S_F_MEAN] - s[S_F_LAG])
                 steady = t - s[S_STEADY_SINCE] >= max(STEADY_PERIODS / f, STEADY_MIN_S)
             # since when the mean has stayed within half the settled margin of one value
-            if not within_factor(s[S_F_MEAN], s[S_CALM_REF], 1.0 + 0.5 * p[P_SETTLED_HYST]):
-                s[S_CALM_REF] = s[S_F_MEAN]
-                s[S_CALM_SINCE] = t
+            _held_since(s, S_CALM_REF, S_CALM_SINCE, s[S_F_MEAN], 1.0 + 0.5 * p[P_SETTLED_HYST], t)
             if abs(s[S_F_MEAN] - s[S_F_LAG]) > TIGHT_CALM_SHARE * p[P_SETTLED_HYST] * s[S_F_MEAN]:
                 s[S_TIGHT_SINCE] = t
         # the points change on a steady estimate only (nor while the band is frozen after a switch:

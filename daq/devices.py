@@ -201,6 +201,9 @@ def _vibrator_values(displacement_m: float, enable: bool) -> dict:
     return {"displacement": displacement_m, "enable": int(enable)}
 
 
+_HEX = tuple(f"{b:x}" for b in range(256))  # each byte's digits, formatted once (the tick formats 16)
+
+
 def socketcand_send_text(frame_id: int, data: bytes) -> str:
     """socketcand's "send" command for a standard (11-bit) frame, as python-can's socketcand client
     writes it (its convert_can_message_to_ascii_message: the id in 3 upper-case hex digits, the
@@ -209,8 +212,6 @@ def socketcand_send_text(frame_id: int, data: bytes) -> str:
         raise ValueError(f"CAN id {frame_id:#x} is not a standard (11-bit) id")
     return f"< send {frame_id:03X} {len(data):X} {' '.join([_HEX[b] for b in data])} >"
 
-
-_HEX = tuple(f"{b:x}" for b in range(256))  # each byte's digits, formatted once (the tick formats 16)
 
 
 class CanDevices(Device):
