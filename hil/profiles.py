@@ -8,6 +8,7 @@ lockstep and real time, and any block can be regenerated exactly (deterministic 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -313,23 +314,32 @@ class ChirpProfile(Profile):
         return amp * np.sin(phase), freq, amp
 
 
+@functools.lru_cache(maxsize=8)
+def _road(config: RoadProfileConfig, sample_rate_hz: float, n: int) -> np.ndarray:
+    """The road's displacement (m), n samples: synthesised once per process for each road (a
+    campaign's tasks drive the same road under many plants; its synthesis was a fifth of a 10 s
+    session's task). Read-only: the profiles share it."""
+    df = sample_rate_hz / n
+    f = np.fft.rfftfreq(n, 1.0 / sample_rate_hz)
+    n0 = 0.1
+    v = config.speed_m_s
+    band = (f >= config.min_frequency_hz) & (f <= config.max_frequency_hz)
+    psd = np.zeros_like(f)
+    psd[band] = config.reference_psd_m3 * (f[band] / (v * n0)) ** -2.0 / v  # G_h(f), m^2/Hz
+    rng = np.random.default_rng(config.seed)
+    amp = np.sqrt(2.0 * psd * df)  # one cosine per bin carries variance G_h df
+    spectrum = amp * np.exp(1j * rng.uniform(0.0, 2.0 * np.pi, f.shape)) * (n / 2.0)
+    x = np.fft.irfft(spectrum, n)
+    x.flags.writeable = False
+    return x
+
+
 class RoadProfile(Profile):
     """The whole road is synthesised once (inverse FFT with random phases), then sliced."""
 
     def __init__(self, config: RoadProfileConfig, sample_rate_hz: float, vibrator: VibratorConfig):
         super().__init__(config, sample_rate_hz, vibrator)
-        n = self.n_samples
-        df = self.sample_rate_hz / n
-        f = np.fft.rfftfreq(n, 1.0 / self.sample_rate_hz)
-        n0 = 0.1
-        v = config.speed_m_s
-        band = (f >= config.min_frequency_hz) & (f <= config.max_frequency_hz)
-        psd = np.zeros_like(f)
-        psd[band] = config.reference_psd_m3 * (f[band] / (v * n0)) ** -2.0 / v  # G_h(f), m^2/Hz
-        rng = np.random.default_rng(config.seed)
-        amp = np.sqrt(2.0 * psd * df)  # one cosine per bin carries variance G_h df
-        spectrum = amp * np.exp(1j * rng.uniform(0.0, 2.0 * np.pi, f.shape)) * (n / 2.0)
-        self._x = np.fft.irfft(spectrum, n)
+        self._x = _road(config, self.sample_rate_hz, self.n_samples)
         self.rms_m = float(np.sqrt(np.mean(self._x**2)))
 
     def _at(self, t):

@@ -310,11 +310,20 @@ def resolve(spec: Spec, task: Task, quiet: bool = True):
     own entries are not configuration keys). `quiet`: no calibration warning (the spec's loading
     gave one for the campaign)."""
     axes = Task(_axes_only(task.overrides), task.strategy, task.identifier)
+    texts = tuple(spec.sets) + tuple(axes.override_texts())
+    if not quiet:
+        return load_config(spec.base, list(texts), profile=spec.profile, duration_s=spec.duration_s)
+    return _resolved_quietly(spec.base, texts, spec.profile, spec.duration_s)
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved_quietly(base: Path, overrides: tuple[str, ...], profile: str | None, duration_s: float | None):
+    """A configuration resolved once per worker: the tasks of one axis combination (a strategy
+    each, an identifier each) share it, and its resolution (read, merge, validate: 7 ms) was half of
+    a 10 s session's task. Configurations are frozen: sharing one is safe."""
     with warnings.catch_warnings():
-        if quiet:
-            warnings.simplefilter("ignore", CalibrationWarning)
-        return load_config(spec.base, list(spec.sets) + axes.override_texts(), profile=spec.profile,
-                           duration_s=spec.duration_s)
+        warnings.simplefilter("ignore", CalibrationWarning)
+        return load_config(base, list(overrides), profile=profile, duration_s=duration_s)
 
 
 def task_key(config_toml: str, task: Task, version: str, matrix: MatrixSettings | None = None) -> str:

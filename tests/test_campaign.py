@@ -527,3 +527,18 @@ def test_what_a_task_is_sent_does_not_grow_with_the_campaign(tmp_path, monkeypat
         assert done.ran == 2 * n and done.failed == 0
         largest[n] = max(sizes)
     assert largest[100] < largest[2] + 256, largest
+
+
+def test_a_task_resolves_to_the_configuration_its_key_was_computed_from():
+    """Each worker resolves a configuration once and shares it between the tasks of one axis
+    combination: what it hands out must be what the spec's check resolved and hashed."""
+    from rig import campaign
+
+    spec = load_spec(CONFIGS / "campaigns" / "sensitivity.toml")
+    seen = {}
+    for task in spec.tasks[:12]:
+        config = campaign.resolve(spec, task)
+        assert config.to_toml() == campaign.resolve(spec, task, quiet=False).to_toml()
+        seen.setdefault(task.overrides, set()).add(id(config))
+    assert all(len(ids) == 1 for ids in seen.values())  # shared, not resolved per strategy
+    assert len({next(iter(ids)) for ids in seen.values()}) == len(seen)  # one per axis combination

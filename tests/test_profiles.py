@@ -93,6 +93,21 @@ def test_road_is_deterministic_for_a_seed():
     assert not np.allclose(a, c)
 
 
+def test_a_road_synthesised_once_is_the_road_synthesised_again_and_cannot_be_changed():
+    from hil import profiles
+
+    config = RoadProfileConfig(duration_s=10.0, seed=7, road_class="C")
+    cached = whole(config)[1].setpoint_m
+    profiles._road.cache_clear()
+    fresh = whole(config)[1].setpoint_m
+    np.testing.assert_array_equal(cached, fresh)
+    road = profiles._road(config, 1000.0, 10_000)
+    with pytest.raises(ValueError, match="read-only"):
+        road[0] = 1.0
+    # another sample rate is another synthesis, not a slice of the cached one
+    assert profiles._road(config, 500.0, 5_000) is not road
+
+
 @pytest.mark.parametrize(("road_class", "speed"), [("B", 20.0), ("C", 10.0)])
 def test_road_spectrum_follows_iso_8608(road_class, speed):
     config = RoadProfileConfig(road_class=road_class, speed_m_s=speed, duration_s=200.0, fade_s=0.0)
