@@ -18,6 +18,7 @@ from pathlib import Path
 from rich.console import Console
 
 from . import (
+    batch_bench,
     campaign_bench,
     closed_loop_bench,
     daq_bench,
@@ -45,6 +46,7 @@ def _closed_loop(quick: bool, seed: int, results: dict) -> dict:
 # loop, whose peer tolerance it takes
 RERUNNABLE = {"estimators": lambda quick, seed, results: estimators.run(quick=quick, seed=seed),
               "campaign": lambda quick, seed, results: campaign_bench.run(quick=quick),
+              "batch": lambda quick, seed, results: batch_bench.run(quick=quick, seed=seed),
               "plant_lockstep": lambda quick, seed, results: plant_lockstep.run(_config(), quick=quick),
               "identifiers": lambda quick, seed, results: identifiers.run(_config(), quick=quick),
               "closed_loop": _closed_loop,

@@ -10,6 +10,7 @@ import numpy as np
 from rich.table import Table
 
 from . import (
+    batch_bench,
     campaign_bench,
     closed_loop_bench,
     daq_bench,
@@ -113,6 +114,15 @@ def run_all(config, quick: bool, console, seed: int = 0) -> dict:
     results["benchmarks"].append(camp)
     console.print(f"campaign: two workers {camp['speedup_end_to_end']:.2f} x one end to end, "
                   f"{camp['speedup_task_phase']:.2f} x in the task phase")
+    console.print("the batch kernel against the single-session path ...")
+    bt = batch_bench.run(quick=quick, seed=seed)
+    results["benchmarks"].append(bt)
+    if "skipped" in bt:
+        console.print(f"batch kernel: skipped ({bt['skipped']})")
+    else:
+        console.print("batch kernel: " + "; ".join(
+            f"{s} {k['per_core_ratio']:.2f} x per core, {k['all_cores_ratio']:.2f} x on {bt['cores']} cores"
+            + ("" if k["identical"] else " (signals differ!)") for s, k in bt["strategies"].items()))
     console.print("DAQ paths ...")
     daq = daq_bench.run(config, quick=quick)
     results["benchmarks"].append(daq)
@@ -206,6 +216,23 @@ def summary_rows(results: dict) -> list[dict]:
             row(f"campaign, {sh['spec']} ({sh['tasks']} tasks)", f"end to end, 2 local workers (s), median of "
                 f"{sh['repetitions']} interleaved", two, "1 worker (s)", one, sh["speedup_end_to_end"], "-", None,
                 ratio_text=f"{sh['speedup_end_to_end']:.2f} x one worker")
+    bt = b.get("batch")
+    if bt is not None and "skipped" not in bt:  # (a quick run skips it, and says so as it runs)
+        for strategy, k in bt["strategies"].items():
+            what = "with their controllers (adaptive)" if strategy == "adaptive" else "fixed minimum (the plant alone)"
+            r1, rs = k["rates"]["batch, 1 thread"], k["rates"]["single"]
+            same = "identical signals" if k["identical"] else "SIGNALS DIFFER: not comparable"
+            row(f"batch kernel, {bt['sessions']} plants {what}, {bt['session_s']:g} s each",
+                f"plant-samples per s per core, 1 thread, median of {bt['repetitions']} interleaved ({same})",
+                r1["samples_per_s_per_core"], "the single-session path (robustness.simulate, one after the other)",
+                rs["samples_per_s_per_core"], k["per_core_ratio"], ">= 3 x per core",
+                k["identical"] and k["per_core_ratio"] >= bt["targets"]["per_core_ratio_min"],
+                ratio_text=f"{k['per_core_ratio']:.2f} x per core: the same scalar work a sample, side by side")
+            ra = k["rates"][f"batch, {bt['cores']} threads"]
+            row(f"batch kernel, {bt['sessions']} plants {what}, {bt['session_s']:g} s each",
+                f"plant-samples per s, {bt['cores']} threads", ra["samples_per_s"], "the single-session path, 1 core",
+                rs["samples_per_s"], k["all_cores_ratio"], "-", None,
+                ratio_text=f"{k['all_cores_ratio']:.2f} x on {bt['cores']} cores (the per-session Python is serial)")
     ident = b["identifiers"]
     est = b["estimators"]
     for r in est["rows"]:

@@ -96,8 +96,9 @@ def test_bench_quick_writes_json_and_the_markdown_table(tmp_path, capsys):
     assert main(["bench", "--quick", "--seed", "3", "--json", str(out), "--markdown", str(doc)]) == 0
     result = json.loads(out.read_text())
     by_name = {b["benchmark"]: b for b in result["benchmarks"]}
-    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "campaign", "daq",
+    assert set(by_name) == {"plant_lockstep", "identifiers", "estimators", "closed_loop", "campaign", "batch", "daq",
                             "realtime", "recording"}
+    assert "skipped" in by_name["batch"]  # (full runs only: its parallel kernels compile for 50 s cold)
     plant = by_name["plant_lockstep"]
     assert plant["benchmark"] == "plant_lockstep"
     kinds = {r["kind"] for r in plant["rows"]}
