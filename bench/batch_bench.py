@@ -14,10 +14,11 @@ to compile from a cold cache.
 from __future__ import annotations
 
 import os
-import time
 import warnings
 
 import numpy as np
+
+from .plant_lockstep import _interleaved
 
 SESSIONS = 16
 SESSION_S = 10.0
@@ -78,12 +79,7 @@ def run(quick: bool = False, seed: int = 0) -> dict:
                 f"batch, {cores} threads": lambda s=strategy: _batch(configs, s, cores)}
         outputs = {name: fn() for name, fn in runs.items()}  # warm (compiled, cached) and compared
         identical = all(_identical(outputs["single"], o) for o in outputs.values())
-        walls: dict[str, list[float]] = {name: [] for name in runs}
-        for _ in range(REPEATS):
-            for name, fn in runs.items():
-                t0 = time.perf_counter()
-                fn()
-                walls[name].append(time.perf_counter() - t0)
+        walls = _interleaved(runs, REPEATS)
         rates = {}
         for name, w in walls.items():
             threads = cores if name.endswith("threads") else 1
