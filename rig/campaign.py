@@ -379,10 +379,12 @@ def _failed(spec: Spec, error: str) -> dict:
 
 
 def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler: str | None, cache: Path,
-                 results: dict, tick: Callable[[], None]) -> dict:
+                 results: dict, tick: Callable[[], None], grouped: bool = True) -> dict:
     """Run the pending tasks ({key: task}) on a new executor, each result into `results` and the
     cache as it comes; returns {key: exception} of the tasks whose local worker process died (the pool
-    is broken then: every task still in it is lost, not only the one that was running)."""
+    is broken then: every task still in it is lost, not only the one that was running). `grouped`:
+    in submissions of an axis combination's tasks (see `_groups`), else one by one (a retry: a task
+    that kills its worker then loses no other with it)."""
     lost = {}
     # each task goes with the spec less its axes' values, tasks and keys, which no task reads (its
     # own values are in its overrides): with them every submission pickled the whole campaign
@@ -391,25 +393,49 @@ def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler:
     shared = replace(spec, axes=(), tasks=(), keys=())
     ex, close = make_executor(executor, jobs, scheduler)
     try:
-        futures = {ex.submit(run_task, (shared, t)): k for k, t in pending.items()}
+        submissions = _groups(spec, pending) if grouped else [(k,) for k in pending]
+        futures = {ex.submit(run_tasks, shared, [pending[k] for k in keys]): keys for keys in submissions}
         for fut in cf.as_completed(futures):
-            key = futures[fut]
+            keys = futures[fut]
             try:
-                result = fut.result()
+                group = fut.result()
             except cf.process.BrokenProcessPool as exc:
-                lost[key] = exc
+                lost.update((k, exc) for k in keys)
                 continue
             except Exception as exc:  # noqa: BLE001 - e.g. Dask's worker lost after its retries: recorded
-                result = _failed(spec, f"{type(exc).__name__}: {exc}")
-            if not result["error"]:  # errors are not cached: a rerun tries them again
-                tmp = cache / f"{key}.json.tmp"
-                tmp.write_text(json.dumps(result))
-                tmp.replace(cache / f"{key}.json")
-            results[key] = result
-            tick()
+                group = [_failed(spec, f"{type(exc).__name__}: {exc}")] * len(keys)
+            for key, result in zip(keys, group, strict=True):
+                if not result["error"]:  # errors are not cached: a rerun tries them again
+                    tmp = cache / f"{key}.json.tmp"
+                    tmp.write_text(json.dumps(result))
+                    tmp.replace(cache / f"{key}.json")
+                results[key] = result
+                tick()
     finally:
         close()
     return lost
+
+
+GROUP_MAX = 8  # tasks of one axis combination sent together, at most
+
+
+def _groups(spec: Spec, pending: dict) -> list[tuple[str, ...]]:
+    """The pending tasks' keys in submissions: the tasks of one axis combination (its strategies and
+    identifiers) together, up to GROUP_MAX, so that one worker resolves the combination's
+    configuration once (sent one by one, two workers each resolved most of them: 7 ms of a 10 s
+    session's 11 ms task). A matrix's cases go one by one: each is seconds of work, and resolving is
+    nothing beside it."""
+    if spec.matrix is not None:
+        return [(k,) for k in pending]
+    by_axes: dict[tuple, list[str]] = {}
+    for key, task in pending.items():
+        by_axes.setdefault(_axes_only(task.overrides), []).append(key)
+    return [tuple(keys[i:i + GROUP_MAX]) for keys in by_axes.values() for i in range(0, len(keys), GROUP_MAX)]
+
+
+def run_tasks(spec: Spec, tasks: list[Task]) -> list[dict]:
+    """Tasks one after the other in this worker (`run_task` each)."""
+    return [run_task((spec, t)) for t in tasks]
 
 
 def make_executor(kind: str, jobs: int, scheduler: str | None = None):
@@ -489,7 +515,7 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
 
         pending = dict(todo)
         for attempt in range(LOST_WORKER_RETRIES + 1):
-            lost = _run_pending(spec, pending, executor, jobs, scheduler, cache, results, tick)
+            lost = _run_pending(spec, pending, executor, jobs, scheduler, cache, results, tick, grouped=attempt == 0)
             pending = {k: pending[k] for k in lost}
             if not pending:
                 break

@@ -542,3 +542,21 @@ def test_a_task_resolves_to_the_configuration_its_key_was_computed_from():
         seen.setdefault(task.overrides, set()).add(id(config))
     assert all(len(ids) == 1 for ids in seen.values())  # shared, not resolved per strategy
     assert len({next(iter(ids)) for ids in seen.values()}) == len(seen)  # one per axis combination
+
+
+def test_an_axis_combinations_tasks_go_to_a_worker_together():
+    """Submissions group a combination's strategies and identifiers (one worker resolves its
+    configuration once), no more than GROUP_MAX, every task exactly once; a matrix's cases one by one."""
+    from rig import campaign
+
+    spec = load_spec(CONFIGS / "campaigns" / "sensitivity.toml")
+    pending = dict(zip(spec.keys, spec.tasks, strict=True))
+    groups = campaign._groups(spec, pending)
+    assert sorted(k for g in groups for k in g) == sorted(pending)
+    assert all(1 <= len(g) <= campaign.GROUP_MAX for g in groups)
+    for g in groups:
+        assert len({campaign._axes_only(pending[k].overrides) for k in g}) == 1
+    assert len(groups) < len(pending)  # (its combinations have more than one strategy)
+    matrix = load_spec(CONFIGS / "campaigns" / "robustness.toml")
+    some = dict(list(zip(matrix.keys, matrix.tasks, strict=True))[:20])
+    assert campaign._groups(matrix, some) == [(k,) for k in some]
