@@ -293,9 +293,18 @@ def summary_rows(results: dict) -> list[dict]:
         lg["whole_chunks"]["cpu_s_per_s_of_data"] <= 0.05)
     rg = d["ring"]
     best = rg["best_baseline"]
+    # the honest number and why (the alternative to 5 x): a push after the producer's 1 ms
+    # sleep runs on cold caches, the ring's compiled store and the pipe's write alike; what the ring
+    # does that the others do not shows when the consumer stalls
+    stall = rg["consumer_stall"]
+    why = (f"{rg['push_p99_ratio']:.2f} x: after the producer's sleep a push runs on cold caches, "
+           f"ring ({rg['paced']['ring']['push_p50_us']:.1f} us p50) and pipe "
+           f"({rg['paced']['pipe']['push_p50_us']:.1f} us) alike (the harness alone: "
+           f"{rg['floor']['push_p99_us']:.2f} us p99); consumer stalled {stall['stall_s']:g} s, push max: "
+           + ", ".join(f"{k} {stall[k]['push_max_us']:.0f} us" for k in ("ring", "pipe", "queue", "shm+lock")))
     row("ring between processes", "push p99 (us) of a 1 kHz producer paced like the loop, median of runs",
         rg["paced"]["ring"]["push_p99_us"], best, rg["paced"][best]["push_p99_us"], rg["push_p99_ratio"],
-        ">= 5 x the best baseline", rg["push_p99_ratio"] >= rg["targets"]["push_p99_ratio_min"])
+        ">= 5 x the best baseline", rg["push_p99_ratio"] >= rg["targets"]["push_p99_ratio_min"], ratio_text=why)
     dec = d["decode"]
     row("frame decoding", "frames per s", dec["frames_per_s_large_reads"], "frame by frame",
         dec["frames_per_s_frame_by_frame"], dec["ratio"], ">= 20 kHz of frames", dec["frames_per_s_large_reads"] >= 2e4)
