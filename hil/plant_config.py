@@ -7,6 +7,8 @@ which the configuration loader in `rig` enforces; `__post_init__` checks what a 
 
 from __future__ import annotations
 
+import cmath
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -149,3 +151,60 @@ class PlantConfig:
     def linear_stiffness_n_m(self) -> float:
         """Slope of the spring table at zero deflection (N/m), for the linearised plant."""
         return slope_at_zero(self.spring.deflection_m, self.spring.force_n)
+
+
+def _steepest(xs, ys) -> float:
+    """The table's steepest segment (its largest slope)."""
+    return max(abs((ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i])) for i in range(len(xs) - 1))
+
+
+def _rk4_stable(z: complex) -> bool:
+    """Whether classic RK4 keeps a mode of eigenvalue z (times its step) from growing."""
+    return abs(1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24) <= 1.0 + 1e-12
+
+
+def _modes(plant: PlantConfig) -> list[tuple[str, list[complex]]]:
+    """The plant's fastest linearised modes, each with its eigenvalues (1/s): the wheel on the tyre
+    and the steepest stretch of the spring and damper tables, the body on the suspension, the
+    vibrator's servo and the damper's valve."""
+    k_s = _steepest(plant.spring.deflection_m, plant.spring.force_n)
+    c_s = max(_steepest(plant.damper.velocity_m_s, plant.damper.force_min_n),
+              _steepest(plant.damper.velocity_m_s, plant.damper.force_max_n))
+
+    def pair(m: float, k: float, c: float) -> list[complex]:
+        root = cmath.sqrt((c / m) ** 2 - 4.0 * k / m)
+        return [(-c / m + root) / 2.0, (-c / m - root) / 2.0]
+
+    w = 2.0 * math.pi * plant.vibrator.natural_frequency_hz
+    return [(f"the wheel's mode (unsprung mass {plant.unsprung_mass_kg:g} kg on a tyre of "
+             f"{plant.tyre.stiffness_n_m:g} N/m and the suspension)",
+             pair(plant.unsprung_mass_kg, plant.tyre.stiffness_n_m + k_s, plant.tyre.damping_ns_m + c_s)),
+            (f"the body's mode (sprung mass {plant.sprung_mass_kg:g} kg on the suspension)",
+             pair(plant.sprung_mass_kg, k_s, c_s)),
+            (f"the vibrator's servo ({plant.vibrator.natural_frequency_hz:g} Hz)",
+             pair(1.0, w * w, 2.0 * plant.vibrator.damping_ratio * w)),
+            (f"the damper's valve (time constant {plant.damper.valve_time_constant_s:g} s)",
+             [complex(-1.0 / plant.damper.valve_time_constant_s)])]
+
+
+def integration_problem(plant: PlantConfig, sample_rate_hz: float) -> str | None:
+    """Why the plant's integrator (RK4, plant.substeps steps a sample) would diverge at this sample
+    rate, or None. A mode beyond its stability limit grows without bound within a few samples: the
+    session's signals become infinite, then NaN (a 0.01 kg wheel on the default tyre, or a 41 kg one
+    on a 1e9 N/m tyre, at 1 kHz and one substep)."""
+    def stable(eigenvalues: list[complex], substeps: int) -> bool:
+        h = 1.0 / (sample_rate_hz * substeps)
+        return all(_rk4_stable(h * lam) for lam in eigenvalues)
+
+    for what, eigenvalues in _modes(plant):
+        if stable(eigenvalues, plant.substeps):
+            continue
+        needed = plant.substeps
+        while needed < 1000 and not stable(eigenvalues, needed):
+            needed = min(1000, needed * 2)
+        fix = (f"raise plant.substeps to {needed} or more" if stable(eigenvalues, needed)
+               else "no substeps up to 1000 integrate it")
+        return (f"{what} is beyond what its integrator (RK4, {plant.substeps} substep(s) a sample at "
+                f"{sample_rate_hz:g} Hz) integrates stably: the session would diverge; {fix}, or the "
+                f"sample rate")
+    return None

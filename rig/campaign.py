@@ -23,6 +23,7 @@ import itertools
 import json
 import math
 import shutil
+import sys
 import tempfile
 import threading
 import tomllib
@@ -131,7 +132,7 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
         if any(isinstance(v, list | dict) for v in values):  # (its rows, plots and cache keys take scalars)
             raise SpecError(path, where, "values: numbers, strings or booleans; a list-valued key (such as "
                                          "profile.frequencies_hz) cannot be an axis: set it in [campaign] set")
-        if len({json.dumps(v) for v in values}) != len(values):
+        if len({_same_value(v) for v in values}) != len(values):
             raise SpecError(path, where, "values: a value given twice (its tasks would be run twice)")
     elif "range" in entry:
         values = _generated(path, where, entry, "range", "{start = A, stop = B, num = N}", "num",
@@ -146,9 +147,22 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
     return Axis(key, tuple(values))
 
 
+def _same_value(v) -> str:
+    """What makes two axis values the same task: 300 and 300.0 are one value (the configuration
+    takes both as 300.0), true and 1 are not."""
+    return json.dumps(float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
+
+
+def _whole(value) -> bool:
+    """An integer, and not a boolean (TOML's true is Python's 1)."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _generated(path: Path, where: str, entry: dict, form: str, usage: str, count_key: str, make) -> list[float]:
     """The values of an axis given as a generated form (range, random): `make(table, count)`."""
     table = entry[form]
+    if isinstance(table, dict) and count_key in table and not _whole(table[count_key]):
+        raise SpecError(path, where, f"{form}: {count_key} must be a whole number, got {table[count_key]!r}")
     try:
         count = int(table[count_key])
         values = [float(v) for v in make(table, count)] if count >= 1 else []
@@ -186,6 +200,22 @@ def _campaign_table(path: Path) -> dict:
     for entry in ("axis", "set", "strategies", "identifiers", "metrics"):
         if entry in c and not isinstance(c[entry], list):
             raise SpecError(path, entry, "must be a list" + (" of [[campaign.axis]] tables" if entry == "axis" else ""))
+    for entry in ("set", "strategies", "identifiers", "metrics"):
+        odd = [v for v in c.get(entry, []) if not isinstance(v, str)]
+        if odd:
+            raise SpecError(path, entry, "a list of strings" + (' "section.key=value"' if entry == "set" else "")
+                            + f", got {odd[0]!r}")
+    bad_set = [v for v in c.get("set", []) if "=" not in v]
+    if bad_set:
+        raise SpecError(path, "set", f'each entry is "section.key=value", got {bad_set[0]!r}')
+    if "seed" in c and not (_whole(c["seed"]) and c["seed"] >= 0):
+        raise SpecError(path, "seed", f"a whole number >= 0, got {c['seed']!r}")
+    if "duration_s" in c and not (isinstance(c["duration_s"], int | float) and not isinstance(c["duration_s"], bool)
+                                  and math.isfinite(c["duration_s"]) and c["duration_s"] > 0):
+        raise SpecError(path, "duration_s", f"a number of seconds > 0, got {c['duration_s']!r}")
+    for entry in ("name", "base", "profile"):
+        if entry in c and not isinstance(c[entry], str):
+            raise SpecError(path, entry, f"a string, got {c[entry]!r}")
     if any(not isinstance(a, dict) for a in c.get("axis", [])):
         raise SpecError(path, "axis", "each axis is a [[campaign.axis]] table")
     return c
@@ -218,11 +248,12 @@ def _choices(path: Path, c: dict, matrix: MatrixSettings | None) -> tuple[tuple,
     for ident in identifiers:
         if ident not in ESTIMATORS:
             raise SpecError(path, "identifiers", f"{ident!r}: expected some of {', '.join(ESTIMATORS)}")
-    for entry, values in (("strategies", strategies), ("identifiers", identifiers)):
-        if len(set(values)) != len(values):
-            raise SpecError(path, entry, "a value given twice (its tasks would be run twice)")
     known = campaign_matrix.METRICS if matrix else METRICS
     metrics = tuple(c.get("metrics", list(known)))
+    for entry, values in (("strategies", strategies), ("identifiers", identifiers), ("metrics", metrics)):
+        if len(set(values)) != len(values):
+            raise SpecError(path, entry, "a value given twice" + ("" if entry == "metrics" else
+                                                                 " (its tasks would be run twice)"))
     for m in metrics:
         if m not in known:
             raise SpecError(path, "metrics", f"{m!r}: expected some of {', '.join(known)}")
@@ -246,6 +277,10 @@ def _resolved_combination(spec: Spec, overrides: tuple):
             where, message = (f"axis {exc.key!r}" if exc.key in axis_keys else f"set {exc.key!r}"), exc.message
         elif exc.source in SPEC_ENTRY_OF_FLAG:
             where, message = SPEC_ENTRY_OF_FLAG[exc.source], exc.message
+        elif overrides and _base_loads(spec):  # a check across keys that these axis values fail on a
+            # base that loads (a plant the integrator cannot step): named by them, the key by the check
+            where = "axes " + ", ".join(f"{k} = {v!r}" for k, v in overrides)
+            message = f"{exc.key}: {exc.message}"
         else:  # the base configuration's own files
             where, message = "base", str(exc)
         raise SpecError(spec.path, where, message) from None
@@ -255,6 +290,16 @@ def _resolved_combination(spec: Spec, overrides: tuple):
             raise SpecError(spec.path, "matrix.amplitudes_mm", f"{1000 * max(spec.matrix.amplitudes_m):g} mm is "
                                                                f"beyond the vibrator's stroke ({1000 * stroke:g} mm)")
     return config, any(issubclass(w.category, CalibrationWarning) for w in caught)
+
+
+def _base_loads(spec: Spec) -> bool:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CalibrationWarning)
+            load_config(spec.base, list(spec.sets), profile=spec.profile, duration_s=spec.duration_s)
+    except ConfigError:
+        return False
+    return True
 
 
 def load_spec(path: str | Path) -> Spec:
@@ -357,6 +402,10 @@ def session_metrics_of(config, strategy: str, identifier: str | None) -> dict:
     signals = rb.simulate(config, make_damping(config, strategy, identifier=identifier))
     fs = config.session.sample_rate_hz
     sig = {name: signals[name] for name in ("time", "a_body", "defl_susp", "defl_tyre")}
+    for name in ("a_body", "defl_susp", "defl_tyre"):
+        bad = np.flatnonzero(~np.isfinite(sig[name]))
+        if bad.size:  # a metric of it would be NaN, or a number from an integration gone wrong
+            raise FloatingPointError(f"the session diverged: {name} is not finite from t = {bad[0] / fs:.3f} s")
     return session_metrics(sig, None, {"damping": signals["u"]}, None, fs, config.plant.tyre.stiffness_n_m)
 
 
@@ -369,7 +418,11 @@ def run_task(args: tuple) -> dict:
             m = campaign_matrix.run(config, task.overrides, task.identifier, spec.matrix)
             return {"metrics": {k: float(m[k]) for k in spec.metrics}, "error": ""}
         m = session_metrics_of(config, task.strategy, task.identifier)
-        return {"metrics": {k: float(m.get(k, math.nan)) for k in spec.metrics}, "error": ""}
+        metrics = {k: float(m.get(k, math.nan)) for k in spec.metrics}
+        missing = [k for k, v in metrics.items() if math.isnan(v)]
+        if missing:  # a row of NaNs is no result: recorded as failed, and tried again by a rerun
+            return {"metrics": metrics, "error": f"no value for {', '.join(missing)}"}
+        return {"metrics": metrics, "error": ""}
     except Exception as exc:  # noqa: BLE001 - recorded with the task, the campaign goes on
         return _failed(spec, f"{type(exc).__name__}: {exc}")
 
@@ -379,13 +432,17 @@ def _failed(spec: Spec, error: str) -> dict:
 
 
 def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler: str | None, cache: Path,
-                 results: dict, tick: Callable[[], None], grouped: bool = True) -> dict:
+                 results: dict, tick: Callable[[], None], grouped: bool = True) -> tuple[dict, set]:
     """Run the pending tasks ({key: task}) on a new executor, each result into `results` and the
-    cache as it comes; returns {key: exception} of the tasks whose local worker process died (the pool
-    is broken then: every task still in it is lost, not only the one that was running). `grouped`:
-    in submissions of an axis combination's tasks (see `_groups`), else one by one (a retry: a task
-    that kills its worker then loses no other with it)."""
+    cache as it comes. Returns ({key: exception} of the tasks whose local worker process died, the
+    keys that were running then): the pool is broken then, and every task still in it is lost, not
+    only the ones that were running. A process pool hands out its submissions in order, at most one
+    a worker and one more queued, so the running ones are the first jobs + 1 submissions not done when
+    it broke. `grouped`: in submissions of an axis combination's tasks (see `_groups`), else one by
+    one (a retry: a task that kills its worker then loses no other with it)."""
     lost = {}
+    done: set[tuple] = set()
+    running: set[str] = set()
     # each task goes with the spec less its axes' values, tasks and keys, which no task reads (its
     # own values are in its overrides): with them every submission pickled the whole campaign
     # (12 kB a task at 200 tasks, 600 kB at 10 000: the main process's pickling grew with the
@@ -400,10 +457,14 @@ def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler:
             try:
                 group = fut.result()
             except cf.process.BrokenProcessPool as exc:
+                if not lost:  # the first sign of the break: what was running then
+                    unfinished = [sub for sub in submissions if sub not in done]
+                    running = {k for sub in unfinished[:jobs + 1] for k in sub}
                 lost.update((k, exc) for k in keys)
                 continue
             except Exception as exc:  # noqa: BLE001 - e.g. Dask's worker lost after its retries: recorded
                 group = [_failed(spec, f"{type(exc).__name__}: {exc}")] * len(keys)
+            done.add(keys)
             for key, result in zip(keys, group, strict=True):
                 if not result["error"]:  # errors are not cached: a rerun tries them again
                     tmp = cache / f"{key}.json.tmp"
@@ -413,7 +474,43 @@ def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler:
                 tick()
     finally:
         close()
-    return lost
+    return lost, running
+
+
+def _with_retries(pending: dict, run_round: Callable[[dict, bool], tuple[dict, set]]) -> dict[str, str]:
+    """Run rounds (`run_round(pending, grouped)` -> lost, running: see `_run_pending`) until no task
+    is pending; returns {key: why} of the tasks given up. Counted per task: how often it was running
+    when its pool broke. A task running at LOST_WORKER_RETRIES breaks runs next alone, and is given
+    up if its pool breaks then too: it takes its worker down. The tasks that were merely in a broken
+    pool run again however often that happens (a worker killed three times by the OOM killer failed
+    every task still queued while the retries were counted per pool), the least suspected first."""
+    suspected: dict[str, int] = {}
+    given_up: dict[str, str] = {}
+    grouped = True
+    while pending:
+        light = sorted((k for k in pending if suspected.get(k, 0) < LOST_WORKER_RETRIES),
+                       key=lambda k: suspected.get(k, 0))
+        batch = {k: pending[k] for k in (light or [next(iter(pending))])}  # else a suspect alone
+        lost, running = run_round(batch, grouped)
+        grouped = False  # retries one by one: a task that kills its worker loses no other with it
+        for key in running:
+            suspected[key] = suspected.get(key, 0) + 1
+        for key in lost:
+            if suspected.get(key, 0) > LOST_WORKER_RETRIES:
+                given_up[key] = (f"its worker died each of the {suspected[key]} times it ran, the last time "
+                                 f"alone: {type(lost[key]).__name__}: {lost[key]}")
+        pending = {k: v for k, v in pending.items() if (k not in batch or k in lost) and k not in given_up}
+        if lost:
+            n_up = sum(1 for k in lost if k in given_up)
+            _say(f"{len(lost)} tasks lost their worker process ({next(iter(lost.values()))}): "
+                 + (f"{n_up} recorded as failed (their worker died each time they ran), " if n_up else "")
+                 + (f"running {len(pending)} again in new workers" if pending else "none left"))
+    return given_up
+
+
+def _say(message: str) -> None:
+    """A note on the campaign's progress for its user (stderr), not a Python warning with its source line."""
+    print(f"rig campaign: {message}", file=sys.stderr, flush=True)
 
 
 GROUP_MAX = 8  # tasks of one axis combination sent together, at most
@@ -513,18 +610,10 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
             if progress is not None:
                 progress(len(results), total)
 
-        pending = dict(todo)
-        for attempt in range(LOST_WORKER_RETRIES + 1):
-            lost = _run_pending(spec, pending, executor, jobs, scheduler, cache, results, tick, grouped=attempt == 0)
-            pending = {k: pending[k] for k in lost}
-            if not pending:
-                break
-            final = attempt == LOST_WORKER_RETRIES
-            warnings.warn(f"{len(pending)} tasks lost their worker process ({next(iter(lost.values()))}): "
-                          + ("recorded as failed" if final else "running them again in new workers"), stacklevel=2)
-        for key, exc in lost.items():  # lost on every attempt
-            results[key] = _failed(spec, f"lost its worker {LOST_WORKER_RETRIES + 1} times: "
-                                         f"{type(exc).__name__}: {exc}")
+        given_up = _with_retries(dict(todo), lambda pending, grouped: _run_pending(
+            spec, pending, executor, jobs, scheduler, cache, results, tick, grouped=grouped))
+        for key, why in given_up.items():
+            results[key] = _failed(spec, why)
         tick()
     rows = []
     for key, t in zip(keys, spec.tasks, strict=True):

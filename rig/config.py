@@ -24,7 +24,7 @@ import tomli_w
 from controller.config import ControllerConfig
 from daq.config import DaqConfig
 from hil.emulator_config import EmulatorConfig
-from hil.plant_config import PlantConfig
+from hil.plant_config import PlantConfig, integration_problem
 from hil.profiles import PROFILE_KINDS
 from hil.sensors import SensorConfig
 
@@ -320,6 +320,10 @@ def build_config(data: dict, sources: dict[str, str], source: str) -> Config:
         key = "emulator.realtime_priority"
         raise ConfigError(_where(key, sources, source), key,
                           f"{emu_priority} must be below run.realtime_priority ({rt_priority})")
+    problem = integration_problem(built["plant"], built["session"].sample_rate_hz)
+    if problem is not None:  # refused here, not found as NaN signals after the session
+        key = "plant.substeps"
+        raise ConfigError(_where(key, sources, source), key, problem)
     sw = built["controller"].switching
     if sw.source == "config" and sw.calibrated_plant:
         this_plant = plant_fingerprint(built["plant"])

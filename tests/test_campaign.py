@@ -443,7 +443,7 @@ def test_a_lost_local_worker_is_replaced_and_its_tasks_run_again(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, stderr
-    assert "lost their worker process" in stderr and "running them again" in stderr
+    assert "lost their worker process" in stderr and "again in new workers" in stderr
     rows = table(out).to_pylist()
     assert len(rows) == total and all(r["error"] == "" for r in rows)
     assert f"{total} tasks ran, 0 were done already, 0 failed" in stdout.replace("\n", " ")
@@ -560,3 +560,66 @@ def test_an_axis_combinations_tasks_go_to_a_worker_together():
     matrix = load_spec(CONFIGS / "campaigns" / "robustness.toml")
     some = dict(list(zip(matrix.keys, matrix.tasks, strict=True))[:20])
     assert campaign._groups(matrix, some) == [(k,) for k in some]
+
+
+def test_tasks_in_a_broken_pool_run_again_however_often_it_breaks():
+    """Retries count per task, by when it was running as its pool broke: three workers killed (the
+    OOM killer) fail no task that was only queued or running beside them; a task that takes its
+    worker down is given up, the last time run alone, and loses no other task."""
+    from rig import campaign
+
+    exc = RuntimeError("pool broke")
+    rounds = []
+
+    def three_outside_kills(pending, grouped):
+        rounds.append((list(pending), grouped))
+        keys = list(pending)
+        if len(rounds) <= 3:  # each kill: the first one done, the next two running, the rest queued
+            return {k: exc for k in keys[1:]}, set(keys[1:3])
+        return {}, set()
+
+    assert campaign._with_retries({f"t{i}": i for i in range(20)}, three_outside_kills) == {}
+    assert [g for _, g in rounds] == [True, False, False, False]  # grouped first, retries one by one
+
+    def a_killer(pending, grouped):  # the pool hands out in order, two workers: t3 takes its own down
+        keys = list(pending)
+        if "t3" not in keys:
+            return {}, set()
+        at = keys.index("t3")
+        return {k: exc for k in keys[max(at - 1, 0):]}, set(keys[max(at - 1, 0):at + 2])
+
+    given_up = campaign._with_retries({f"t{i}": i for i in range(8)}, a_killer)
+    assert set(given_up) == {"t3"} and "the last time alone" in given_up["t3"]
+
+
+def test_a_diverging_session_is_a_failed_task_and_a_plant_the_integrator_cannot_step_is_refused(tmp_path):
+    """A configuration whose fastest mode is beyond the RK4 step's stability is refused before
+    anything runs (it diverged into NaN rows, counted as successes); a session that still goes
+    non-finite is recorded as failed, with where, not as a row of NaNs."""
+    import numpy as np
+
+    from rig import campaign
+    from rig.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=r"plant.substeps: the wheel's mode .* raise plant.substeps to \d+"):
+        load_config(None, ["plant.unsprung_mass_kg=0.01"])
+    with pytest.raises(ConfigError, match="the damper's valve"):
+        load_config(None, ["plant.damper.valve_time_constant_s=0.0001"])
+    load_config(None, ["plant.unsprung_mass_kg=0.01", "plant.substeps=256"])  # stepped finely enough
+    spec = tmp_path / "unstable.toml"
+    spec.write_text(f'[campaign]\nbase = "{CONFIGS / "mock.toml"}"\nduration_s = 1.0\n'
+                    '[[campaign.axis]]\nkey = "plant.tyre.stiffness_n_m"\nvalues = [2.9e5, 1.0e9]\n')
+    with pytest.raises(SpecError, match=r"axes plant.tyre.stiffness_n_m = 1000000000.0: plant.substeps: the wheel's"):
+        load_spec(spec)
+
+    def diverged(config, strategy, identifier):  # as a session does whose signals overflow
+        raise FloatingPointError("the session diverged: defl_tyre is not finite from t = 0.123 s")
+
+    ok = load_spec(CONFIGS / "campaigns" / "sensitivity.toml")
+    original = campaign.session_metrics_of
+    campaign.session_metrics_of = diverged
+    try:
+        r = campaign.run_task((ok, ok.tasks[0]))
+    finally:
+        campaign.session_metrics_of = original
+    assert "diverged" in r["error"] and all(np.isnan(v) for v in r["metrics"].values())
