@@ -24,7 +24,6 @@ import json
 import math
 import shutil
 import sys
-import tempfile
 import threading
 import tomllib
 import warnings
@@ -557,7 +556,10 @@ def make_executor(kind: str, jobs: int, scheduler: str | None = None):
             # (Dask's default, $TMPDIR/dask-scratch-space, outlives every run)
             import dask
 
-            scratch = tempfile.mkdtemp(prefix="rig-campaign-dask-")
+            from .campaign_pool import remove_stale_scratch, scratch_dir
+
+            remove_stale_scratch()
+            scratch = scratch_dir("dask")
             with dask.config.set({"temporary-directory": scratch}):  # the scheduler's (made here)
                 cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
                                        dashboard_address=None, local_directory=scratch,
@@ -589,12 +591,21 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
     cache.mkdir(exist_ok=True)
     keys = spec.keys
     results: dict[str, dict] = {}
+    unreadable = []
     for key in keys:
         path = cache / f"{key}.json"
         if path.exists():
-            cached_result = json.loads(path.read_text())
-            if all(m in cached_result["metrics"] for m in spec.metrics):  # else: a metric added since
+            try:
+                cached_result = json.loads(path.read_text())
+                complete = all(m in cached_result["metrics"] for m in spec.metrics)  # else: a metric added since
+            except (ValueError, KeyError, TypeError):  # (written whole and renamed: a damaged copy, say)
+                unreadable.append(path.name)
+                continue
+            if complete:
                 results[key] = cached_result
+    if unreadable:
+        _say(f"{len(unreadable)} cached results in {cache} could not be read (the first: {unreadable[0]}): "
+             "those tasks run again")
     todo = [(k, t) for k, t in zip(keys, spec.tasks, strict=True) if k not in results]
     cached = len(spec.tasks) - len(todo)
     if progress is not None:

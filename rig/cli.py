@@ -864,6 +864,17 @@ def cmd_campaign(args) -> int:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     if args.scheduler and args.executor != "dask":
         raise UsageError("--scheduler needs --executor dask")
+    # a kill (SIGTERM) ends the campaign as Ctrl-C does, from its start (the spec's check of a large
+    # campaign takes seconds): its executor closed, a Dask cluster's scratch space and the process
+    # pool's files removed (killed outright they stayed in /tmp: see campaign_pool.scratch_dir)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return _campaign(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _campaign(args) -> int:
     if args.executor == "local":
         from .campaign_pool import prestart
 
@@ -882,16 +893,10 @@ def cmd_campaign(args) -> int:
         shape = (f"{shape} axis values x " if shape else "") + f"{len(spec.strategies)} strategies"
     console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({shape} x {len(spec.identifiers)} identifiers), "
                   f"{args.executor} executor, {args.jobs} workers")
-    # a kill (SIGTERM) ends the campaign as Ctrl-C does: its executor closed, a Dask cluster's scratch
-    # space and the process pool's files removed (killed outright they stayed in /tmp)
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        with _progress_bar() as bar:
-            task = bar.add_task("campaign", total=len(spec.tasks))
-            result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
-                                  progress=lambda done, total: bar.update(task, completed=done, total=total))
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with _progress_bar() as bar:
+        task = bar.add_task("campaign", total=len(spec.tasks))
+        result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
+                              progress=lambda done, total: bar.update(task, completed=done, total=total))
     console.print(f"{result.ran} tasks ran, {result.cached} were done already, {result.failed} failed; "
                   f"wrote {Path(args.out) / 'results.parquet'} and summary.md")
     return 1 if result.failed else 0

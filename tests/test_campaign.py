@@ -234,8 +234,8 @@ def test_dask_local_cluster_gives_the_local_table_row_for_row(tmp_path, monkeypa
     result = run_campaign(spec, tmp_path / "dask", executor="dask", jobs=2)
     assert result.ran == 4 and result.failed == 0
     assert table(tmp_path / "dask").equals(table(tmp_path / "local"))
-    # (multiprocessing's own pymp-* directory goes when this interpreter exits)
-    assert [p.name for p in tmp.iterdir() if not p.name.startswith("pymp-")] == []
+    # (multiprocessing's own directory goes when this interpreter exits)
+    assert [p.name for p in tmp.iterdir() if not p.name.startswith(("pymp-", "rig-mp-"))] == []
 
 
 def test_the_shipped_specs_load():
@@ -366,7 +366,7 @@ def test_local_workers_start_with_the_kernels_loaded():
     assert all(s == {"plant": True, "controller": True, "frozen": True} for s in states), states
 
 
-def _start_campaign(tmp_path: Path, n_values: int, duration_s: float, jobs: int = 2):
+def _start_campaign(tmp_path: Path, n_values: int, duration_s: float, jobs: int = 2, env: dict | None = None):
     """`rig campaign` in its own process on n_values x 2 tasks; (process, out, total tasks) once three
     results are on disk (what a kill half-way needs)."""
     import subprocess
@@ -378,7 +378,8 @@ def _start_campaign(tmp_path: Path, n_values: int, duration_s: float, jobs: int 
     path.write_text(path.read_text().replace("duration_s = 2.0", f"duration_s = {duration_s}"))
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs",
-                             str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, **(env or {})})
     deadline = time.monotonic() + 240.0  # a cold numba cache compiles first
     while len(list((out / "tasks").glob("*.json"))) < 3 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
@@ -386,15 +387,21 @@ def _start_campaign(tmp_path: Path, n_values: int, duration_s: float, jobs: int 
 
 
 @pytest.mark.timeout(300)
-def test_a_campaign_killed_outright_leaves_no_process_behind(tmp_path):
+def test_a_campaign_killed_outright_leaves_no_process_behind(tmp_path, monkeypatch):
     """SIGKILL of `rig campaign` alone (not its process group): its fork server, workers and
-    resource tracker end by themselves (the workers watch the campaign's process)."""
+    resource tracker end by themselves (the workers watch the campaign's process); its scratch
+    directory, which nothing could remove, the next campaign removes."""
     import signal
+    import tempfile
     import time
 
     import psutil
 
-    proc, out, total = _start_campaign(tmp_path, 40, 40.0)
+    from rig.campaign_pool import remove_stale_scratch
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    proc, out, total = _start_campaign(tmp_path, 40, 40.0, env={"TMPDIR": str(tmp)})
     descendants = []
     try:
         assert proc.poll() is None, "the campaign ended before the kill: nothing was tested"
@@ -420,6 +427,10 @@ def test_a_campaign_killed_outright_leaves_no_process_behind(tmp_path):
             except psutil.NoSuchProcess:
                 pass
     assert 0 < len(list((out / "tasks").glob("*.json"))) < total
+    left = [p.name for p in tmp.iterdir()]
+    assert len(left) == 1 and left[0].startswith(f"rig-mp-{proc.pid}-"), left
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    assert remove_stale_scratch() == 1 and not any(tmp.iterdir())
 
 
 @pytest.mark.timeout(300)
@@ -623,3 +634,16 @@ def test_a_diverging_session_is_a_failed_task_and_a_plant_the_integrator_cannot_
     finally:
         campaign.session_metrics_of = original
     assert "diverged" in r["error"] and all(np.isnan(v) for v in r["metrics"].values())
+
+
+def test_a_damaged_cached_result_is_run_again(tmp_path, capsys):
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    first = run_campaign(spec, tmp_path / "out", jobs=1)
+    before = table(tmp_path / "out")
+    cached = sorted((tmp_path / "out" / "tasks").glob("*.json"))
+    cached[0].write_text('{"metrics": {"rms_dyn')  # cut short
+    cached[1].write_text("[]")
+    again = run_campaign(spec, tmp_path / "out", jobs=1)
+    assert again.ran == 2 and again.cached == first.ran - 2 and again.failed == 0
+    assert "2 cached results" in capsys.readouterr().err
+    assert table(tmp_path / "out").equals(before)  # the same table, the damaged results made again
