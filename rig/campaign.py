@@ -16,6 +16,7 @@ Executors are `concurrent.futures.Executor`s: local processes by default, or Das
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import functools
 import hashlib
@@ -372,8 +373,12 @@ def _resolved_quietly(base: Path, overrides: tuple[str, ...], profile: str | Non
 
 def task_key(config_toml: str, task: Task, version: str, matrix: MatrixSettings | None = None) -> str:
     """The cache key: what the result depends on (the resolved configuration, the strategy, the
-    identifier, a matrix case and the matrix's settings, the code), and nothing else."""
-    parts = [config_toml, task.strategy, task.identifier, version]
+    identifier, a matrix case and the matrix's settings, the code), and nothing else: a fixed
+    setting runs no identifier, so its tasks of every identifier share one key, and run once."""
+    from .strategies import CLOSED_LOOP_MODES
+
+    identifier = task.identifier if task.strategy in CLOSED_LOOP_MODES or matrix is not None else ""
+    parts = [config_toml, task.strategy, identifier, version]
     if matrix is not None:
         parts += [repr(matrix)] + [f"{k}={v!r}" for k, v in task.overrides if k.startswith(campaign_matrix.PREFIX)]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
@@ -608,6 +613,7 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
              "those tasks run again")
     todo = [(k, t) for k, t in zip(keys, spec.tasks, strict=True) if k not in results]
     cached = len(spec.tasks) - len(todo)
+    rows_of = collections.Counter(keys)  # the rows each key's result fills
     if progress is not None:
         progress(cached, len(spec.tasks))
     if todo:
@@ -618,8 +624,8 @@ def run_campaign(spec: Spec, out: Path, executor: str = "local", jobs: int = 2, 
         total = len(spec.tasks)
 
         def tick() -> None:
-            if progress is not None:
-                progress(len(results), total)
+            if progress is not None:  # in tasks (rows): a fixed setting's result serves each identifier's row
+                progress(sum(rows_of[k] for k in results), total)
 
         given_up = _with_retries(dict(todo), lambda pending, grouped: _run_pending(
             spec, pending, executor, jobs, scheduler, cache, results, tick, grouped=grouped))
@@ -800,9 +806,11 @@ def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title:
     """Adaptive's `value` over two numeric axes, the worst over the others."""
     import matplotlib.pyplot as plt
 
-    grid = np.full((len(y.values), len(x.values)), np.nan)
-    for i, yv in enumerate(y.values):
-        for j, xv in enumerate(x.values):
+    # in the axes' order of value (a random axis lists its values as drawn)
+    xs, ys = sorted(x.values), sorted(y.values)
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for i, yv in enumerate(ys):
+        for j, xv in enumerate(xs):
             v = [r[value] for r in rows if r["strategy"] == "adaptive" and r[x.key] == xv and r[y.key] == yv
                  and math.isfinite(r.get(value, math.nan))]
             grid[i, j] = max(v) if v else np.nan
@@ -814,12 +822,15 @@ def _heat_map(path: Path, rows: list[dict], x: Axis, y: Axis, value: str, title:
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.9, 1.1)
     norm = TwoSlopeNorm(vcenter=1.0, vmin=min(lo, 0.999), vmax=max(hi, 1.001))
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="RdYlGn_r", norm=norm)
-    ax.set_xticks(range(len(x.values)), [f"{v:.4g}" for v in x.values])
-    ax.set_yticks(range(len(y.values)), [f"{v:.4g}" for v in y.values])
-    for i in range(grid.shape[0]):
-        for j in range(grid.shape[1]):
-            if np.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=8)
+    # labels that fit: every one on a short axis, about a dozen on a long one, the x labels slanted
+    step_x, step_y = max(1, len(xs) // 12), max(1, len(ys) // 12)
+    ax.set_xticks(range(0, len(xs), step_x), [f"{v:.4g}" for v in xs[::step_x]], rotation=45, ha="right")
+    ax.set_yticks(range(0, len(ys), step_y), [f"{v:.4g}" for v in ys[::step_y]])
+    if grid.size <= 100:  # a number in each cell while they are large enough to hold one
+        for i in range(grid.shape[0]):
+            for j in range(grid.shape[1]):
+                if np.isfinite(grid[i, j]):
+                    ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=8)
     ax.set_xlabel(x.key)
     ax.set_ylabel(y.key)
     ax.set_title(title, fontsize=9)

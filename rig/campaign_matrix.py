@@ -131,16 +131,17 @@ def summary(rows: list[dict]) -> list[str]:
         mine = [r for r in done if r[PREFIX + "criterion"] == criterion]
         passed = sum(1 for r in mine if r["passed"] == 1.0)
         lines.append(f"- {criterion}: {passed} of {len(mine)} cases meet every target")
-    lines += ["", "| criterion | step (Hz) | amplitude (mm) | right | switches | gain / envelope | configuration |",
-              "|---|---|---:|---:|---:|---:|---|"]
+    lines += ["", "| criterion | identifier | step (Hz) | amplitude (mm) | right | switches | gain / envelope | "
+              "configuration |", "|---|---|---|---:|---:|---:|---:|---|"]
     worst = sorted(done, key=lambda r: (r["passed"], r["right_fraction"], -r["gain_over_envelope"],
                                         -r["switches_after_settling"]))[:15]
     for r in worst:
         where = ", ".join(f"{k} = {v}" for k, v in r.items() if "." in k and not k.startswith(PREFIX)
                           and not k.endswith("_over_envelope")) or "-"
         right = r["right_fraction"]
-        lines.append(f"| {r[PREFIX + 'criterion']} | {r[PREFIX + 'f1_hz']:g} -> {r[PREFIX + 'f2_hz']:g} | "
-                     f"{1000 * r[PREFIX + 'amplitude_m']:g} | {100 * right:.1f} % | "
+        lines.append(f"| {r[PREFIX + 'criterion']} | {r['identifier']} | {r[PREFIX + 'f1_hz']:g} -> "
+                     f"{r[PREFIX + 'f2_hz']:g} | {1000 * r[PREFIX + 'amplitude_m']:g} | {100 * right:.1f} % | "
                      f"{r['switches_after_settling']:.0f} | {r['gain_over_envelope']:.3f} | {where} |"
-                     if math.isfinite(right) else f"| {r[PREFIX + 'criterion']} | - | - | - | - | - | {where} |")
+                     if math.isfinite(right) else
+                     f"| {r[PREFIX + 'criterion']} | {r['identifier']} | - | - | - | - | - | {where} |")
     return lines + [""]

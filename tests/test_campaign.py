@@ -647,3 +647,22 @@ def test_a_damaged_cached_result_is_run_again(tmp_path, capsys):
     assert again.ran == 2 and again.cached == first.ran - 2 and again.failed == 0
     assert "2 cached results" in capsys.readouterr().err
     assert table(tmp_path / "out").equals(before)  # the same table, the damaged results made again
+
+
+def test_a_fixed_setting_runs_once_for_every_identifier(tmp_path):
+    """min runs no identifier: its tasks of two identifiers share one key, run once, and fill both
+    rows alike; adaptive runs once per identifier."""
+    body = SMALL.replace('strategies = ["adaptive", "min"]',
+                         'strategies = ["adaptive", "min"]\nidentifiers = ["zero_crossing", "sogi_fll"]')
+    spec = load_spec(write_spec(tmp_path, body))
+    assert len(spec.tasks) == 8 and len(set(spec.keys)) == 6
+    ticks = []
+    result = run_campaign(spec, tmp_path / "out", jobs=2, progress=lambda done, total: ticks.append((done, total)))
+    assert result.failed == 0 and ticks[-1] == (8, 8)
+    assert len(list((tmp_path / "out" / "tasks").glob("*.json"))) == 6
+    rows = table(tmp_path / "out").to_pylist()
+    assert len(rows) == 8
+    for mass in (330.0, 400.0):
+        fixed = [r for r in rows if r["strategy"] == "min" and r["plant.sprung_mass_kg"] == mass]
+        assert {r["identifier"] for r in fixed} == {"zero_crossing", "sogi_fll"}
+        assert fixed[0]["rms_dynamic_tyre_load_n"] == fixed[1]["rms_dynamic_tyre_load_n"]
