@@ -28,6 +28,7 @@ import sys
 import threading
 import tomllib
 import warnings
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -302,14 +303,22 @@ def _base_loads(spec: Spec) -> bool:
     return True
 
 
+def _axis_rng(seed: int, entry: dict) -> np.random.Generator:
+    """A random axis's own stream, from the spec's seed and the axis's key: one axis's draws do not
+    move when another axis gets more or fewer (they did with one stream for all, and every cached
+    result of the other axes was lost), and n + 1 draws begin with the n drawn before."""
+    key = entry.get("key") if isinstance(entry, dict) else None
+    return np.random.default_rng([seed, zlib.crc32(str(key).encode())])
+
+
 def load_spec(path: str | Path) -> Spec:
     """Read and check the spec, and check every task's configuration: a bad spec is refused here,
     before anything runs."""
     path = Path(path)
     c = _campaign_table(path)
     base = (path.parent / c.get("base", "../mock.toml")).resolve()
-    rng = np.random.default_rng(int(c.get("seed", 0)))
-    axes = tuple(_axis(path, i, a, rng) for i, a in enumerate(c.get("axis", [])))
+    seed = int(c.get("seed", 0))
+    axes = tuple(_axis(path, i, a, _axis_rng(seed, a)) for i, a in enumerate(c.get("axis", [])))
     twice = sorted({a.key for a in axes if sum(b.key == a.key for b in axes) > 1})
     if twice:
         raise SpecError(path, f"axis {twice[0]!r}", "two axes name this key (one axis, with all its values)")

@@ -666,3 +666,25 @@ def test_a_fixed_setting_runs_once_for_every_identifier(tmp_path):
         fixed = [r for r in rows if r["strategy"] == "min" and r["plant.sprung_mass_kg"] == mass]
         assert {r["identifier"] for r in fixed} == {"zero_crossing", "sogi_fll"}
         assert fixed[0]["rms_dynamic_tyre_load_n"] == fixed[1]["rms_dynamic_tyre_load_n"]
+
+
+def test_a_random_axis_keeps_its_draws_when_another_axis_changes(tmp_path):
+    """Each random axis draws from its own stream (the spec's seed and its key): another axis's
+    count does not move its values, and one more draw of its own keeps the ones before."""
+    def spec(n_mass, n_friction):
+        return load_spec(write_spec(tmp_path, f'''strategies = ["min"]
+metrics = ["rms_dynamic_tyre_load_n"]
+[[campaign.axis]]
+key = "plant.sprung_mass_kg"
+random = {{ low = 300.0, high = 430.0, n = {n_mass} }}
+[[campaign.axis]]
+key = "plant.friction.coulomb_n"
+random = {{ low = 0.0, high = 140.0, n = {n_friction} }}
+'''))
+
+    a, b, c = spec(3, 4), spec(4, 4), spec(3, 5)
+    friction = {s: next(x.values for x in s.axes if x.key == "plant.friction.coulomb_n") for s in (a, b, c)}
+    mass = {s: next(x.values for x in s.axes if x.key == "plant.sprung_mass_kg") for s in (a, b, c)}
+    assert friction[a] == friction[b] and mass[a] == mass[c]
+    assert mass[b][:3] == mass[a] and friction[c][:4] == friction[a]
+    assert set(a.keys) < set(b.keys)  # every task of the smaller campaign is one of the larger's
