@@ -142,6 +142,15 @@ def estimate_block(common, core_s, core_p, disp, amp_s, amp_p, xs, f_out, amp_ou
         valid_out[i] = v
 
 
+def rate_problem(name: str, sample_rate_hz: float, f_max_hz: float) -> str | None:
+    """Why the named estimator cannot run at this sample rate up to f_max (it runs at the rate over
+    its decimation and needs f_max below 0.45 of that), or None."""
+    core_fs = sample_rate_hz / ESTIMATORS[name].decimation
+    if f_max_hz >= 0.45 * core_fs:
+        return f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz"
+    return None
+
+
 class Identifier:
     """A named estimator with its amplitude and gate, fed blocks of wheel acceleration."""
 
@@ -155,8 +164,9 @@ class Identifier:
         self.name = name
         self.sample_rate_hz = float(sample_rate_hz)
         core_fs = sample_rate_hz / est.decimation
-        if f_max_hz >= 0.45 * core_fs:
-            raise ValueError(f"{name} runs at {core_fs:g} Hz and cannot track up to {f_max_hz:g} Hz")
+        problem = rate_problem(name, sample_rate_hz, f_max_hz)
+        if problem:
+            raise ValueError(problem)
         self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
         wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,

@@ -293,6 +293,27 @@ def _resolved_combination(spec: Spec, overrides: tuple):
     return config, any(issubclass(w.category, CalibrationWarning) for w in caught)
 
 
+def _check_rates(spec: Spec, overrides: tuple, config) -> None:
+    """Refuse what every task of the combination would fail at: an identifier a closed-loop strategy
+    runs that cannot track the controller's range at the sample rate, or a rate the comfort metrics'
+    ISO 2631 weighting cannot be designed at (every task computes them)."""
+    from controller.identifier import rate_problem
+    from viewer.iso2631 import F2
+
+    from .strategies import CLOSED_LOOP_MODES
+
+    where = ("axes " + ", ".join(f"{k} = {v!r}" for k, v in overrides)) if overrides else "base"
+    fs = config.session.sample_rate_hz
+    if fs < 2.5 * F2:
+        raise SpecError(spec.path, where, f"session.sample_rate_hz = {fs:g}: the sessions' comfort metrics (ISO "
+                                          f"2631 W_k) need at least {2.5 * F2:g} Hz")
+    if any(s in CLOSED_LOOP_MODES for s in spec.strategies):
+        for ident in spec.identifiers:
+            problem = rate_problem(ident, fs, config.controller.max_frequency_hz)
+            if problem:
+                raise SpecError(spec.path, where, f"identifiers: {problem} (controller.max_frequency_hz)")
+
+
 def _base_loads(spec: Spec) -> bool:
     try:
         with warnings.catch_warnings():
@@ -333,6 +354,7 @@ def load_spec(path: str | Path) -> Spec:
     for combo in itertools.product(*(a.values for a in axes)):
         overrides = tuple(zip((a.key for a in axes), combo, strict=True))
         resolved[overrides], drift = _resolved_combination(spec, overrides)
+        _check_rates(spec, overrides, resolved[overrides])
         drifted += drift
         cases = campaign_matrix.cases(matrix, resolved[overrides]) if matrix else [()]
         tasks += [Task(overrides + case, s, ident) for case in cases for s in strategies for ident in identifiers]

@@ -150,20 +150,31 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
     assert "KeyboardInterrupt" not in err, err
 
 
+# what the spec's check cannot foresee: bump stops 0.2 mm away under an 8 Hz, 10 mm input, so stiff
+# (1e14 N/m^2) that the RK4 step diverges once the wheel reaches them (the check judges the linear
+# modes, the default's); the default stops (2e8) on the same input run
+NEAR_STOPS = ('"plant.bump_stops.compression_gap_m=0.0002", "plant.bump_stops.rebound_gap_m=0.0002", '
+              '"plant.friction.coulomb_n=0", "plant.friction.stribeck_n=0", "profile.frequencies_hz=[8.0]", '
+              '"profile.amplitude_m=0.01"')
+
+
 @pytest.mark.timeout(300)
 def test_a_failing_task_is_recorded_and_the_campaign_goes_on(tmp_path, capsys):
-    # a configuration that loads, and an identifier that cannot run on it (the notch runs at fs / 10:
-    # 100 Hz cannot track up to 60 Hz); fixed min needs no identifier and runs
-    spec = write_spec(tmp_path, 'set = ["controller.max_frequency_hz=60.0"]\nidentifiers = ["notch"]\n'
-                      + SMALL.replace("values = [330.0, 400.0]", "values = [330.0]"))
+    axis = SMALL.replace('key = "plant.sprung_mass_kg"\nvalues = [330.0, 400.0]',
+                         'key = "plant.bump_stops.coefficient_n_m2"\nvalues = [2.0e8, 1.0e14]')
+    spec = write_spec(tmp_path, f"set = [{NEAR_STOPS}]\n" + axis)
+    spec.write_text(spec.read_text().replace('profile = "road"', 'profile = "stepped"'))
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
-    assert "1 failed" in capsys.readouterr().out
+    assert "2 failed" in capsys.readouterr().out
     rows = table(tmp_path / "out").to_pylist()
-    by_strategy = {r["strategy"]: r for r in rows}
-    assert by_strategy["min"]["error"] == "" and by_strategy["min"]["rms_dynamic_tyre_load_n"] > 0
-    assert "cannot track" in by_strategy["adaptive"]["error"]
-    assert math.isnan(by_strategy["adaptive"]["rms_dynamic_tyre_load_n"])
+    for r in rows:
+        if r["plant.bump_stops.coefficient_n_m2"] == 2.0e8:
+            assert r["error"] == "" and r["rms_dynamic_tyre_load_n"] > 0
+        else:
+            assert r["error"].startswith("FloatingPointError: the session diverged: ") and " from t = " in r["error"]
+            assert math.isnan(r["rms_dynamic_tyre_load_n"])
     assert "Failed tasks" in (tmp_path / "out" / "summary.md").read_text()
+    assert len(list((tmp_path / "out" / "tasks").glob("*.json"))) == 2  # failures are not cached
 
 
 def test_run_task_records_an_error_instead_of_raising(tmp_path):
@@ -462,12 +473,14 @@ def test_a_lost_local_worker_is_replaced_and_its_tasks_run_again(tmp_path):
 
 @pytest.mark.timeout(300)
 def test_a_campaign_whose_every_task_fails_still_writes_its_summary(tmp_path):
-    """Every task fails (W_k needs 250 Hz; the sessions run at 200): the table and summary.md list
-    the errors, no plot is drawn of nothing, and the command says so and exits 1."""
-    spec = write_spec(tmp_path, 'set = ["session.sample_rate_hz=200.0"]\n' + SMALL)
+    """Every task fails (its sessions diverge on bump stops too stiff for the step, see the test
+    above): the table and summary.md list the errors, no plot is drawn of nothing, and the command
+    says so and exits 1."""
+    spec = write_spec(tmp_path, f'set = [{NEAR_STOPS}, "plant.bump_stops.coefficient_n_m2=1.0e14"]\n' + SMALL)
+    spec.write_text(spec.read_text().replace('profile = "road"', 'profile = "stepped"'))
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
     rows = table(tmp_path / "out").to_pylist()
-    assert rows and all("250 Hz" in r["error"] for r in rows)
+    assert rows and all("the session diverged" in r["error"] for r in rows)
     summary = (tmp_path / "out" / "summary.md").read_text()
     assert "Failed tasks" in summary and ".png" not in summary
 
@@ -603,13 +616,10 @@ def test_tasks_in_a_broken_pool_run_again_however_often_it_breaks():
     assert set(given_up) == {"t3"} and "the last time alone" in given_up["t3"]
 
 
-def test_a_diverging_session_is_a_failed_task_and_a_plant_the_integrator_cannot_step_is_refused(tmp_path):
+def test_a_plant_the_integrator_cannot_step_is_refused(tmp_path):
     """A configuration whose fastest mode is beyond the RK4 step's stability is refused before
-    anything runs (it diverged into NaN rows, counted as successes); a session that still goes
-    non-finite is recorded as failed, with where, not as a row of NaNs."""
-    import numpy as np
-
-    from rig import campaign
+    anything runs (it diverged into NaN rows, counted as successes); a session that diverges all the
+    same is a failed task (test_a_failing_task_is_recorded_and_the_campaign_goes_on)."""
     from rig.config import ConfigError, load_config
 
     with pytest.raises(ConfigError, match=r"plant.substeps: the wheel's mode .* raise plant.substeps to \d+"):
@@ -622,18 +632,6 @@ def test_a_diverging_session_is_a_failed_task_and_a_plant_the_integrator_cannot_
                     '[[campaign.axis]]\nkey = "plant.tyre.stiffness_n_m"\nvalues = [2.9e5, 1.0e9]\n')
     with pytest.raises(SpecError, match=r"axes plant.tyre.stiffness_n_m = 1000000000.0: plant.substeps: the wheel's"):
         load_spec(spec)
-
-    def diverged(config, strategy, identifier):  # as a session does whose signals overflow
-        raise FloatingPointError("the session diverged: defl_tyre is not finite from t = 0.123 s")
-
-    ok = load_spec(CONFIGS / "campaigns" / "sensitivity.toml")
-    original = campaign.session_metrics_of
-    campaign.session_metrics_of = diverged
-    try:
-        r = campaign.run_task((ok, ok.tasks[0]))
-    finally:
-        campaign.session_metrics_of = original
-    assert "diverged" in r["error"] and all(np.isnan(v) for v in r["metrics"].values())
 
 
 def test_a_damaged_cached_result_is_run_again(tmp_path, capsys):
@@ -688,3 +686,16 @@ random = {{ low = 0.0, high = 140.0, n = {n_friction} }}
     assert friction[a] == friction[b] and mass[a] == mass[c]
     assert mass[b][:3] == mass[a] and friction[c][:4] == friction[a]
     assert set(a.keys) < set(b.keys)  # every task of the smaller campaign is one of the larger's
+
+
+@pytest.mark.parametrize(("rate", "expected"), [
+    (200.0, r"axes session.sample_rate_hz = 200.0: .* comfort metrics \(ISO 2631 W_k\) need at least 250 Hz"),
+    (400.0, r"axes session.sample_rate_hz = 400.0: identifiers: sine_fit runs at 50 Hz and cannot track up to 25"),
+    (50.0, r"axes session.sample_rate_hz = 50.0: plant.substeps: the vibrator's servo")])
+def test_a_rate_every_task_would_fail_at_is_refused_before_anything_runs(tmp_path, rate, expected):
+    body = SMALL.replace('strategies = ["adaptive", "min"]',
+                         'strategies = ["adaptive", "min"]\nidentifiers = ["zero_crossing", "sine_fit"]')
+    body = body.replace('key = "plant.sprung_mass_kg"\nvalues = [330.0, 400.0]',
+                        f'key = "session.sample_rate_hz"\nvalues = [1000.0, {rate}]')
+    with pytest.raises(SpecError, match=expected):
+        load_spec(write_spec(tmp_path, body))
