@@ -901,3 +901,13 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
     if errors:
         lines += ["## Failed tasks", ""] + [f"- {r['task']}: {r['error']}" for r in errors] + [""]
     (out / "summary.md").write_text("\n".join(lines))
+    _remove_stale_plots(out, {line[line.index("](") + 2:-1] for line in lines if line.startswith("![")})
+
+
+def _remove_stale_plots(out: Path, drawn: set[str]) -> None:
+    """The plots an earlier run into the same directory drew that this summary does not show (a
+    metric or an axis left out of the spec since): only the names this module gives its plots."""
+    ours = {f"{m}.png" for m in (*METRICS, *campaign_matrix.METRICS)}
+    ours |= {f"heatmap-{m}{ENVELOPE}.png" for m in LOWER_IS_BETTER}
+    for name in ours - drawn:
+        (out / name).unlink(missing_ok=True)

@@ -699,3 +699,15 @@ def test_a_rate_every_task_would_fail_at_is_refused_before_anything_runs(tmp_pat
                         f'key = "session.sample_rate_hz"\nvalues = [1000.0, {rate}]')
     with pytest.raises(SpecError, match=expected):
         load_spec(write_spec(tmp_path, body))
+
+
+def test_a_rerun_with_fewer_metrics_leaves_no_plot_of_the_old_ones(tmp_path):
+    out = tmp_path / "out"
+    run_campaign(load_spec(write_spec(tmp_path, SMALL)), out, jobs=1)
+    assert (out / "weighted_rms_m_s2.png").exists()
+    (out / "notes.png").write_text("the user's own")  # not a name the campaign gives: kept
+    fewer = SMALL.replace('metrics = ["rms_dynamic_tyre_load_n", "weighted_rms_m_s2", "switches"]',
+                          'metrics = ["rms_dynamic_tyre_load_n"]')
+    run_campaign(load_spec(write_spec(tmp_path, fewer)), out, jobs=1)
+    assert sorted(p.name for p in out.glob("*.png")) == ["notes.png", "rms_dynamic_tyre_load_n.png"]
+    assert "weighted_rms_m_s2" not in (out / "summary.md").read_text()
