@@ -43,17 +43,14 @@ random = {{low = 292.0, high = 438.0, n = {tasks // 2}}}
 _TASK_PHASE = """
 import json, sys, time
 from pathlib import Path
-from dataclasses import replace
-from rig.campaign import _groups, load_spec, make_executor, run_task, run_tasks
+from rig.campaign import _groups, load_spec, make_executor, run_task, submit
 spec = load_spec(sys.argv[1])
 ex, close = make_executor("local", int(sys.argv[2]))
 try:
     list(ex.map(run_task, [(spec, spec.tasks[0])] * int(sys.argv[2])))  # every worker started
     pending = dict(zip(spec.keys, spec.tasks))
-    shared = replace(spec, axes=(), tasks=(), keys=())
     t0 = time.perf_counter()  # submitted as the campaign submits them (its axis combinations together)
-    futures = [ex.submit(run_tasks, shared, [pending[k] for k in keys]) for keys in _groups(spec, pending)]
-    [f.result() for f in futures]
+    [f.result() for f in submit(ex, spec, pending, _groups(spec, pending))]
     print(json.dumps({"task_phase_s": time.perf_counter() - t0}))
 finally:
     close()

@@ -280,7 +280,7 @@ def _resolved_combination(spec: Spec, overrides: tuple):
             where, message = SPEC_ENTRY_OF_FLAG[exc.source], exc.message
         elif overrides and _base_loads(spec):  # a check across keys that these axis values fail on a
             # base that loads (a plant the integrator cannot step): named by them, the key by the check
-            where = "axes " + ", ".join(f"{k} = {v!r}" for k, v in overrides)
+            where = _axes_where(overrides)
             message = f"{exc.key}: {exc.message}"
         else:  # the base configuration's own files
             where, message = "base", str(exc)
@@ -293,6 +293,11 @@ def _resolved_combination(spec: Spec, overrides: tuple):
     return config, any(issubclass(w.category, CalibrationWarning) for w in caught)
 
 
+def _axes_where(overrides: tuple) -> str:
+    """A combination of axis values as a spec error names it."""
+    return "axes " + ", ".join(f"{k} = {v!r}" for k, v in overrides)
+
+
 def _check_rates(spec: Spec, overrides: tuple, config) -> None:
     """Refuse what every task of the combination would fail at: an identifier a closed-loop strategy
     runs that cannot track the controller's range at the sample rate, or a rate the comfort metrics'
@@ -302,7 +307,7 @@ def _check_rates(spec: Spec, overrides: tuple, config) -> None:
 
     from .strategies import CLOSED_LOOP_MODES
 
-    where = ("axes " + ", ".join(f"{k} = {v!r}" for k, v in overrides)) if overrides else "base"
+    where = _axes_where(overrides) if overrides else "base"
     fs = config.session.sample_rate_hz
     if fs < 2.5 * F2:
         raise SpecError(spec.path, where, f"session.sample_rate_hz = {fs:g}: the sessions' comfort metrics (ISO "
@@ -478,15 +483,10 @@ def _run_pending(spec: Spec, pending: dict, executor: str, jobs: int, scheduler:
     lost = {}
     done: set[tuple] = set()
     running: set[str] = set()
-    # each task goes with the spec less its axes' values, tasks and keys, which no task reads (its
-    # own values are in its overrides): with them every submission pickled the whole campaign
-    # (12 kB a task at 200 tasks, 600 kB at 10 000: the main process's pickling grew with the
-    # square of the campaign)
-    shared = replace(spec, axes=(), tasks=(), keys=())
     ex, close = make_executor(executor, jobs, scheduler)
     try:
         submissions = _groups(spec, pending) if grouped else [(k,) for k in pending]
-        futures = {ex.submit(run_tasks, shared, [pending[k] for k in keys]): keys for keys in submissions}
+        futures = {fut: keys for keys, fut in zip(submissions, submit(ex, spec, pending, submissions), strict=True)}
         for fut in cf.as_completed(futures):
             keys = futures[fut]
             try:
@@ -563,6 +563,15 @@ def _groups(spec: Spec, pending: dict) -> list[tuple[str, ...]]:
     for key, task in pending.items():
         by_axes.setdefault(_axes_only(task.overrides), []).append(key)
     return [tuple(keys[i:i + GROUP_MAX]) for keys in by_axes.values() for i in range(0, len(keys), GROUP_MAX)]
+
+
+def submit(ex: cf.Executor, spec: Spec, pending: dict, submissions: list[tuple[str, ...]]) -> list[cf.Future]:
+    """Each submission's tasks (keys into `pending`) to the executor, a future each. Each goes with
+    the spec less its axes' values, tasks and keys, which no task reads (its own values are in its
+    overrides): with them every submission pickled the whole campaign (12 kB a task at 200 tasks,
+    600 kB at 10 000: the main process's pickling grew with the square of the campaign)."""
+    shared = replace(spec, axes=(), tasks=(), keys=())
+    return [ex.submit(run_tasks, shared, [pending[k] for k in keys]) for keys in submissions]
 
 
 def run_tasks(spec: Spec, tasks: list[Task]) -> list[dict]:
