@@ -6,8 +6,8 @@ together, one numba kernel call per block, parallel over the sessions.
 Each session keeps its own state contiguous (its plant state, its controller's five state arrays,
 its sensor noise): the kernel runs the single-session closed loop (`rig.closed_loop.run_closed_loop`,
 the same compiled code) on every session of a group inside one `prange`, so the results are the
-single session's bit for bit (tests/test_batch.py). Sessions group by what one kernel call needs to
-share: the sample rate, the length, and the shapes of their tables and controller arrays (an
+single session's bit for bit (every `bench.batch_bench` run checks: its "identical" field).
+Sessions group by what one kernel call needs to share: the sample rate, the length, and the shapes of their tables and controller arrays (an
 identifier's buffers, a filter bank's bands). Fixed damping runs the plant alone the same way.
 
 Why it lives in bench/ and campaigns do not use it: it does not make a core do more than one
@@ -27,11 +27,10 @@ import numpy as np
 from numba import njit, prange
 
 from hil import plant_kernel as pk
-from hil.plant import Plant
-from hil.profiles import make_profile
-from hil.sensors import N_SENSORS, SensorChain
-from rig.closed_loop import PlantLoop, run_closed_loop
+from hil.sensors import N_SENSORS
+from rig.closed_loop import run_closed_loop
 from rig.config import Config
+from rig.robustness import SessionParts
 
 BLOCK = 2000  # samples per kernel call, as robustness.simulate steps a session (the same blocks: the same bits)
 
@@ -55,23 +54,8 @@ def run_plants(plant_states, pps, springs, dampers, setpoints, commands, out):
         pk.plant_step(plant_states[k], pps[k], springs[k], dampers[k], setpoints[k], commands[k], out[k])
 
 
-class _Session:
-    """One session's parts, as robustness.simulate builds them."""
-
-    def __init__(self, config: Config, damping):
-        fs = config.session.sample_rate_hz
-        self.fs = fs
-        self.loop = PlantLoop(damping)
-        self.plant = Plant(config.plant, fs, initial_damping=self.loop.initial_command)
-        self.profile = make_profile(config.profile, fs, config.plant.vibrator)
-        n = self.profile.n_samples
-        if config.session.duration_s > 0:
-            n = min(n, int(round(config.session.duration_s * fs)))
-        self.n = n
-        self.sensors = SensorChain(config.sensors)
-        self.out = np.full((n, pk.N_OUT), np.nan)
-        self.u = np.full(n, np.nan)
-        self.f_est = np.full(n, np.nan)
+class _Session(SessionParts):
+    """One session's parts, as robustness.simulate builds them, and what groups it with others."""
 
     @property
     def controller(self):
@@ -81,13 +65,6 @@ class _Session:
         c = self.controller
         arrays = () if c.is_fixed else tuple(a.shape for a in (*c.state, *c.params))
         return (self.fs, self.n, c.is_fixed, self.plant.spring.shape, self.plant.damper.shape, arrays)
-
-    def signals(self) -> dict[str, np.ndarray]:
-        signals = {name: self.out[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
-        signals["u"] = self.u
-        signals["f_est"] = self.f_est
-        signals["time"] = np.arange(self.n) / self.fs
-        return signals
 
 
 def _stack(arrays) -> np.ndarray:

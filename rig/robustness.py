@@ -183,24 +183,46 @@ class Branch:
     noise_state: dict
 
 
+class SessionParts:
+    """What one lockstep session in memory is made of: the loop round its damping, the plant, the
+    profile, the length (the profile's, or session.duration_s if shorter), the sensor chain, and
+    the arrays a run fills (true signals, command, estimate). `simulate` steps one; the batch
+    kernel (bench/batch_kernel.py) steps many side by side from the same parts."""
+
+    def __init__(self, config: Config, damping):
+        self.fs = fs = config.session.sample_rate_hz
+        self.loop = PlantLoop(damping)
+        self.plant = Plant(config.plant, fs, initial_damping=self.loop.initial_command)
+        self.profile = make_profile(config.profile, fs, config.plant.vibrator)
+        n = self.profile.n_samples
+        if config.session.duration_s > 0:
+            n = min(n, int(round(config.session.duration_s * fs)))
+        self.n = n
+        self.sensors = SensorChain(config.sensors)
+        self.out = np.full((n, pk.N_OUT), np.nan)
+        self.u = np.full(n, np.nan)
+        self.f_est = np.full(n, np.nan)
+
+    def signals(self, source: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The session's signals by name: the plant's first outputs (or `source`'s columns, the
+        sensor chain's readings of them), command, estimate and time."""
+        source = self.out if source is None else source
+        signals = {name: source[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
+        signals["u"] = self.u
+        signals["f_est"] = self.f_est
+        signals["time"] = np.arange(self.n) / self.fs
+        return signals
+
+
 def simulate(config: Config, damping, as_measured: bool = False, branch_at: int | None = None,
              start: Branch | None = None) -> dict[str, np.ndarray]:
-    """The whole session in memory (the profile's length, or session.duration_s if shorter): true
-    signals (or with `as_measured` what the sensor chain reads, as a session file's /signals),
-    command, estimate. With `branch_at` (a sample) the state there is kept as signals["branch"];
-    with `start` the run begins at that branch (the samples before it are NaN)."""
-    fs = config.session.sample_rate_hz
-    loop = PlantLoop(damping)
-    plant = Plant(config.plant, fs, initial_damping=loop.initial_command)
-    profile = make_profile(config.profile, fs, config.plant.vibrator)
-    n_total = profile.n_samples
-    if config.session.duration_s > 0:
-        n_total = min(n_total, int(round(config.session.duration_s * fs)))
-    sensors = SensorChain(config.sensors)
-    out = np.full((n_total, pk.N_OUT), np.nan)
+    """The whole session in memory (see SessionParts): true signals (or with `as_measured` what the
+    sensor chain reads, as a session file's /signals), command, estimate. With `branch_at` (a
+    sample) the state there is kept as signals["branch"]; with `start` the run begins at that
+    branch (the samples before it are NaN)."""
+    parts = SessionParts(config, damping)
+    plant, sensors, n_total, fs = parts.plant, parts.sensors, parts.n, parts.fs
     measured = np.full((n_total if as_measured else BLOCK, N_SENSORS), np.nan)
-    u = np.full(n_total, np.nan)
-    f_est = np.full(n_total, np.nan)
     first = 0
     if start is not None:
         plant.state = start.plant_state.copy()
@@ -213,14 +235,10 @@ def simulate(config: Config, damping, as_measured: bool = False, branch_at: int 
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         if a == branch_at:
             branch = Branch(a, plant.state.copy(), sensors.rng.bit_generator.state)
-        setpoint = profile.generate(a, b - a).setpoint_m
+        setpoint = parts.profile.generate(a, b - a).setpoint_m
         meas = measured[a:b] if as_measured else measured[:b - a]
-        u[a:b], f_est[a:b], _, _ = loop.run(plant, setpoint, a / fs, out[a:b], sensors, meas)
-    source = measured if as_measured else out
-    signals = {name: source[:, i] for i, name in enumerate(pk.OUTPUTS[:5])}
-    signals["u"] = u
-    signals["f_est"] = f_est
-    signals["time"] = np.arange(n_total) / fs
+        parts.u[a:b], parts.f_est[a:b], _, _ = parts.loop.run(plant, setpoint, a / fs, parts.out[a:b], sensors, meas)
+    signals = parts.signals(measured if as_measured else None)
     if branch is not None:
         signals["branch"] = branch
     return signals
