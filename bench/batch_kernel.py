@@ -7,8 +7,9 @@ Each session keeps its own state contiguous (its plant state, its controller's f
 its sensor noise): the kernel runs the single-session closed loop (`rig.closed_loop.run_closed_loop`,
 the same compiled code) on every session of a group inside one `prange`, so the results are the
 single session's bit for bit (every `bench.batch_bench` run checks: its "identical" field).
-Sessions group by what one kernel call needs to share: the sample rate, the length, and the shapes of their tables and controller arrays (an
-identifier's buffers, a filter bank's bands). Fixed damping runs the plant alone the same way.
+Sessions group by what one kernel call needs to share: the sample rate, the length, and the
+shapes of their tables and controller arrays (an identifier's buffers, a filter bank's bands).
+Fixed damping runs the plant alone the same way.
 
 Why it lives in bench/ and campaigns do not use it: it does not make a core do more than one
 session's worth of work (`rig bench`'s "batch" rows: about 0.95 x the single-session path per core).
