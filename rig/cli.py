@@ -202,16 +202,6 @@ def _add_tool_commands(sub) -> None:
                         "that moves); on mock hardware the emulator")
     p.set_defaults(func=cmd_devices)
 
-    p = sub.add_parser("bench", help="every benchmark beside its baseline, as one table")
-    _common(p)
-    p.add_argument("--quick", action="store_true", help="a short version (about a minute)")
-    p.add_argument("--json", dest="json_path", metavar="FILE", help="write the results as JSON")
-    p.add_argument("--markdown", dest="markdown_path", metavar="FILE",
-                   help="write the table and the machine as Markdown (docs/benchmarks.md)")
-    p.add_argument("--seed", type=_seed, default=None,
-                   help="the seed of the estimators' drawn step grid (default: drawn from the clock, printed)")
-    p.set_defaults(func=cmd_bench)
-
     p = sub.add_parser("soak", help="a long mock session: memory, overruns, ring losses and file growth per interval")
     _common(p)
     p.add_argument("--minutes", type=float, default=10.0, help="session length (default 10)")
@@ -241,7 +231,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robustness_command(sub)
     _add_file_commands(sub)
     _add_tool_commands(sub)
+    _add_registered_commands(sub)
     return parser
+
+
+def _add_registered_commands(sub) -> None:
+    """Commands other packages register (entry-point group `rig.commands`: `register(subparsers)`),
+    e.g. `rig bench` from the benchmarks. One that fails to load is named on stderr and left out:
+    the rest of `rig` still works."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="rig.commands"):
+        try:
+            ep.load()(sub)
+        except Exception as exc:  # noqa: BLE001 - a broken add-on must not take `rig` down with it
+            print(f"rig: warning: the command {ep.name!r} ({ep.value}) could not be loaded: {exc}", file=sys.stderr)
 
 
 def _number_list(text: str, what: str, unit: str, high: float) -> list[float]:
@@ -945,29 +949,6 @@ def cmd_devices(args) -> int:
                   + (f"; first failure: {failed[0].name}" if failed else "")
                   + (f"; not reached: {', '.join(skipped)}" if skipped else ""))
     return 1 if failed or skipped else 0
-
-
-# --- rig bench -----------------------------------------------------------------------------------
-
-def cmd_bench(args) -> int:
-    from bench.runner import run_all
-
-    config = load_config(args.config, args.overrides)
-    seed = args.seed if args.seed is not None else int(time.time()) % 100000
-    results = run_all(config, quick=args.quick, console=console, seed=seed)
-    if args.json_path:
-        Path(args.json_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json_path).write_text(json.dumps(results, indent=2))
-        console.print(f"wrote {args.json_path}")
-    if args.markdown_path:
-        from bench.runner import markdown
-
-        command = ("rig bench" + (" --quick" if args.quick else "") + f" --seed {seed}"
-                   + f" --markdown {args.markdown_path}")
-        Path(args.markdown_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.markdown_path).write_text(markdown(results, command))
-        console.print(f"wrote {args.markdown_path}")
-    return 0
 
 
 # --- rig soak ------------------------------------------------------------------------------------
