@@ -1,6 +1,7 @@
 """DESIGN.md's import rules, read from the source: `controller` and `daq` import no other package
-of the project, `hil` and `viewer` only `daq`, nothing imports `rig`, and `rig` does not import the
-benchmarks (they register `rig bench` through the `rig.commands` entry point)."""
+of the project, `hil` and `viewer` only `daq`, no package of the service imports `rig` (the
+harnesses round it, the benchmarks and these tests, do), and `rig` does not import the benchmarks
+(they register `rig bench` through the `rig.commands` entry point)."""
 
 from __future__ import annotations
 
