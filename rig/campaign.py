@@ -115,6 +115,9 @@ def _axis(path: Path, i: int, entry: dict, rng: np.random.Generator) -> Axis:
     if not isinstance(key, str) or not key:
         raise SpecError(path, where, "needs key = \"section.name\" (a configuration key)")
     where = f"axis {key!r}"
+    if "." not in key.strip(".") or not all(part.strip() for part in key.split(".")):
+        raise SpecError(path, where, "key: a section and a name, e.g. \"plant.sprung_mass_kg\" (one key, not a "
+                                     "whole section)")
     unknown = sorted(set(entry) - AXIS_ENTRIES)
     if unknown:
         raise SpecError(path, where, f"unknown entry {unknown[0]!r}; expected key and one of values, range, random")
@@ -275,7 +278,8 @@ def _resolved_combination(spec: Spec, overrides: tuple):
         # the spec's axes and `set` reach the configuration as --set overrides, its duration_s and
         # profile as --duration and --profile: named here by the spec's own words, not the flags'
         if exc.source == OVERRIDE_SOURCE:
-            where, message = (f"axis {exc.key!r}" if exc.key in axis_keys else f"set {exc.key!r}"), exc.message
+            key = exc.key.partition("=")[0].strip()  # (an override that does not parse is named whole)
+            where, message = (f"axis {key!r}" if key in axis_keys else f"set {exc.key!r}"), exc.message
         elif exc.source in SPEC_ENTRY_OF_FLAG:
             where, message = SPEC_ENTRY_OF_FLAG[exc.source], exc.message
         elif overrides and _base_loads(spec):  # a check across keys that these axis values fail on a

@@ -213,6 +213,10 @@ def test_run_task_records_an_error_instead_of_raising(tmp_path):
     ('[campain]\nseed = 3\n', "campain: unknown top-level entry; a spec is one [campaign] table"),
     ('[[campaign.axis]]\nkey = "profile.frequencies_hz"\nvalues = [[1.0, 2.0], [3.0, 4.0]]\n',
      "axis 'profile.frequencies_hz': values: numbers, strings or booleans"),
+    # a whole section as an axis was named as a `set` entry
+    ('[[campaign.axis]]\nkey = "plant"\nvalues = [300.0]\n', "axis 'plant': key: a section and a name"),
+    ('[[campaign.axis]]\nkey = "plant."\nvalues = [300.0]\n', "axis 'plant.': key: a section and a name"),
+    ('[[campaign.axis]]\nkey = "plant.tyre"\nvalues = [300.0]\n', "axis 'plant.tyre': expected a table"),
 ])
 def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
     spec = write_spec(tmp_path, body)
