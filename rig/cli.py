@@ -897,10 +897,17 @@ def _campaign(args) -> int:
         shape = (f"{shape} axis values x " if shape else "") + f"{len(spec.strategies)} strategies"
     console.print(f"campaign {spec.name}: {len(spec.tasks)} tasks ({shape} x {len(spec.identifiers)} identifiers), "
                   f"{args.executor} executor, {args.jobs} workers")
-    with _progress_bar() as bar:
-        task = bar.add_task("campaign", total=len(spec.tasks))
-        result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
-                              progress=lambda done, total: bar.update(task, completed=done, total=total))
+    try:
+        with _progress_bar() as bar:
+            task = bar.add_task("campaign", total=len(spec.tasks))
+            result = run_campaign(spec, Path(args.out), args.executor, args.jobs, args.scheduler,
+                                  progress=lambda done, total: bar.update(task, completed=done, total=total))
+    except KeyboardInterrupt:
+        cache = Path(args.out) / "tasks"
+        kept = sum(1 for key in spec.keys if (cache / f"{key}.json").exists())
+        console.print(f"interrupted: {kept} of {len(spec.tasks)} tasks have their results in {cache}; the same "
+                      "command again runs only the others")
+        raise
     console.print(f"{result.ran} tasks ran, {result.cached} were done already, {result.failed} failed; "
                   f"wrote {Path(args.out) / 'results.parquet'} and summary.md")
     return 1 if result.failed else 0

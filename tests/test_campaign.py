@@ -126,7 +126,7 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "campaign", str(path), "--out", str(out), "--jobs", "2",
-                             "--executor", executor], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             "--executor", executor], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=True,
                             preexec_fn=as_from_a_terminal)
     try:
@@ -137,7 +137,7 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
             proc.send_signal(signal.SIGTERM)
         else:  # what a terminal's Ctrl-C does: SIGINT to every process of the group
             os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        stdout, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -146,8 +146,11 @@ def test_a_campaign_ended_by_sigterm_leaves_nothing_in_tmp(tmp_path, executor, h
     assert done < 12, "the signal came after every task had run: nothing was tested"
     assert proc.returncode == 130, err
     assert sorted(p.name for p in tmp.iterdir()) == []
-    # the workers' own Ctrl-C tracebacks end in KeyboardInterrupt; the campaign's one line says it
-    assert "KeyboardInterrupt" not in err, err
+    # the workers' own Ctrl-C tracebacks end in KeyboardInterrupt; the campaign's one line says it,
+    # without the workers' warnings of the tasks it cancelled, and says what a rerun will do
+    assert "KeyboardInterrupt" not in err and "CancelledError" not in err, err
+    assert f"interrupted: {done} of 12 tasks have their results in {out / 'tasks'}; the same command again runs only" \
+        in " ".join(stdout.split()), stdout
 
 
 # what the spec's check cannot foresee: bump stops 0.2 mm away under an 8 Hz, 10 mm input, so stiff
