@@ -908,6 +908,7 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
                       f"adaptive {metric} over the envelope of min and max (worst over the other axes)")
             lines += [f"![{metric} over the envelope]({name})", ""]
     lines += _envelope_summary(rows, spec)
+    lines += _no_difference(rows, spec)
     if spec.matrix is not None:
         lines += campaign_matrix.summary(rows)
     errors = [r for r in rows if r["error"]]
@@ -915,6 +916,42 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
         lines += ["## Failed tasks", ""] + [f"- {r['task']}: {r['error']}" for r in errors] + [""]
     (out / "summary.md").write_text("\n".join(lines))
     _remove_stale_plots(out, {line[line.index("](") + 2:-1] for line in lines if line.startswith("![")})
+
+
+def _same_response(rows: list[dict], spec: Spec) -> list[tuple]:
+    """The axis combinations whose strategies (two or more, none failed) gave the same value of every
+    response metric (LOWER_IS_BETTER: not the switch count or the mean command, which differ by
+    construction): there the damper did not change the response."""
+    response = [m for m in spec.metrics if m in LOWER_IS_BETTER]
+    if not response or len(spec.strategies) < 2:
+        return []
+    keys = [a.key for a in spec.axes]
+    by_combination: dict[tuple, list[dict]] = collections.defaultdict(list)
+    for r in rows:
+        by_combination[tuple(r[k] for k in keys) + (r["identifier"],)].append(r)
+    same = []
+    for combination, group in by_combination.items():
+        if len({r["strategy"] for r in group}) < 2 or any(r["error"] for r in group):
+            continue
+        if all(np.allclose([r[m] for r in group], group[0][m], rtol=1e-9, atol=0.0) for m in response):
+            same.append(combination)
+    return same
+
+
+def _no_difference(rows: list[dict], spec: Spec) -> list[str]:
+    """A section (and a note on stderr) for the combinations where the strategies made no difference."""
+    same = _same_response(rows, spec)
+    if not same:
+        return []
+    total = len({tuple(r[a.key] for a in spec.axes) + (r["identifier"],) for r in rows})
+    keys = [a.key for a in spec.axes]
+    first = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, same[0], strict=False)) or "the base configuration"
+    text = (f"On {len(same)} of {total} axis combinations every strategy gave the same "
+            f"{', '.join(m for m in spec.metrics if m in LOWER_IS_BETTER)}: the damper setting did not change "
+            f"the response (a suspension that friction holds stuck for the whole session does this: a longer "
+            f"duration_s, a larger input or less plant.friction lets it move). The first: {first}.")
+    _say(text)
+    return ["## Strategies that made no difference", "", text, ""]
 
 
 def _remove_stale_plots(out: Path, drawn: set[str]) -> None:

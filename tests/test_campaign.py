@@ -718,3 +718,24 @@ def test_a_rerun_with_fewer_metrics_leaves_no_plot_of_the_old_ones(tmp_path):
     run_campaign(load_spec(write_spec(tmp_path, fewer)), out, jobs=1)
     assert sorted(p.name for p in out.glob("*.png")) == ["notes.png", "rms_dynamic_tyre_load_n.png"]
     assert "weighted_rms_m_s2" not in (out / "summary.md").read_text()
+
+
+@pytest.mark.timeout(300)
+def test_strategies_that_made_no_difference_are_named(tmp_path, capsys):
+    # from a review: a short session under heavy friction gave every strategy the same numbers, and
+    # nothing said so. Required: the combinations where every strategy's response metrics are equal
+    # are named in summary.md and on stderr; where the damper acts, nothing is said
+    body = SMALL.replace('key = "plant.sprung_mass_kg"\nvalues = [330.0, 400.0]',
+                         'key = "plant.friction.coulomb_n"\nvalues = [70.0, 5000.0]')
+    spec = write_spec(tmp_path, body.replace('["adaptive", "min"]', '["adaptive", "min", "max"]'))
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 0
+    err = capsys.readouterr().err
+    summary = (tmp_path / "out" / "summary.md").read_text()
+    rows = table(tmp_path / "out").to_pylist()
+    stuck = [r for r in rows if r["plant.friction.coulomb_n"] == 5000.0]
+    moving = [r for r in rows if r["plant.friction.coulomb_n"] == 70.0]
+    assert len({r["rms_dynamic_tyre_load_n"] for r in stuck}) == 1  # the case is what it claims
+    assert len({r["rms_dynamic_tyre_load_n"] for r in moving}) == 3
+    expected = "On 1 of 2 axis combinations every strategy gave the same rms_dynamic_tyre_load_n, weighted_rms_m_s2"
+    assert expected in summary and "The first: plant.friction.coulomb_n = 5000.0." in summary
+    assert expected in " ".join(err.split())
