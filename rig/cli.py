@@ -715,8 +715,9 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
     # the settling column: when the estimate came within SETTLE_TOLERANCE of the input for good, after
     # the step; shown, not judged (a new user read 26 periods beside 100 % right as a miss)
     for col in ("criterion", "step", "mm", "plant", "right setting", "right", "switches", "median err",
-                f"estimate within {100 * rb.SETTLE_TOLERANCE:g} % after (periods)", "gain ratio", "ok"):
-        table.add_column(col, justify="right" if col not in ("criterion", "plant", "step", "right setting") else "left")
+                f"estimate within {100 * rb.SETTLE_TOLERANCE:g} % after (periods)", "gain ratio", "ok", "why"):
+        table.add_column(col, justify="right" if col not in ("criterion", "plant", "step", "right setting", "why")
+                         else "left")
     for r in results[:25]:
         c = r.case
         # where both are right (within the gain target of each other) the setting does not matter, and
@@ -725,7 +726,7 @@ def _robustness_table(args, config, spec, freqs, results) -> Table:
         table.add_row(c.criterion, f"{c.f1_hz:g} -> {c.f2_hz:g} Hz", f"{c.amplitude_m * 1000:g}", c.variant.label,
                       right_setting, f"{100 * r.right_fraction:.1f} %", str(r.switches),
                       f"{100 * r.median_error:.2f} %", f"{r.settle_periods:.1f} ({r.settle_s:.2f} s)",
-                      f"{r.gain_ratio:.3f}", "yes" if r.passed else "[red]no[/red]")
+                      f"{r.gain_ratio:.3f}", "yes" if r.passed else "[red]no[/red]", rb.why(r))
     return table
 
 

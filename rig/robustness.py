@@ -112,6 +112,8 @@ class CaseResult:
     curve_min: float
     curve_max: float
     gain_floor: float = 0.0  # the smallest gain the sensors resolve (see gain_floor)
+    wrong_s: float = math.nan  # time at a wrong setting in the judging window (s)
+    last_wrong_s: float = math.nan  # after the step, the end of the last of it (s); NaN if none
 
     @property
     def passed(self) -> bool:
@@ -286,15 +288,42 @@ def gain_ratio(g: float, g_min: float, g_max: float, floor: float = 0.0) -> floa
     return max(g, floor) / lower if lower > 0 else (1.0 if g == 0 else math.inf)
 
 
+def _at_right_setting(u: np.ndarray, right_levels: list[float]) -> np.ndarray:
+    right = np.zeros(u.shape, dtype=bool)
+    for level in right_levels:
+        right |= np.abs(u - level) < 0.5
+    return right
+
+
 def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
     """The commands of a judging window: the fraction at a right setting (0 = min, 1 = max; NaN for
     an empty window) and how often the command changed."""
     if not u.size:
         return math.nan, 0
-    right = np.zeros(u.shape, dtype=bool)
-    for level in right_levels:
-        right |= np.abs(u - level) < 0.5
-    return float(np.mean(right)), int(np.count_nonzero(np.diff(u) != 0))
+    return float(np.mean(_at_right_setting(u, right_levels))), int(np.count_nonzero(np.diff(u) != 0))
+
+
+def why(r: CaseResult) -> str:
+    """What a case missed, in words ("" if it passed): how long it was wrong and until when, how many
+    switches (and whether either setting is right there), and for a gain whether the fixed branches
+    from the step reached a lower response than steady operation (then the response depends on its
+    history, and the adaptive run, at the right setting, can sit at the steady value)."""
+    parts = []
+    if not r.right_fraction >= RIGHT_TARGET:
+        parts.append(f"at a wrong setting {r.wrong_s:.2f} s of the window, until {r.last_wrong_s:.2f} s after the step")
+    if r.switches > SWITCH_TARGET:
+        both = len(right_levels(r.curve_min, r.curve_max, r.gain_floor)) == 2
+        parts.append(f"{r.switches} switches" + (f" (either setting right here: within {GAIN_TARGET:g} x of the "
+                                                 "other)" if both else ""))
+    if not r.gain_ratio <= GAIN_TARGET:
+        branch, curve = min(r.gain_min, r.gain_max), min(r.curve_min, r.curve_max)
+        text = f"gain {r.gain_ratio:.3f} x the better fixed branch"
+        below = gain_ratio(curve, branch, branch, r.gain_floor)
+        if below > GAIN_TARGET:
+            text += (f", which is {below:.3f} x below the steady curve ({branch:.3g} vs {curve:.3g}; adaptive "
+                     f"{r.gain_adaptive:.3g}): the response depends on its history")
+        parts.append(text)
+    return "; ".join(parts)
 
 
 def curve_gains(config: Config, f2: float, amplitude_m: float, settle_s: float, measure_s: float
@@ -330,6 +359,8 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
     right, switches = judge_window(signals["u"][i0:i1], right_states)
+    wrong = np.nonzero(~_at_right_setting(signals["u"][i0:i1], right_states))[0]
+    last_wrong = (i0 + wrong[-1] + 1) / fs - step_start if wrong.size else math.nan
     f_est = signals["f_est"]
     err = np.abs(f_est / case.f2_hz - 1.0)
     after = err[i_step:i1]
@@ -339,7 +370,7 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     return CaseResult(case, right, switches,
                       float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
                       settle, settle * case.f2_hz, gain_ratio(g_ad, g_min, g_max, floor),
-                      g_min, g_max, g_ad, c_min, c_max, floor)
+                      g_min, g_max, g_ad, c_min, c_max, floor, wrong.size / fs, last_wrong)
 
 
 @dataclass(frozen=True)
@@ -435,11 +466,11 @@ def run_matrix(config: Config, spec: MatrixSpec, jobs: int | None = None,
 
 CSV_HEADER = ("criterion", "identifier", "f1_hz", "f2_hz", "amplitude_m", "plant", "right_fraction", "switches",
               "median_error", "settle_s", "settle_periods", "gain_ratio", "branch_gain_min", "branch_gain_max",
-              "gain_adaptive", "passed", "curve_gain_min", "curve_gain_max", "right_setting", "gain_floor")
+              "gain_adaptive", "passed", "curve_gain_min", "curve_gain_max", "right_setting", "gain_floor", "why")
 # (amplitude_m in metres; branch_gain_*: the second step again from the adaptive run's state at the step at
 # fixed min / max, what gain_ratio divides by; curve_gain_*: the gain curves at f2, fixed damping settled
 # REFERENCE_SETTLE_S, which decide right_setting: min, max or min+max; gain_floor: the smallest gain the
-# sensors resolve over the measuring window, below which the gains count as equal)
+# sensors resolve over the measuring window, below which the gains count as equal; why: what a case missed)
 
 
 def write_csv(path: Path, results: list[CaseResult]) -> None:
@@ -456,7 +487,8 @@ def write_csv(path: Path, results: list[CaseResult]) -> None:
                         f"{r.right_fraction:.4f}", r.switches, f"{r.median_error:.4g}", f"{r.settle_s:.3f}",
                         f"{r.settle_periods:.2f}", f"{r.gain_ratio:.4f}", f"{r.gain_min:.5g}", f"{r.gain_max:.5g}",
                         f"{r.gain_adaptive:.5g}", int(r.passed), f"{r.curve_min:.5g}", f"{r.curve_max:.5g}",
-                        "+".join(right_settings(r.curve_min, r.curve_max, r.gain_floor)), f"{r.gain_floor:.3g}"])
+                        "+".join(right_settings(r.curve_min, r.curve_max, r.gain_floor)), f"{r.gain_floor:.3g}",
+                        why(r)])
 
 
 def plot_heatmap(path: Path, results: list[CaseResult], criterion: str) -> None:

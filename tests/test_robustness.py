@@ -78,6 +78,23 @@ def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, ca
         # the right setting is the gain curves' (within GAIN_TARGET of their lower envelope)
         assert r["right_setting"] == "+".join(rb.right_settings(float(r["curve_gain_min"]), float(r["curve_gain_max"]),
                                                                 float(r["gain_floor"])))
+        assert (r["why"] == "") == (r["passed"] == "1")  # a miss says what it missed
+
+
+def test_a_miss_says_what_it_missed():
+    case = rb.Case("safety", 1.0, 6.1, 0.002, rb.PlantVariant(), "zero_crossing")
+    ok = rb.CaseResult(case, 1.0, 1, 0.001, 0.5, 3.0, 1.0, 0.30, 0.76, 0.30, 0.30, 0.76, 0.0, 0.0, float("nan"))
+    assert rb.why(ok) == ""
+    late = rb.CaseResult(case, 0.9, 1, 0.001, 0.5, 3.0, 1.0, 0.30, 0.76, 0.30, 0.30, 0.76, 0.0, 0.58, 2.91)
+    assert rb.why(late) == "at a wrong setting 0.58 s of the window, until 2.91 s after the step"
+    # two switches where the curves are within the gain target of each other: either setting is right
+    both = rb.CaseResult(case, 1.0, 2, 0.001, 0.5, 3.0, 1.0, 0.75, 0.76, 0.75, 0.75, 0.76, 0.0, 0.0, float("nan"))
+    assert rb.why(both) == "2 switches (either setting right here: within 1.03 x of the other)"
+    # the fixed branch from the step below its own steady curve: the adaptive run at the steady value
+    history = rb.CaseResult(case, 1.0, 0, 0.001, 0.5, 3.0, 1.058, 0.308, 0.76, 0.326, 0.326, 0.76, 0.0, 0.0,
+                            float("nan"))
+    assert rb.why(history) == ("gain 1.058 x the better fixed branch, which is 1.058 x below the steady curve "
+                               "(0.308 vs 0.326; adaptive 0.326): the response depends on its history")
 
 
 def test_cli_refuses_a_bad_identifier(capsys):
