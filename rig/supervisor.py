@@ -37,7 +37,6 @@ from . import rt_shared as rs
 from .backends import hardware_for
 from .config import Config
 
-HEARTBEAT_TIMEOUT_S = 2.0
 VIEWER_MIN_LIFE_S = 10.0  # a viewer replaced at the memory cap has run at least this long
 
 
@@ -261,8 +260,8 @@ class Supervisor:
             ticks = float(self.status[rs.S_TICKS])
             if ticks != heartbeat or int(self.status[rs.S_STATE]) != rs.RUNNING:
                 heartbeat, heartbeat_at = ticks, time.monotonic()
-            elif time.monotonic() - heartbeat_at > HEARTBEAT_TIMEOUT_S and self.fault is None:
-                self.fault = f"the real-time process stopped answering for {HEARTBEAT_TIMEOUT_S:g} s"
+            elif time.monotonic() - heartbeat_at > self.config.run.heartbeat_timeout_s and self.fault is None:
+                self.fault = f"the real-time process stopped answering for {self.config.run.heartbeat_timeout_s:g} s"
                 self.event("fault", self.fault + ": ended; the devices' watchdogs took over")
                 rt.kill()
             # take the final report while the process lives: it cannot exit before it was read

@@ -113,9 +113,12 @@ def test_a_starved_loop_trips_on_its_missed_ticks_however_high_the_overrun_limit
     # second's ticks it skipped catches it. The default limit of 50 in a row is sometimes reached
     # first (51 in one CI run), so the count is set out of reach here: this test is of the missed
     # share alone. Stale data, silent devices and the sensor link's loss only after a second or not
-    # at all (the starved host fills the board's buffer too)
+    # at all (the starved host fills the board's buffer too), and the supervisor's heartbeat only
+    # after 10 s (a loop at nice 0 beside two hogs at -20 once counted no tick for 2 s, and the
+    # heartbeat ended it first)
     s = start_session(tmp_path, "run.realtime_priority=0", "run.stale_data_s=1.0", "daq.can.status_timeout_s=1.0",
-                      "run.max_frame_loss=1.0", "run.max_consecutive_overruns=1000000", duration_s=20.0)
+                      "run.max_frame_loss=1.0", "run.max_consecutive_overruns=1000000",
+                      "run.heartbeat_timeout_s=10.0", duration_s=20.0)
     s.injected_at = time.monotonic()
     with hogs(os.cpu_count() or 2, -20) as unload:
         s.watch(before_finish=unload)
