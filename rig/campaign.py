@@ -278,8 +278,13 @@ def _resolved_combination(spec: Spec, overrides: tuple):
         # the spec's axes and `set` reach the configuration as --set overrides, its duration_s and
         # profile as --duration and --profile: named here by the spec's own words, not the flags'
         if exc.source == OVERRIDE_SOURCE:
-            key = exc.key.partition("=")[0].strip()  # (an override that does not parse is named whole)
-            where, message = (f"axis {key!r}" if key in axis_keys else f"set {exc.key!r}"), exc.message
+            # the key as the configuration names it: the override's (one that does not parse is named
+            # whole), or the part of it it fails at (an unknown section); an axis's key is named whole
+            key = exc.key.partition("=")[0].strip()
+            axis = next((k for k in axis_keys if k == key or k.startswith(key + ".")), None)
+            where, message = (f"axis {axis!r}" if axis else f"set {exc.key!r}"), exc.message
+            if axis and message.startswith("expected a table"):
+                message += f" ({axis!r} is a section: an axis is one of its keys, e.g. {axis + '.<name>'!r})"
         elif exc.source in SPEC_ENTRY_OF_FLAG:
             where, message = SPEC_ENTRY_OF_FLAG[exc.source], exc.message
         elif overrides and _base_loads(spec):  # a check across keys that these axis values fail on a
@@ -919,39 +924,42 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
 
 
 def _same_response(rows: list[dict], spec: Spec) -> list[tuple]:
-    """The axis combinations whose strategies (two or more, none failed) gave the same value of every
-    response metric (LOWER_IS_BETTER: not the switch count or the mean command, which differ by
-    construction): there the damper did not change the response."""
+    """The axis combinations where fixed minimum and fixed maximum damping (both run, neither failed)
+    gave the same value of every response metric (LOWER_IS_BETTER): there the damper's whole range
+    changed nothing. (Strategies that merely agree say nothing of the kind: an adaptive run that never
+    left minimum equals fixed minimum.)"""
     response = [m for m in spec.metrics if m in LOWER_IS_BETTER]
-    if not response or len(spec.strategies) < 2:
+    if not response or not {"min", "max"} <= set(spec.strategies):
         return []
     keys = [a.key for a in spec.axes]
-    by_combination: dict[tuple, list[dict]] = collections.defaultdict(list)
+    by_combination: dict[tuple, dict[str, dict]] = collections.defaultdict(dict)
     for r in rows:
-        by_combination[tuple(r[k] for k in keys) + (r["identifier"],)].append(r)
+        if r["strategy"] in ("min", "max"):
+            by_combination[tuple(r[k] for k in keys) + (r["identifier"],)][r["strategy"]] = r
     same = []
-    for combination, group in by_combination.items():
-        if len({r["strategy"] for r in group}) < 2 or any(r["error"] for r in group):
+    for combination, fixed in by_combination.items():
+        lo, hi = fixed.get("min"), fixed.get("max")
+        if lo is None or hi is None or lo["error"] or hi["error"]:
             continue
-        if all(np.allclose([r[m] for r in group], group[0][m], rtol=1e-9, atol=0.0) for m in response):
+        if all(math.isclose(lo[m], hi[m], rel_tol=1e-9, abs_tol=0.0) for m in response):
             same.append(combination)
     return same
 
 
 def _no_difference(rows: list[dict], spec: Spec) -> list[str]:
-    """A section (and a note on stderr) for the combinations where the strategies made no difference."""
+    """A section (and a note on stderr) for the combinations where the damper's setting made no difference."""
     same = _same_response(rows, spec)
     if not same:
         return []
     total = len({tuple(r[a.key] for a in spec.axes) + (r["identifier"],) for r in rows})
     keys = [a.key for a in spec.axes]
     first = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, same[0], strict=False)) or "the base configuration"
-    text = (f"On {len(same)} of {total} axis combinations every strategy gave the same "
-            f"{', '.join(m for m in spec.metrics if m in LOWER_IS_BETTER)}: the damper setting did not change "
+    text = (f"On {len(same)} of {total} axis combinations fixed minimum and fixed maximum damping gave the same "
+            f"{', '.join(m for m in spec.metrics if m in LOWER_IS_BETTER)}: the damper's setting did not change "
             f"the response (a suspension that friction holds stuck for the whole session does this: a longer "
             f"duration_s, a larger input or less plant.friction lets it move). The first: {first}.")
     _say(text)
-    return ["## Strategies that made no difference", "", text, ""]
+    return ["## Where the damper's setting made no difference", "", text, ""]
 
 
 def _remove_stale_plots(out: Path, drawn: set[str]) -> None:

@@ -1,16 +1,25 @@
 """What the campaign's fork server (`campaign_pool`) imports before it forks any worker: the modules a
 task needs, and one short session of the default configuration per kind of task (a closed loop and
 a fixed damping), which loads their compiled kernels from the cache. Imported for that effect only.
+
+Ctrl-C reaches every process of the terminal's group; the campaign (the parent) handles it and ends
+the pool. The server ignores SIGINT from its first line: multiprocessing's fork server ignores it
+itself, but only once the preload is done, and a Ctrl-C in the first seconds printed the preload's
+KeyboardInterrupt traceback after "interrupted". Its workers inherit that.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import gc
-import warnings
+import signal
 
-from . import campaign
-from .config import load_config
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+import dataclasses  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
+import gc  # noqa: E402
+import warnings  # noqa: E402
+
+from . import campaign  # noqa: E402
+from .config import load_config  # noqa: E402
 
 WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
 

@@ -889,6 +889,9 @@ def _campaign(args) -> int:
         spec = load_spec(args.spec)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        console.print("interrupted while the spec was checked: no task ran")
+        raise
     shape = " x ".join(str(len(a.values)) for a in spec.axes)
     if spec.matrix is not None:
         shape = (f"the matrix's cases (seed {spec.matrix.seed}, {spec.matrix.frequencies} frequencies, "

@@ -87,8 +87,10 @@ class RunConfig:
     # when each overrun is followed by a tick on time (so the consecutive count never grows)
     max_missed_fraction: float = field(default=0.5, metadata={"gt": 0.0, "le": 1.0})
     # the real-time process counted no tick for this long: the supervisor ends it (the devices'
-    # watchdogs take over). A loop that runs at all, however starved, is the missed share's
-    heartbeat_timeout_s: float = field(default=2.0, metadata={"unit": "s", "gt": 0.0, "le": 60.0})
+    # watchdogs take over). A loop that runs at all, however starved, is the missed share's. At least
+    # 0.5 s: the loop publishes its count every 0.1 s and the supervisor looks every 0.1 s, so less
+    # would act as about 0.2 s and say otherwise
+    heartbeat_timeout_s: float = field(default=2.0, metadata={"unit": "s", "ge": 0.5, "le": 60.0})
     # what starts a tick: "timer", absolute deadlines every sample period; "frames", a frame's
     # arrival (the board is the clock), with the deadline one period on as the guard
     pacing: Literal["timer", "frames"] = "frames"

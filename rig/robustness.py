@@ -304,24 +304,34 @@ def judge_window(u: np.ndarray, right_levels: list[float]) -> tuple[float, int]:
 
 
 def why(r: CaseResult) -> str:
-    """What a case missed, in words ("" if it passed): how long it was wrong and until when, how many
-    switches (and whether either setting is right there), and for a gain whether the fixed branches
-    from the step reached a lower response than steady operation (then the response depends on its
-    history, and the adaptive run, at the right setting, can sit at the steady value)."""
+    """What a case missed, in words ("" if it passed): how long it was at a wrong setting and until
+    when, how many switches and which setting is right there, and for a gain whether the better fixed
+    branch from the step sits below its own setting's steady curve while the adaptive run sits at the
+    steady envelope (then the response depends on its history)."""
     parts = []
     if not r.right_fraction >= RIGHT_TARGET:
-        parts.append(f"at a wrong setting {r.wrong_s:.2f} s of the window, until {r.last_wrong_s:.2f} s after the step")
+        if r.right_fraction == 0.0:
+            parts.append(f"at a wrong setting the whole window ({r.wrong_s:.2f} s, to {r.last_wrong_s:.2f} s after "
+                         "the step)")
+        else:
+            parts.append(f"at a wrong setting {r.wrong_s:.2f} s of the window, the last of it until "
+                         f"{r.last_wrong_s:.2f} s after the step")
     if r.switches > SWITCH_TARGET:
-        both = len(right_levels(r.curve_min, r.curve_max, r.gain_floor)) == 2
-        parts.append(f"{r.switches} switches" + (f" (either setting right here: within {GAIN_TARGET:g} x of the "
-                                                 "other)" if both else ""))
+        right = right_settings(r.curve_min, r.curve_max, r.gain_floor)
+        parts.append(f"{r.switches} switches (at most {SWITCH_TARGET}; "
+                     + (f"either setting is right here: within {GAIN_TARGET:g} x of the other)" if len(right) == 2
+                        else f"only {right[0]} is right here)"))
     if not r.gain_ratio <= GAIN_TARGET:
-        branch, curve = min(r.gain_min, r.gain_max), min(r.curve_min, r.curve_max)
-        text = f"gain {r.gain_ratio:.3f} x the better fixed branch"
-        below = gain_ratio(curve, branch, branch, r.gain_floor)
-        if below > GAIN_TARGET:
-            text += (f", which is {below:.3f} x below the steady curve ({branch:.3g} vs {curve:.3g}; adaptive "
-                     f"{r.gain_adaptive:.3g}): the response depends on its history")
+        setting, branch, own = (("min", r.gain_min, r.curve_min) if r.gain_min <= r.gain_max
+                                else ("max", r.gain_max, r.curve_max))
+        text = f"gain {r.gain_ratio:.3f} x the better fixed branch ({setting} from the step, {branch:.3g})"
+        if r.gain_floor > branch:
+            text += f", taken as the sensors' floor ({r.gain_floor:.3g})"
+        steady = gain_ratio(r.gain_adaptive, r.curve_min, r.curve_max, r.gain_floor)
+        if gain_ratio(own, branch, branch, r.gain_floor) > GAIN_TARGET and steady <= GAIN_TARGET:
+            text += (f", whose own steady curve is {gain_ratio(own, branch, branch, r.gain_floor):.3f} x higher "
+                     f"({own:.3g}), and the adaptive run ({r.gain_adaptive:.3g}) is within {GAIN_TARGET:g} x of "
+                     "the steady envelope: the response depends on its history")
         parts.append(text)
     return "; ".join(parts)
 

@@ -219,7 +219,10 @@ def test_run_task_records_an_error_instead_of_raising(tmp_path):
     # a whole section as an axis was named as a `set` entry
     ('[[campaign.axis]]\nkey = "plant"\nvalues = [300.0]\n', "axis 'plant': key: a section and a name"),
     ('[[campaign.axis]]\nkey = "plant."\nvalues = [300.0]\n', "axis 'plant.': key: a section and a name"),
-    ('[[campaign.axis]]\nkey = "plant.tyre"\nvalues = [300.0]\n', "axis 'plant.tyre': expected a table"),
+    ('[[campaign.axis]]\nkey = "plant.tyre"\nvalues = [300.0]\n',
+     "axis 'plant.tyre': expected a table, got 300.0 ('plant.tyre' is a section: an axis is one of its keys"),
+    # (a second review: an unknown section was named as a `set` entry, without the axis)
+    ('[[campaign.axis]]\nkey = "campaign.seed"\nvalues = [1]\n', "axis 'campaign.seed': unknown section"),
 ])
 def test_bad_specs_are_refused_before_anything_runs(tmp_path, capsys, body, expected):
     spec = write_spec(tmp_path, body)
@@ -721,21 +724,31 @@ def test_a_rerun_with_fewer_metrics_leaves_no_plot_of_the_old_ones(tmp_path):
 
 
 @pytest.mark.timeout(300)
-def test_strategies_that_made_no_difference_are_named(tmp_path, capsys):
+def test_where_the_damper_made_no_difference_is_named(tmp_path, capsys):
     # from a review: a short session under heavy friction gave every strategy the same numbers, and
-    # nothing said so. Required: the combinations where every strategy's response metrics are equal
-    # are named in summary.md and on stderr; where the damper acts, nothing is said
+    # nothing said so. Required: the combinations where fixed minimum and maximum damping give the
+    # same response metrics are named in summary.md and on stderr; where the damper acts, nothing is
+    # said, even where the strategies run agree (a second review: adaptive equalled fixed minimum,
+    # having never left it, and "the damper did not change the response" was said of a suspension
+    # that maximum damping moved differently)
     body = SMALL.replace('key = "plant.sprung_mass_kg"\nvalues = [330.0, 400.0]',
-                         'key = "plant.friction.coulomb_n"\nvalues = [70.0, 5000.0]')
+                         'key = "plant.friction.coulomb_n"\nvalues = [70.0, 8000.0]')
     spec = write_spec(tmp_path, body.replace('["adaptive", "min"]', '["adaptive", "min", "max"]'))
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 0
     err = capsys.readouterr().err
     summary = (tmp_path / "out" / "summary.md").read_text()
     rows = table(tmp_path / "out").to_pylist()
-    stuck = [r for r in rows if r["plant.friction.coulomb_n"] == 5000.0]
-    moving = [r for r in rows if r["plant.friction.coulomb_n"] == 70.0]
-    assert len({r["rms_dynamic_tyre_load_n"] for r in stuck}) == 1  # the case is what it claims
-    assert len({r["rms_dynamic_tyre_load_n"] for r in moving}) == 3
-    expected = "On 1 of 2 axis combinations every strategy gave the same rms_dynamic_tyre_load_n, weighted_rms_m_s2"
-    assert expected in summary and "The first: plant.friction.coulomb_n = 5000.0." in summary
+    by = {(r["plant.friction.coulomb_n"], r["strategy"]): r["rms_dynamic_tyre_load_n"] for r in rows}
+    assert by[(8000.0, "min")] == by[(8000.0, "max")]  # the case is what it claims
+    assert len({by[(70.0, s)] for s in ("adaptive", "min", "max")}) == 3
+    expected = ("On 1 of 2 axis combinations fixed minimum and fixed maximum damping gave the same "
+                "rms_dynamic_tyre_load_n, weighted_rms_m_s2")
+    assert expected in summary and "The first: plant.friction.coulomb_n = 8000.0." in summary
     assert expected in " ".join(err.split())
+    # strategies that agree by construction (fixed:0 is minimum) say nothing of the damper
+    agree = write_spec(tmp_path, body.replace('["adaptive", "min"]', '["min", "fixed:0"]'), "agree.toml")
+    assert main(["campaign", str(agree), "--out", str(tmp_path / "agree"), "--jobs", "1"]) == 0
+    rows = table(tmp_path / "agree").to_pylist()
+    assert len({r["rms_dynamic_tyre_load_n"] for r in rows if r["plant.friction.coulomb_n"] == 70.0}) == 1
+    assert "made no difference" not in (tmp_path / "agree" / "summary.md").read_text()
+    assert "did not change the response" not in capsys.readouterr().err

@@ -83,19 +83,37 @@ def test_cli_writes_table_csv_and_heat_map_and_exits_by_the_targets(tmp_path, ca
 
 def test_a_miss_says_what_it_missed():
     case = rb.Case("safety", 1.0, 6.1, 0.002, rb.PlantVariant(), "zero_crossing")
-    ok = rb.CaseResult(case, 1.0, 1, 0.001, 0.5, 3.0, 1.0, 0.30, 0.76, 0.30, 0.30, 0.76, 0.0, 0.0, float("nan"))
-    assert rb.why(ok) == ""
-    late = rb.CaseResult(case, 0.9, 1, 0.001, 0.5, 3.0, 1.0, 0.30, 0.76, 0.30, 0.30, 0.76, 0.0, 0.58, 2.91)
-    assert rb.why(late) == "at a wrong setting 0.58 s of the window, until 2.91 s after the step"
-    # two switches where the curves are within the gain target of each other: either setting is right
-    both = rb.CaseResult(case, 1.0, 2, 0.001, 0.5, 3.0, 1.0, 0.75, 0.76, 0.75, 0.75, 0.76, 0.0, 0.0, float("nan"))
-    assert rb.why(both) == "2 switches (either setting right here: within 1.03 x of the other)"
-    # the fixed branch from the step below its own steady curve: the adaptive run at the steady value
-    history = rb.CaseResult(case, 1.0, 0, 0.001, 0.5, 3.0, 1.058, 0.308, 0.76, 0.326, 0.326, 0.76, 0.0, 0.0,
-                            float("nan"))
-    assert rb.why(history) == ("gain 1.058 x the better fixed branch, which is 1.058 x below the steady curve "
-                               "(0.308 vs 0.326; adaptive 0.326): the response depends on its history")
 
+    def result(right=1.0, switches=1, ratio=1.0, g_min=0.30, g_max=0.76, g_ad=0.30, c_min=0.30, c_max=0.76,
+               floor=0.0, wrong_s=0.0, last_wrong_s=float("nan")):
+        return rb.CaseResult(case, right, switches, 0.001, 0.5, 3.0, ratio, g_min, g_max, g_ad, c_min, c_max, floor,
+                             wrong_s, last_wrong_s)
+
+    assert rb.why(result()) == ""
+    assert rb.why(result(right=0.9, wrong_s=0.58, last_wrong_s=2.91)) == (
+        "at a wrong setting 0.58 s of the window, the last of it until 2.91 s after the step")
+    assert rb.why(result(right=0.0, wrong_s=0.79, last_wrong_s=1.95)) == (
+        "at a wrong setting the whole window (0.79 s, to 1.95 s after the step)")
+    # two switches where the curves are within the gain target of each other: either setting is right
+    assert rb.why(result(switches=2, g_min=0.75, g_ad=0.75, c_min=0.75)) == (
+        "2 switches (at most 1; either setting is right here: within 1.03 x of the other)")
+    assert rb.why(result(switches=3)) == "3 switches (at most 1; only min is right here)"
+    # the fixed-min branch from the step below its own steady curve, the adaptive run at the steady value
+    assert rb.why(result(ratio=1.058, g_min=0.308, g_ad=0.326, c_min=0.326)) == (
+        "gain 1.058 x the better fixed branch (min from the step, 0.308), whose own steady curve is 1.058 x "
+        "higher (0.326), and the adaptive run (0.326) is within 1.03 x of the steady envelope: the response "
+        "depends on its history")
+    # ... not where the adaptive run is itself above the steady envelope, nor against the other setting's curve
+    assert rb.why(result(ratio=1.3, g_min=0.30, g_ad=0.39, c_min=0.326)) == (
+        "gain 1.300 x the better fixed branch (min from the step, 0.3)")
+    assert rb.why(result(ratio=1.2, g_min=0.50, g_max=0.9, g_ad=0.52, c_min=0.70, c_max=0.52)) == (
+        "gain 1.200 x the better fixed branch (min from the step, 0.5), whose own steady curve is 1.400 x higher "
+        "(0.7), and the adaptive run (0.52) is within 1.03 x of the steady envelope: the response depends on its "
+        "history")
+    assert rb.why(result(ratio=1.5, g_min=0.01, g_ad=0.015, c_min=0.01, floor=0.01)) == (
+        "gain 1.500 x the better fixed branch (min from the step, 0.01)")
+    assert rb.why(result(ratio=1.5, g_min=0.005, g_ad=0.015, c_min=0.005, floor=0.01)) == (
+        "gain 1.500 x the better fixed branch (min from the step, 0.005), taken as the sensors' floor (0.01)")
 
 def test_cli_refuses_a_bad_identifier(capsys):
     assert main(["robustness", "--identifier", "kalman", "--frequencies", "3"]) == 2

@@ -23,6 +23,7 @@ RUN_OVERRIDES = [
     ("run.cpu=-2", "run.cpu", ">= -1"),
     ("run.arm_s=0", "run.arm_s", "> 0 s"),
     ("run.taper_s=-1", "run.taper_s", "> 0 s"),
+    ("run.heartbeat_timeout_s=0.0001", "run.heartbeat_timeout_s", ">= 0.5 s"),  # (below what the supervisor sees)
     ('run.limits=[{signal="nope",low=0.0,high=1.0,persistence_s=0.1,action="hold"}]', "run.limits[0].signal",
      "one of"),
     ('run.limits=[{signal="a_body",low=1.0,high=0.0,persistence_s=0.1,action="hold"}]', "run.limits[0].high",
