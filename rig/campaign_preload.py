@@ -3,9 +3,11 @@ task needs, and one short session of the default configuration per kind of task 
 a fixed damping), which loads their compiled kernels from the cache. Imported for that effect only.
 
 Ctrl-C reaches every process of the terminal's group; the campaign (the parent) handles it and ends
-the pool. The server ignores SIGINT from its first line: multiprocessing's fork server ignores it
+the pool. The server ignores SIGINT while it preloads: multiprocessing's fork server ignores it
 itself, but only once the preload is done, and a Ctrl-C in the first seconds printed the preload's
-KeyboardInterrupt traceback after "interrupted". Its workers inherit that.
+KeyboardInterrupt traceback after "interrupted". Python's handler is put back at the end, because
+the workers take the handlers the server had after its preload, and a worker's Ctrl-C is what ends
+its running task at once (ignoring it, the campaign waited for every running task to finish).
 """
 
 from __future__ import annotations
@@ -41,3 +43,4 @@ _warm()
 # it nor write to its pages, which would copy them one by one (the gc module's advice for forked workers)
 gc.collect()
 gc.freeze()
+signal.signal(signal.SIGINT, signal.default_int_handler)
