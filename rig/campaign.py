@@ -715,18 +715,30 @@ def add_envelope_ratios(rows: list[dict], spec: Spec) -> None:
     metrics = envelope_metrics(spec)
     if not metrics:
         return
-    axes = [a.key for a in spec.axes]
-    fixed = {(tuple(r[k] for k in axes), r["identifier"], r["strategy"]): r for r in rows
-             if r["strategy"] in ("min", "max")}
+    fixed = _fixed_settings(rows, spec)
     for r in rows:
-        where = tuple(r[k] for k in axes)
-        lo, hi = fixed.get((where, r["identifier"], "min")), fixed.get((where, r["identifier"], "max"))
+        lo, hi = fixed.get(_combination(r, spec), (None, None))
         for m in metrics:
             bound = min(lo[m], hi[m]) if lo and hi and not lo["error"] and not hi["error"] else math.nan
             if bound == 0.0:  # a fixed setting's zero (no travel, no load): matched only by a zero
                 r[m + ENVELOPE] = 1.0 if r[m] == 0.0 else math.inf
             else:
                 r[m + ENVELOPE] = r[m] / bound if bound > 0 else math.nan
+
+
+def _combination(row: dict, spec: Spec) -> tuple:
+    """A row's axis values and identifier: what the strategies of one configuration share."""
+    return (*(row[a.key] for a in spec.axes), row["identifier"])
+
+
+def _fixed_settings(rows: list[dict], spec: Spec) -> dict[tuple, tuple[dict | None, dict | None]]:
+    """Per combination (see _combination): its fixed-min row and its fixed-max row (None if not run)."""
+    fixed: dict[tuple, tuple[dict | None, dict | None]] = {}
+    for r in rows:
+        if r["strategy"] in ("min", "max"):
+            lo, hi = fixed.get(_combination(r, spec), (None, None))
+            fixed[_combination(r, spec)] = (r, hi) if r["strategy"] == "min" else (lo, r)
+    return fixed
 
 
 def write_table(path: Path, rows: list[dict], spec: Spec) -> None:
@@ -924,26 +936,14 @@ def write_summary(out: Path, rows: list[dict], spec: Spec) -> None:
 
 
 def _same_response(rows: list[dict], spec: Spec) -> list[tuple]:
-    """The axis combinations where fixed minimum and fixed maximum damping (both run, neither failed)
-    gave the same value of every response metric (LOWER_IS_BETTER): there the damper's whole range
+    """The combinations (see _combination) where fixed minimum and fixed maximum damping (both run,
+    neither failed) gave the same value of every envelope metric: there the damper's whole range
     changed nothing. (Strategies that merely agree say nothing of the kind: an adaptive run that never
     left minimum equals fixed minimum.)"""
-    response = [m for m in spec.metrics if m in LOWER_IS_BETTER]
-    if not response or not {"min", "max"} <= set(spec.strategies):
-        return []
-    keys = [a.key for a in spec.axes]
-    by_combination: dict[tuple, dict[str, dict]] = collections.defaultdict(dict)
-    for r in rows:
-        if r["strategy"] in ("min", "max"):
-            by_combination[tuple(r[k] for k in keys) + (r["identifier"],)][r["strategy"]] = r
-    same = []
-    for combination, fixed in by_combination.items():
-        lo, hi = fixed.get("min"), fixed.get("max")
-        if lo is None or hi is None or lo["error"] or hi["error"]:
-            continue
-        if all(math.isclose(lo[m], hi[m], rel_tol=1e-9, abs_tol=0.0) for m in response):
-            same.append(combination)
-    return same
+    metrics = envelope_metrics(spec)
+    return [combination for combination, (lo, hi) in _fixed_settings(rows, spec).items()
+            if metrics and lo and hi and not lo["error"] and not hi["error"]
+            and all(math.isclose(lo[m], hi[m], rel_tol=1e-9, abs_tol=0.0) for m in metrics)]
 
 
 def _no_difference(rows: list[dict], spec: Spec) -> list[str]:
@@ -951,11 +951,10 @@ def _no_difference(rows: list[dict], spec: Spec) -> list[str]:
     same = _same_response(rows, spec)
     if not same:
         return []
-    total = len({tuple(r[a.key] for a in spec.axes) + (r["identifier"],) for r in rows})
-    keys = [a.key for a in spec.axes]
-    first = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, same[0], strict=False)) or "the base configuration"
+    total = len({_combination(r, spec) for r in rows})
+    first = ", ".join(f"{a.key} = {v!r}" for a, v in zip(spec.axes, same[0], strict=False)) or "the base configuration"
     text = (f"On {len(same)} of {total} axis combinations fixed minimum and fixed maximum damping gave the same "
-            f"{', '.join(m for m in spec.metrics if m in LOWER_IS_BETTER)}: the damper's setting did not change "
+            f"{', '.join(envelope_metrics(spec))}: the damper's setting did not change "
             f"the response (a suspension that friction holds stuck for the whole session does this: a longer "
             f"duration_s, a larger input or less plant.friction lets it move). The first: {first}.")
     _say(text)

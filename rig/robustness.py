@@ -328,8 +328,9 @@ def why(r: CaseResult) -> str:
         if r.gain_floor > branch:
             text += f", taken as the sensors' floor ({r.gain_floor:.3g})"
         steady = gain_ratio(r.gain_adaptive, r.curve_min, r.curve_max, r.gain_floor)
-        if gain_ratio(own, branch, branch, r.gain_floor) > GAIN_TARGET and steady <= GAIN_TARGET:
-            text += (f", whose own steady curve is {gain_ratio(own, branch, branch, r.gain_floor):.3f} x higher "
+        higher = gain_ratio(own, branch, branch, r.gain_floor)  # the branch's own steady curve over it
+        if higher > GAIN_TARGET and steady <= GAIN_TARGET:
+            text += (f", whose own steady curve is {higher:.3f} x higher "
                      f"({own:.3g}), and the adaptive run ({r.gain_adaptive:.3g}) is within {GAIN_TARGET:g} x of "
                      "the steady envelope: the response depends on its history")
         parts.append(text)
@@ -368,8 +369,9 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     right_states = right_levels(c_min, c_max, floor)
     i0 = int(round((step_start + 1.0 + 2.0 / case.f2_hz) * fs))
     i1 = int(round(2 * step_start * fs))
-    right, switches = judge_window(signals["u"][i0:i1], right_states)
-    wrong = np.nonzero(~_at_right_setting(signals["u"][i0:i1], right_states))[0]
+    judged = signals["u"][i0:i1]
+    right, switches = judge_window(judged, right_states)
+    wrong = np.nonzero(~_at_right_setting(judged, right_states))[0]
     last_wrong = (i0 + wrong[-1] + 1) / fs - step_start if wrong.size else math.nan
     f_est = signals["f_est"]
     err = np.abs(f_est / case.f2_hz - 1.0)
