@@ -12,15 +12,14 @@ its running task at once (ignoring it, the campaign waited for every running tas
 
 from __future__ import annotations
 
+import dataclasses
+import gc
 import signal
+import warnings
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-import dataclasses  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
-import gc  # noqa: E402
-import warnings  # noqa: E402
-
-from . import campaign  # noqa: E402
+from . import campaign  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
 from .config import load_config  # noqa: E402
 
 WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
