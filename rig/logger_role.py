@@ -29,12 +29,16 @@ from .lockstep import software_version
 from .rt_safety import SIGNAL_NAMES
 
 ORPHAN_TIMEOUT_S = 90.0  # the longest taper and then some
+# at the end, the last plant states are waited for this long: the emulator publishes them a block of
+# 100 rows (0.1 s at 1 kHz) at a time and runs until the logger has ended; a session's last rows,
+# after the last full block, were left out of the truth group when the logger ended first
+TRUTH_WAIT_S = 0.5
 FLUSH_INTERVAL_S = 0.5  # a crash of any role loses at most this much of the file (plus a loop)
 
 
 @dataclass(frozen=True)
 class LoggerContext:
-    """Everything the logger role is given (picklable: it crosses to a spawned process)."""
+    """Everything the logger role is given (picklable: it crosses to the role's process)."""
 
     out_path: str
     config_toml: str
@@ -130,6 +134,10 @@ class SessionLogger:
             if finishing:
                 break
             time.sleep(0.02)
+        if self.truth:
+            deadline = time.monotonic() + TRUTH_WAIT_S
+            while self.truth_rows() and time.monotonic() < deadline:
+                time.sleep(0.02)
 
     def session_over(self) -> bool:
         """Without a supervisor: over once the real-time process has ended (and its last blocks came)."""
@@ -183,9 +191,10 @@ class SessionLogger:
             c = by_name(tim, "timing")
             w.append("timing", time=c["time"], latency_s=c["latency_s"], overrun=c["overrun"] > 0.5)
 
-    def truth_rows(self) -> None:
+    def truth_rows(self) -> int:
         """Plant states (from the emulator) and inputs (from the real-time process) are one row per
-        sample each: written in step, as far as both have come."""
+        sample each: written in step, as far as both have come. Returns how many inputs wait for
+        their states."""
         columns = self.ctx.truth_columns
         seq_col = columns.index("sequence")
         for b in self.truth.pop():
@@ -201,6 +210,7 @@ class SessionLogger:
                                **{c.name: states[:n, columns.index(c.name)] for c in TRUTH_STATES})
             self.truth_inputs = [inputs[n:]]
             self.truth_states = [states[n:]]
+        return n_in - n
 
     def counters(self) -> None:
         lost = sum(c.lost for c in self.consumers.values())
@@ -224,7 +234,7 @@ class SessionLogger:
 
 
 def main(ctx: LoggerContext) -> None:
-    """Process entry (spawn)."""
+    """Process entry (a role of the session: see role_processes)."""
     logger = SessionLogger(ctx)
     if ctx.viewer_events is not None:
         ctx.viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading
