@@ -3,13 +3,33 @@ OOM) cannot stop anything, so the roles notice it is gone and end the session by
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import select
 
 
 class ParentWatch:
+    """The process that started this one: multiprocessing's parent (the supervisor, also for a role
+    forked from a fork server, whose parent in the process tree is the server, and the server outlives
+    the supervisor while a role holds its pipe), else the parent in the tree. Watched through a pidfd
+    (readable once the process has ended, never confused with a later process of the same pid),
+    else by its pid."""
+
     def __init__(self) -> None:
-        self.pid = os.getppid()
+        parent = multiprocessing.parent_process()
+        self.pid = parent.pid if parent is not None else os.getppid()
+        try:
+            self._pidfd = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):  # no pidfds here, or the parent has ended already
+            self._pidfd = None
 
     def gone(self) -> bool:
-        # an orphan is re-parented (to init or a subreaper): its parent pid changes
-        return os.getppid() != self.pid
+        if self._pidfd is not None:
+            return bool(select.select([self._pidfd], [], [], 0)[0])
+        try:
+            os.kill(self.pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:  # a process of another user's: ours has gone and the pid is reused
+            return True
+        return False

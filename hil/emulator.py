@@ -361,10 +361,11 @@ def _dataclass_from(cls, data: dict):
 
 
 class EmulatorProcess:
-    """Starts the emulator in its own process (spawn) and talks to it; stop() ends it."""
+    """Starts the emulator in its own process and talks to it; stop() ends it. `ctx`: the
+    multiprocessing context to start it with (spawn without one)."""
 
-    def __init__(self, config_toml: str, start_timeout_s: float = 60.0):
-        ctx = mp.get_context("spawn")
+    def __init__(self, config_toml: str, start_timeout_s: float = 60.0, ctx=None):
+        ctx = ctx if ctx is not None else mp.get_context("spawn")
         self._ready_parent, ready_child = ctx.Pipe()
         self._control_parent, control_child = ctx.Pipe()
         self.process = ctx.Process(target=_main, args=(config_toml, ready_child, control_child),

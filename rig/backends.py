@@ -17,7 +17,7 @@ class RigHardware:
 
     emulator = None
 
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, ctx=None):
         self.config = config
 
     def start(self) -> dict:
@@ -31,12 +31,13 @@ class MockHardware:
     """The emulator process: the sensor board, the damper ECU and the vibrator controller on a
     simulated plant, plus the plant's own states (the truth ring) for the session file."""
 
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, ctx=None):
         self.config = config
+        self.ctx = ctx
         self.emulator: EmulatorProcess | None = None
 
     def start(self) -> dict:
-        self.emulator = EmulatorProcess(self.config.to_toml())
+        self.emulator = EmulatorProcess(self.config.to_toml(), ctx=self.ctx)
         return self.emulator.endpoints
 
     def stop(self) -> None:
@@ -47,8 +48,9 @@ class MockHardware:
 BACKENDS = {"rig": RigHardware, "mock": MockHardware}
 
 
-def hardware_for(config: Config) -> RigHardware | MockHardware:
-    return BACKENDS[config.session.backend](config)
+def hardware_for(config: Config, ctx=None) -> RigHardware | MockHardware:
+    """`ctx`: the multiprocessing context a process it starts is started with (spawn without one)."""
+    return BACKENDS[config.session.backend](config, ctx)
 
 
 class LocalBackend(RigBackend):

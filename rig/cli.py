@@ -321,6 +321,9 @@ def _error(command: str, message) -> None:
 # --- rig run -------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
+    from .role_processes import prestart
+
+    prestart()  # the roles' fork server imports them while this process imports the supervisor
     import numpy as np
 
     from .supervisor import run_session

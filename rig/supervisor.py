@@ -1,6 +1,7 @@
 """`rig run`: the supervisor of a real-time session.
 
-It starts the roles as separate processes (spawn): on mock hardware the emulator; the real-time
+It starts the roles as separate processes, forked from a server that imported them once
+(`role_processes`): on mock hardware the emulator; the real-time
 process; the logger; the viewer. It owns the session lifecycle (configured -> armed -> running ->
 stopping -> closed, or fault), rewrites status.json atomically twice a second, shows the operator a
 live status, and stops the session safely when anything goes wrong: Ctrl-C and SIGTERM ask the
@@ -32,7 +33,7 @@ from hil.emulator import EmulatorProcess
 from viewer import ring_consumer
 from viewer.rrd_file import Optimized, optimize_rrd
 
-from . import logger_role, rt_process
+from . import logger_role, role_processes, rt_process
 from . import rt_shared as rs
 from .backends import hardware_for
 from .config import Config
@@ -64,11 +65,11 @@ class Supervisor:
         self.viewer_checked_at = 0.0
         self.retiring: list[mp.Process] = []  # viewers told to stop after their successor started
         self.handover = None  # (old viewer, its stop event): stopped once the successor is ready
-        self.out_dir = Path(out_dir)
+        self.out_dir = Path(out_dir).absolute()  # the roles run in the fork server's directory
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
         self.console = console or Console(stderr=True)
-        self.ctx = mp.get_context("spawn")
+        self.ctx = role_processes.context()
         self.status = self.ctx.Array("d", rs.STATUS_SLOTS, lock=False)
         self.events = self.ctx.Queue()
         self.viewer_events = self.ctx.Queue()
@@ -167,7 +168,7 @@ class Supervisor:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.status[rs.S_STATE] = rs.CONFIGURED
         self.write_status()
-        self.hardware = hardware_for(self.config)
+        self.hardware = hardware_for(self.config, self.ctx)
         endpoints = self.hardware.start()
         self.emulator = self.hardware.emulator  # mock hardware only (its faults, pid and counters)
         for warning in endpoints.get("warnings", []):

@@ -17,7 +17,7 @@ BLOCK_ROWS = 100  # rows per ring block, for the count of blocks consumed
 
 @dataclass(frozen=True)
 class ViewerContext:
-    """Everything the viewer role is given (picklable: it crosses to a spawned process)."""
+    """Everything the viewer role is given (picklable: it crosses to the role's process)."""
 
     ring_names: dict  # ring name -> shared-memory name
     columns: dict  # ring name -> its column names
@@ -34,7 +34,7 @@ class ViewerContext:
 
 
 def main(ctx: ViewerContext) -> None:
-    """Process entry (spawn)."""
+    """Process entry (a role of the session: see role_processes)."""
     ring_names, columns, status, stop_event, events = (ctx.ring_names, ctx.columns, ctx.status, ctx.stop_event,
                                                        ctx.events)
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}

@@ -1,0 +1,53 @@
+"""What the session's fork server (`role_processes`) imports before it forks any role: the roles'
+modules, and a short lockstep session of the default configuration, which loads the compiled kernels
+they share (plant, sensor chain, identifier, policy) from the cache. Imported for that effect only.
+
+Rerun is not imported here: the viewer role imports it after its fork (a process forked from one
+that holds a recording has none of its own, and its logs vanish; see the platform notes).
+
+Ctrl-C reaches every process of the terminal's group, and the supervisor turns it into a tapered
+stop. The server ignores SIGINT while it preloads (multiprocessing's fork server ignores it itself
+only once the preload is done, and a Ctrl-C in the first second printed the preload's traceback);
+Python's handler is put back at the end, so each role starts with the handler a spawned process has
+and sets its own as before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import signal
+import warnings
+
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+from hil import emulator  # noqa: E402, F401 - after the signal: these imports are the seconds a Ctrl-C can come in
+from viewer import ring_consumer  # noqa: E402, F401
+
+from . import logger_role, rt_process  # noqa: E402, F401
+from .config import load_config  # noqa: E402
+
+WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
+
+
+def _warm() -> None:
+    try:
+        from . import robustness
+        from .strategies import make_damping
+
+        config = load_config(None)
+        config = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=WARM_S))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robustness.simulate(config, make_damping(config, "adaptive"))
+    except Exception:  # noqa: BLE001 - a role forked cold loads its kernels itself
+        pass
+
+
+_warm()
+# what the server holds now every role inherits: frozen, the roles' cycle collections neither scan it
+# nor write to its pages (the gc module's advice for forked processes): the real-time loop's
+# collections, between ticks, stay short
+gc.collect()
+gc.freeze()
+signal.signal(signal.SIGINT, signal.default_int_handler)
