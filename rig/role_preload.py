@@ -1,6 +1,8 @@
 """What the session's fork server (`role_processes`) imports before it forks any role: the roles'
 modules, and a short lockstep session of the default configuration, which loads the compiled kernels
 they share (plant, sensor chain, identifier, policy) from the cache. Imported for that effect only.
+On a cold cache (no `rig compile` yet) it does not warm: compiling them here would take a minute
+inside the first role's start-up wait; each role compiles what it needs in its own, as spawned.
 
 Rerun is not imported here: the viewer role imports it after its fork (a process forked from one
 that holds a recording has none of its own, and its logs vanish; see the platform notes).
@@ -30,8 +32,16 @@ from .config import load_config  # noqa: E402
 WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
 
 
+def _cache_is_warm() -> bool:
+    from controller.kernel_cache import CACHE_DIR
+
+    return CACHE_DIR is not None and next(CACHE_DIR.rglob("*.nbi"), None) is not None
+
+
 def _warm() -> None:
     try:
+        if not _cache_is_warm():
+            return
         from . import robustness
         from .strategies import make_damping
 
