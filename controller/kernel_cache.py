@@ -85,3 +85,9 @@ def configure() -> Path | None:
 
 
 CACHE_DIR = configure()
+
+
+def is_warm() -> bool:
+    """Whether this tree's cache holds compiled kernels (`rig compile` has run, or a session has):
+    what preloads a process's kernels only loads them then, never compiles them."""
+    return CACHE_DIR is not None and next(CACHE_DIR.rglob("*.nbi"), None) is not None

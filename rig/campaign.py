@@ -610,7 +610,7 @@ def make_executor(kind: str, jobs: int, scheduler: str | None = None):
             # (Dask's default, $TMPDIR/dask-scratch-space, outlives every run)
             import dask
 
-            from .campaign_pool import remove_stale_scratch, scratch_dir
+            from .fork_server import remove_stale_scratch, scratch_dir
 
             remove_stale_scratch()
             scratch = scratch_dir("dask")

@@ -1,6 +1,8 @@
-"""What the campaign's fork server (`campaign_pool`) imports before it forks any worker: the modules a
+"""What the fork server (`fork_server`) imports for the campaign before it forks any worker: the modules a
 task needs, and one short session of the default configuration per kind of task (a closed loop and
 a fixed damping), which loads their compiled kernels from the cache. Imported for that effect only.
+On a cold cache (no `rig compile` yet) it does not warm: the fork server serves a session's roles
+too, and compiling here would take a minute inside the first role's start-up wait.
 
 Ctrl-C reaches every process of the terminal's group; the campaign (the parent) handles it and ends
 the pool. The server ignores SIGINT while it preloads: multiprocessing's fork server ignores it
@@ -19,7 +21,9 @@ import warnings
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-from . import campaign  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
+from controller import kernel_cache  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
+
+from . import campaign  # noqa: E402
 from .config import load_config  # noqa: E402
 
 WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
@@ -27,6 +31,8 @@ WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
 
 def _warm() -> None:
     try:
+        if not kernel_cache.is_warm():
+            return
         config = load_config(None)
         config = dataclasses.replace(config, session=dataclasses.replace(config.session, duration_s=WARM_S))
         with warnings.catch_warnings():

@@ -321,7 +321,7 @@ def _error(command: str, message) -> None:
 # --- rig run -------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
-    from .role_processes import prestart
+    from .fork_server import prestart
 
     prestart()  # the roles' fork server imports them while this process imports the supervisor
     import numpy as np
@@ -874,7 +874,7 @@ def cmd_campaign(args) -> int:
         raise UsageError("--scheduler needs --executor dask")
     # a kill (SIGTERM) ends the campaign as Ctrl-C does, from its start (the spec's check of a large
     # campaign takes seconds): its executor closed, a Dask cluster's scratch space and the process
-    # pool's files removed (killed outright they stayed in /tmp: see campaign_pool.scratch_dir)
+    # pool's files removed (killed outright they stayed in /tmp: see fork_server.scratch_dir)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         return _campaign(args)
@@ -884,7 +884,7 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args) -> int:
     if args.executor == "local":
-        from .campaign_pool import prestart
+        from .fork_server import prestart
 
         prestart()  # the workers' server loads the kernels while the spec is read
     from .campaign import SpecError, load_spec, run_campaign

@@ -234,7 +234,7 @@ class SessionLogger:
 
 
 def main(ctx: LoggerContext) -> None:
-    """Process entry (a role of the session: see role_processes)."""
+    """Process entry (a role of the session: see fork_server)."""
     logger = SessionLogger(ctx)
     if ctx.viewer_events is not None:
         ctx.viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading

@@ -1,4 +1,4 @@
-"""What the session's fork server (`role_processes`) imports before it forks any role: the roles'
+"""What the session's fork server (`fork_server`) imports before it forks any role: the roles'
 modules, and a short lockstep session of the default configuration, which loads the compiled kernels
 they share (plant, sensor chain, identifier, policy) from the cache. Imported for that effect only.
 On a cold cache (no `rig compile` yet) it does not warm: compiling them here would take a minute
@@ -23,7 +23,8 @@ import warnings
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-from hil import emulator  # noqa: E402, F401 - after the signal: these imports are the seconds a Ctrl-C can come in
+from controller import kernel_cache  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
+from hil import emulator  # noqa: E402, F401
 from viewer import ring_consumer  # noqa: E402, F401
 
 from . import logger_role, rt_process  # noqa: E402, F401
@@ -32,15 +33,9 @@ from .config import load_config  # noqa: E402
 WARM_S = 0.2  # simulated seconds: enough to reach every kernel of a session
 
 
-def _cache_is_warm() -> bool:
-    from controller.kernel_cache import CACHE_DIR
-
-    return CACHE_DIR is not None and next(CACHE_DIR.rglob("*.nbi"), None) is not None
-
-
 def _warm() -> None:
     try:
-        if not _cache_is_warm():
+        if not kernel_cache.is_warm():
             return
         from . import robustness
         from .strategies import make_damping

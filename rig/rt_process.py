@@ -390,7 +390,7 @@ def final_report(loop: RealTimeLoop) -> dict:
 
 
 def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results, go=None) -> None:
-    """Process entry (a role of the session: see role_processes)."""
+    """Process entry (a role of the session: see fork_server)."""
     # Ctrl-C reaches the whole process group: here it means "taper", which the supervisor requests
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: stop_event.set())

@@ -1,7 +1,7 @@
 """`rig run`: the supervisor of a real-time session.
 
 It starts the roles as separate processes, forked from a server that imported them once
-(`role_processes`): on mock hardware the emulator; the real-time
+(`fork_server`): on mock hardware the emulator; the real-time
 process; the logger; the viewer. It owns the session lifecycle (configured -> armed -> running ->
 stopping -> closed, or fault), rewrites status.json atomically twice a second, shows the operator a
 live status, and stops the session safely when anything goes wrong: Ctrl-C and SIGTERM ask the
@@ -33,7 +33,7 @@ from hil.emulator import EmulatorProcess
 from viewer import ring_consumer
 from viewer.rrd_file import Optimized, optimize_rrd
 
-from . import logger_role, role_processes, rt_process
+from . import fork_server, logger_role, rt_process
 from . import rt_shared as rs
 from .backends import hardware_for
 from .config import Config
@@ -69,7 +69,7 @@ class Supervisor:
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
         self.console = console or Console(stderr=True)
-        self.ctx = role_processes.context()
+        self.ctx = fork_server.context()
         self.status = self.ctx.Array("d", rs.STATUS_SLOTS, lock=False)
         self.events = self.ctx.Queue()
         self.viewer_events = self.ctx.Queue()

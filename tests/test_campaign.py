@@ -418,7 +418,7 @@ def test_a_campaign_killed_outright_leaves_no_process_behind(tmp_path, monkeypat
 
     import psutil
 
-    from rig.campaign_pool import remove_stale_scratch
+    from rig.fork_server import remove_stale_scratch
 
     tmp = tmp_path / "tmp"
     tmp.mkdir()
