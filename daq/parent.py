@@ -6,6 +6,15 @@ from __future__ import annotations
 import multiprocessing
 import os
 import select
+import signal
+
+
+def leave_interrupts_to_the_supervisor() -> None:
+    """A role's first call. Ctrl-C at a terminal reaches every process of its group; for a session it
+    means a tapered stop, which the supervisor asks of the real-time process and which ends the other
+    roles in order. A role that took it as its own KeyboardInterrupt died mid-session (the logger,
+    the emulator and the viewer did: the session ended on a fault, not a taper)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class ParentWatch:

@@ -26,7 +26,7 @@ import numpy as np
 
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS, CanCodec
 from daq.config import DaqConfig
-from daq.parent import ParentWatch
+from daq.parent import ParentWatch, leave_interrupts_to_the_supervisor
 from daq.realtime import try_realtime
 from daq.ring import RingProducer
 from daq.serial_frames import (
@@ -326,6 +326,8 @@ class Emulator:
 def _main(config_toml: str, ready, control) -> None:
     """Process entry: build from the resolved configuration, report the endpoints, run until told."""
     import tomllib
+
+    leave_interrupts_to_the_supervisor()  # the mock hardware runs until the session stops it
 
     data = tomllib.loads(config_toml)
     plant = _dataclass_from(PlantConfig, data.get("plant", {}))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import select
+import signal
 import threading
 import time
 
@@ -37,7 +38,10 @@ def _exit_when_gone(pid: int) -> None:
 
 
 def _watch_campaign(pid: int) -> None:
-    """A worker's initializer: end this worker when the campaign's process `pid` ends."""
+    """A worker's initializer: end this worker when the campaign's process `pid` ends. And Python's
+    SIGINT handler back (the fork server's forks start with it ignored): a Ctrl-C ends the running
+    task at once."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=_exit_when_gone, args=(pid,), name="watch-campaign", daemon=True).start()
 
 

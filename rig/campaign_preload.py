@@ -5,11 +5,10 @@ On a cold cache (no `rig compile` yet) it does not warm: the fork server serves 
 too, and compiling here would take a minute inside the first role's start-up wait.
 
 Ctrl-C reaches every process of the terminal's group; the campaign (the parent) handles it and ends
-the pool. The server ignores SIGINT while it preloads: multiprocessing's fork server ignores it
-itself, but only once the preload is done, and a Ctrl-C in the first seconds printed the preload's
-KeyboardInterrupt traceback after "interrupted". Python's handler is put back at the end, because
-the workers take the handlers the server had after its preload, and a worker's Ctrl-C is what ends
-its running task at once (ignoring it, the campaign waited for every running task to finish).
+the pool. The server ignores SIGINT from its start (see `role_preload`, which it shares), and its
+forks with it; each worker takes Python's handler back as it starts (`campaign_pool`): a worker's
+Ctrl-C is what ends its running task at once (ignoring it, the campaign waited for every running
+task to finish).
 """
 
 from __future__ import annotations
@@ -20,6 +19,7 @@ import signal
 import warnings
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by fork_server while it started
 
 from controller import kernel_cache  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
 
@@ -48,4 +48,3 @@ _warm()
 # it nor write to its pages, which would copy them one by one (the gc module's advice for forked workers)
 gc.collect()
 gc.freeze()
-signal.signal(signal.SIGINT, signal.default_int_handler)

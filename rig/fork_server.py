@@ -23,6 +23,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import shutil
+import signal
 import tempfile
 from multiprocessing import forkserver, util
 from pathlib import Path
@@ -81,11 +82,25 @@ def _scratch_tempdir() -> None:
         util.Finalize(None, shutil.rmtree, args=(path, True), exitpriority=-100)
 
 
+def _ensure_running() -> None:
+    """The server started with SIGINT blocked (the mask is inherited across its exec): a Ctrl-C at a
+    terminal reaches every process of the group, and one while the server started up and preloaded
+    printed its KeyboardInterrupt traceback under the caller's own message. Each preload ignores it
+    and unblocks it first (what came meanwhile is dropped); the caller's Ctrl-C stays pending while
+    blocked, and is delivered when the mask is put back."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def context():
-    """The start method of the session's roles and the campaign's workers."""
+    """The start method of the session's roles and the campaign's workers, its server running."""
     _scratch_tempdir()
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)
+    _ensure_running()
     return ctx
 
 
@@ -93,4 +108,3 @@ def prestart() -> None:
     """Start the fork server now: its preload runs while the caller goes on (a no-op once running)."""
     remove_stale_scratch()
     context()
-    forkserver.ensure_running()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from daq.channels import TRUTH_STATES
-from daq.parent import ParentWatch
+from daq.parent import ParentWatch, leave_interrupts_to_the_supervisor
 from daq.queues import drain
 from daq.ring import RingConsumer
 from daq.session import SessionWriter
@@ -235,6 +235,7 @@ class SessionLogger:
 
 def main(ctx: LoggerContext) -> None:
     """Process entry (a role of the session: see fork_server)."""
+    leave_interrupts_to_the_supervisor()
     logger = SessionLogger(ctx)
     if ctx.viewer_events is not None:
         ctx.viewer_events.cancel_join_thread()  # never wait at exit for a viewer that stopped reading

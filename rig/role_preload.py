@@ -8,10 +8,13 @@ Rerun is not imported here: the viewer role imports it after its fork (a process
 that holds a recording has none of its own, and its logs vanish; see the platform notes).
 
 Ctrl-C reaches every process of the terminal's group, and the supervisor turns it into a tapered
-stop. The server ignores SIGINT while it preloads (multiprocessing's fork server ignores it itself
-only once the preload is done, and a Ctrl-C in the first second printed the preload's traceback);
-Python's handler is put back at the end, so each role starts with the handler a spawned process has
-and sets its own as before.
+stop. The server ignores SIGINT from its start (`fork_server` starts it with SIGINT blocked, this
+module ignores it and unblocks it first) and leaves it ignored: multiprocessing's fork server
+ignores it itself only once the preload is done, and a Ctrl-C in the first second printed the
+preload's traceback. Its forks start with it ignored: a role is a fork that runs a while before its
+own first line, and a Ctrl-C there had ended the session on a fault ("the real-time process did not
+start"). Each role keeps ignoring it (`daq.parent.leave_interrupts_to_the_supervisor`); the
+campaign's workers take Python's handler back as they start (`campaign_pool`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import signal
 import warnings
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by fork_server while it started
 
 from controller import kernel_cache  # noqa: E402 - after the signal: these imports are the seconds a Ctrl-C can come in
 from hil import emulator  # noqa: E402, F401
@@ -55,4 +59,3 @@ _warm()
 # collections, between ticks, stay short
 gc.collect()
 gc.freeze()
-signal.signal(signal.SIGINT, signal.default_int_handler)

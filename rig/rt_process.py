@@ -32,7 +32,7 @@ from controller.damping_controller import Decision
 from daq.backend import RigBackend
 from daq.can_protocol import DAMPER_STATUS, VIB_STATUS
 from daq.channels import CRITERIA, MODES
-from daq.parent import ParentWatch
+from daq.parent import ParentWatch, leave_interrupts_to_the_supervisor
 from daq.realtime import try_realtime
 from daq.ring import RingProducer
 from hil.profiles import make_profile
@@ -391,8 +391,7 @@ def final_report(loop: RealTimeLoop) -> dict:
 
 def main(config_toml: str, endpoints: dict, status, events, stop_event, ready, results, go=None) -> None:
     """Process entry (a role of the session: see fork_server)."""
-    # Ctrl-C reaches the whole process group: here it means "taper", which the supervisor requests
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    leave_interrupts_to_the_supervisor()  # Ctrl-C means "taper", which the supervisor requests
     signal.signal(signal.SIGTERM, lambda *_: stop_event.set())
     config = build_config(tomllib.loads(config_toml), {}, "session")
     loop = None

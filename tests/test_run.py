@@ -24,9 +24,9 @@ from .faults.harness import alive, status_of, wait_for
 pytestmark = pytest.mark.timeout(120)
 
 
-def start_run(out, *args):
+def start_run(out, *args, **popen):
     return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--out", str(out), *args], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
 def finished_session(proc, out, timeout_s):
@@ -40,6 +40,7 @@ def finished_session(proc, out, timeout_s):
     with h5py.File(out / "session.h5", "r") as f:
         groups = {name: read_group(f, name) for name in ("signals", "truth", "control", "estimates")}
         groups["events"] = [e["message"].decode() for e in f["events"][()]]
+    groups["stderr"] = stderr
     return groups
 
 
@@ -183,8 +184,10 @@ def test_three_steps_across_both_switching_points_are_right_on_mock_hardware(tmp
 
 @pytest.mark.timeout(360)
 def test_ctrl_c_is_a_tapered_stop(tmp_path):
+    # Ctrl-C as a terminal sends it: SIGINT to every process of the foreground group (its own group
+    # here, so that pytest's is left alone), the roles included
     out = tmp_path / "s"
-    proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0")
+    proc = start_run(out, "--duration", "30", "--set", "run.taper_s=2.0", start_new_session=True)
     try:
         def elapsed():  # the session's own time, from its status (none before it runs)
             status = status_of(out) or {}
@@ -192,11 +195,12 @@ def test_ctrl_c_is_a_tapered_stop(tmp_path):
 
         # a cold numba cache compiles for over a minute before the session starts
         wait_for(lambda: elapsed() >= 5.0, 240, "the session never ran 5 s")
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)
     finally:
         g = finished_session(proc, out, 60)
     sig, truth, events = g["signals"], g["truth"], g["events"]
     assert any("stop requested" in e for e in events)
+    assert "Traceback" not in g["stderr"], g["stderr"]  # no role took it as its own KeyboardInterrupt
     assert json.loads((out / "status.json").read_text())["stopped_by"] == "SIGINT"
     n = len(sig["time"])
     assert 6000 < n < 12000  # stopped long before the 30 s

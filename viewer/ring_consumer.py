@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from daq.parent import ParentWatch
+from daq.parent import ParentWatch, leave_interrupts_to_the_supervisor
 from daq.queues import drain
 from daq.ring import RingConsumer
 
@@ -34,7 +34,8 @@ class ViewerContext:
 
 
 def main(ctx: ViewerContext) -> None:
-    """Process entry (a role of the session: see role_processes)."""
+    """Process entry (a role of the session, forked from rig's fork server)."""
+    leave_interrupts_to_the_supervisor()
     ring_names, columns, status, stop_event, events = (ctx.ring_names, ctx.columns, ctx.status, ctx.stop_event,
                                                        ctx.events)
     consumers = {name: RingConsumer(ring) for name, ring in ring_names.items()}
