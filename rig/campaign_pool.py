@@ -19,7 +19,7 @@ import signal
 import threading
 import time
 
-from .fork_server import context, gone
+from .fork_server import FOR_CAMPAIGNS, context, gone
 
 POLL_S = 0.5  # where pidfds are missing: how often a worker looks for the campaign
 
@@ -46,5 +46,5 @@ def _watch_campaign(pid: int) -> None:
 
 
 def local_executor(jobs: int) -> cf.ProcessPoolExecutor:
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context(), initializer=_watch_campaign,
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context(FOR_CAMPAIGNS), initializer=_watch_campaign,
                                   initargs=(os.getpid(),))

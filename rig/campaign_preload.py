@@ -5,7 +5,7 @@ On a cold cache (no `rig compile` yet) it does not warm: the fork server serves 
 too, and compiling here would take a minute inside the first role's start-up wait.
 
 Ctrl-C reaches every process of the terminal's group; the campaign (the parent) handles it and ends
-the pool. The server ignores SIGINT from its start (see `role_preload`, which it shares), and its
+the pool. The server ignores SIGINT from its start (as in `role_preload`, which it may run too), and its
 forks with it; each worker takes Python's handler back as it starts (`campaign_pool`): a worker's
 Ctrl-C is what ends its running task at once (ignoring it, the campaign waited for every running
 task to finish).

@@ -321,9 +321,9 @@ def _error(command: str, message) -> None:
 # --- rig run -------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
-    from .fork_server import prestart
+    from .fork_server import FOR_SESSIONS, prestart
 
-    prestart()  # the roles' fork server imports them while this process imports the supervisor
+    prestart(FOR_SESSIONS)  # the roles' fork server imports them while this process imports the supervisor
     import numpy as np
 
     from .supervisor import run_session
@@ -884,9 +884,9 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args) -> int:
     if args.executor == "local":
-        from .fork_server import prestart
+        from .fork_server import FOR_CAMPAIGNS, prestart
 
-        prestart()  # the workers' server loads the kernels while the spec is read
+        prestart(FOR_CAMPAIGNS)  # the workers' server loads the kernels while the spec is read
     from .campaign import SpecError, load_spec, run_campaign
     try:
         spec = load_spec(args.spec)

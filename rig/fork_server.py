@@ -8,9 +8,11 @@ supervisor began. A campaign's spawned worker spent 1.9 s before its first resul
 15-70 ms. The server does that work once, started early (`prestart`: `rig run` and `rig campaign`
 start it before their own imports, and the two overlap on two cores).
 
-A process has one fork server, started with the preload of whichever asked first: both ask for the
-same (`PRELOAD`: `role_preload` and `campaign_preload`), so a campaign after a session in one process
-still gets warm workers. What a fork inherits is the server's, from when it started: its working
+A process has one fork server, preloaded for whichever asked first: a session's (`FOR_SESSIONS`)
+preloads the campaign's modules too (0.05 s more), so a campaign after a session in one process
+still gets warm workers; a campaign's (`FOR_CAMPAIGNS`) leaves the roles' out (0.5-0.9 s of the
+campaign's start), and a session after a campaign in one process has roles that import their own
+modules after the fork. What a fork inherits is the server's, from when it started: its working
 directory, environment and resource limits (paths are made absolute before they are passed).
 
 The server's socket lives in a scratch directory named with the process's pid (`scratch_dir`): under
@@ -28,7 +30,8 @@ import tempfile
 from multiprocessing import forkserver, util
 from pathlib import Path
 
-PRELOAD = ["rig.role_preload", "rig.campaign_preload"]
+FOR_SESSIONS = ["rig.role_preload", "rig.campaign_preload"]
+FOR_CAMPAIGNS = ["rig.campaign_preload"]
 # the fork server's socket lives in the scratch directory: a Unix socket's path has room for 107
 # bytes, and multiprocessing names it listener-XXXXXXXX (17) in there
 UNIX_PATH_ROOM = 107 - 18
@@ -95,16 +98,17 @@ def _ensure_running() -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def context():
-    """The start method of the session's roles and the campaign's workers, its server running."""
+def context(preload: list[str]):
+    """The start method of the session's roles (preload FOR_SESSIONS) or the campaign's workers
+    (FOR_CAMPAIGNS), its server running (with the preload it was first started with)."""
     _scratch_tempdir()
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(PRELOAD)
+    ctx.set_forkserver_preload(preload)
     _ensure_running()
     return ctx
 
 
-def prestart() -> None:
+def prestart(preload: list[str]) -> None:
     """Start the fork server now: its preload runs while the caller goes on (a no-op once running)."""
     remove_stale_scratch()
-    context()
+    context(preload)

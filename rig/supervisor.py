@@ -69,7 +69,7 @@ class Supervisor:
         self.session_path = self.out_dir / "session.h5"
         self.status_path = self.out_dir / "status.json"
         self.console = console or Console(stderr=True)
-        self.ctx = fork_server.context()
+        self.ctx = fork_server.context(fork_server.FOR_SESSIONS)
         self.status = self.ctx.Array("d", rs.STATUS_SLOTS, lock=False)
         self.events = self.ctx.Queue()
         self.viewer_events = self.ctx.Queue()
