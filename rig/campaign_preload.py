@@ -44,7 +44,8 @@ def _warm() -> None:
 
 
 _warm()
-# what the server holds now every worker inherits: frozen, the workers' cycle collections neither scan
-# it nor write to its pages, which would copy them one by one (the gc module's advice for forked workers)
+# what the server holds now every worker (and a session's every role) inherits: frozen, their cycle
+# collections neither scan it nor write to its pages, which would copy them one by one (the gc
+# module's advice for forked workers); the real-time loop's collections, between ticks, stay short
 gc.collect()
 gc.freeze()

@@ -30,6 +30,7 @@ import tempfile
 from multiprocessing import forkserver, util
 from pathlib import Path
 
+# in this order: campaign_preload warms the kernels the roles share and freezes the heap last
 FOR_SESSIONS = ["rig.role_preload", "rig.campaign_preload"]
 FOR_CAMPAIGNS = ["rig.campaign_preload"]
 # the fork server's socket lives in the scratch directory: a Unix socket's path has room for 107
