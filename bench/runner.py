@@ -247,18 +247,22 @@ def summary_rows(results: dict) -> list[dict]:
         "Cramer-Rao bound", 1.0, 1.0 / q, "<= 1.5 x the bound", q <= 1.5 and not best["any_below_the_bound"],
         ratio_text=f"{q:.2f} x the bound")
     for r in est["rows"]:
-        st = r["steps"]
-        grid = f"{len(est['drawn_grid_hz'])} frequencies drawn with seed {est['seed']}"
-        row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz ({grid}), harmonics, 20 dB: re-acquired / "
-            f"{st['cases']}",
-            st["reacquired"], NO_PEER_REQUIREMENT, None, None, "all", st["reacquired"] == st["cases"])
-        if st["has_target"]:
-            w = st["worst"]
-            row(f"identifier {r['identifier']}", f"settled within its target / {st['cases']} (worst "
+        # both grids judged: the fixed one the notes have reported since issue 11, and the drawn one
+        grids = (r["steps_fixed_grid"], r["steps"])
+        cases = sum(g["cases"] for g in grids)
+        reacquired = sum(g["reacquired"] for g in grids)
+        grid = (f"the fixed grid and {len(est['drawn_grid_hz'])} frequencies drawn with seed {est['seed']}")
+        row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz ({grid}), harmonics, 20 dB: re-acquired / {cases}",
+            reacquired, NO_PEER_REQUIREMENT, None, None, "all", reacquired == cases)
+        if all(g["has_target"] for g in grids):
+            w = max((g["worst"] for g in grids), key=lambda c: c["settle_s"] / c["target_s"])
+            within = sum(g["within_target"] for g in grids)
+            row(f"identifier {r['identifier']}", f"settled within its target / {cases} (worst "
                 f"{w['f0']:g} -> {w['f1']:g} Hz: {w['settle_s']:.2f} s, target {w['target_s']:.2f} s)",
-                st["within_target"], NO_PEER_REQUIREMENT, None, None, "all", st["within_target"] == st["cases"])
+                within, NO_PEER_REQUIREMENT, None, None, "all", within == cases)
+        worst_median = max(g["median_error_max"] for g in grids)
         row(f"identifier {r['identifier']}", "median error after settling, worst step (%)",
-            100 * st["median_error_max"], NO_PEER_REQUIREMENT, None, None, "<= 1 %", st["median_error_max"] <= 0.01)
+            100 * worst_median, NO_PEER_REQUIREMENT, None, None, "<= 1 %", worst_median <= 0.01)
     worst = max(ident["rows"], key=lambda r: r["us_per_sample"])
     row("identifiers, cost", f"us per sample (worst: {worst['identifier']})", worst["us_per_sample"],
         "the 1 kHz sample period (us)", 1e6 / ident["sample_rate_hz"],

@@ -177,9 +177,13 @@ def step(s, p, x):
     else:
         n = nmax
     n = min(max(n, int(p[P_NMIN])), nmax, count)
-    if g > 0.0:  # not back past the last re-acquisition, except for one period of the guide
-        n = min(n, max(count - int(s[S_ACQUIRED_AT]), int(p[P_FS] / g), 8))
-    n_acquire = n if g > 0.0 else min(nmax, count)
+    if s[S_ACQUIRED_AT] > 0.0:
+        # not back past the last re-acquisition, except for one period (of the guide, or of the fit
+        # while the guide has no opinion: after 15.4 -> 0.53 Hz it had none for 0.8 s, and the whole
+        # buffer's re-acquisition found the old input again, 15.44 Hz)
+        f_ref = g if g > 0.0 else (w * p[P_FS] / (2.0 * math.pi) if w > 0.0 else p[P_FMIN])
+        n = min(n, max(count - int(s[S_ACQUIRED_AT]), int(p[P_FS] / f_ref), 8))
+    n_acquire = n if g > 0.0 or s[S_ACQUIRED_AT] > 0.0 else min(nmax, count)
     if w > 0.0:
         w, fit = _refine(s, p, n, w)
         if fit < p[P_MIN_FIT]:

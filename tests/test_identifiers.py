@@ -208,3 +208,19 @@ def test_zero_crossing_does_not_hold_the_old_period_after_a_step_down(f0, ratio,
     worst = int(np.argmax(periods))
     assert periods[worst] <= 2.0, (f"{f[change[worst]]:.3f} Hz held {held_s[worst]:.3f} s from "
                                    f"{2.0 + change[worst] / FS:.3f} s (step at {t0} s)")
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f0=st.floats(math.log(5.0), math.log(20.0)).map(math.exp), ratio=st.floats(3.0, 40.0),
+       seed=st.integers(0, 2**31 - 1))
+def test_sine_fit_does_not_find_the_old_input_again_after_a_step_down(f0, ratio, seed):
+    """A re-acquisition's window reaches back no further than the last one, also while the bank has no
+    opinion to guide it: after 15.44 -> 0.534 Hz the bank had none for 0.8 s, and a search over the
+    whole buffer found the old input's samples, 15.44 Hz, 1.7 s after the step. Once the old input's
+    window (4 of its periods) and a second have passed, no reading is the old frequency."""
+    f1 = max(f0 / ratio, 0.5)
+    t0, t1 = 6.0, max(8.0, 12.0 / f1)
+    f, _, _ = Identifier("sine_fit", FS, amplitude_gate_m_s2=0.0).update(harmonic_step(f0, f1, t0, t1, seed))
+    after = f[int((t0 + 4.0 / f0 + 1.0) * FS):]
+    old = np.abs(after / f0 - 1.0) <= 0.05
+    assert not np.any(old), f"read {after[old][0]:.3f} Hz at {t0 + 4.0 / f0 + 1.0 + np.argmax(old) / FS:.2f} s"
