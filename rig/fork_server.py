@@ -5,8 +5,9 @@ Why: spawned, each role of a session imported numpy, numba, h5py and the project
 kernels itself, one after the other (the emulator gives the ports the real-time process opens, which
 makes the rings the logger and the viewer read): a 1 s session's first tick came 5.3 s after its
 supervisor began. A campaign's spawned worker spent 1.9 s before its first result, on tasks of
-15-70 ms. The server does that work once, started early (`prestart`: `rig run` and `rig campaign`
-start it before their own imports, and the two overlap on two cores).
+15-70 ms. The server does that work once, started early (`prestart`: the `rig` command starts it for `rig
+run` and a local `rig campaign` before the command line's imports, `rig.launch`, and the two overlap
+on two cores).
 
 A process has one fork server, preloaded for whichever asked first: a session's (`FOR_SESSIONS`)
 preloads the campaign's modules too (0.05 s more), so a campaign after a session in one process

@@ -150,7 +150,7 @@ def wait_for(condition, timeout_s: float, what: str) -> None:
 
 
 def run_cli(out: Path, *args: str, **popen) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--out", str(out), *args], cwd=REPO,
+    return subprocess.Popen([sys.executable, "-m", "rig", "run", "--out", str(out), *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
