@@ -59,7 +59,7 @@ finally:
 
 def _end_to_end(spec: Path, out: Path, jobs: int) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "rig.cli", "campaign", str(spec), "--out", str(out), "--jobs", str(jobs)],
+    subprocess.run([sys.executable, "-m", "rig", "campaign", str(spec), "--out", str(out), "--jobs", str(jobs)],
                    check=True, capture_output=True, timeout=1800)
     return time.perf_counter() - t0
 
