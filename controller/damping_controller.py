@@ -60,7 +60,7 @@ class Decision(NamedTuple):
 def step(state, params, t, a_wheel, a_body, defl_susp):
     disp, core_s, amp_s, pol_s, in_s = state
     common, core_p, amp_p, pol_p, in_p = params
-    f, amp, valid = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+    f, amp, valid = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel, a_body)
     if disp[D_SINCE_FLUSH] == 0.0:  # when the identifier flushed its own (every FLUSH_EVERY samples)
         flush_subnormal(pol_s)
     input_amp = input_amplitude.step(in_s, in_p, f, a_wheel, a_body)
@@ -77,7 +77,7 @@ def step(state, params, t, a_wheel, a_body, defl_susp):
 def fill(state, params, a_wheel, a_body):
     disp, core_s, amp_s, _, in_s = state
     common, core_p, amp_p, _, in_p = params
-    f, _, _ = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel)
+    f, _, _ = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, a_wheel, a_body)
     input_amplitude.step(in_s, in_p, f, a_wheel, a_body)
 
 
@@ -120,15 +120,17 @@ class DampingController:
     @classmethod
     def closed_loop(cls, config: ControllerConfig, mode: str, criterion: str, identifier: str,
                     sample_rate_hz: float, points: SwitchingPoints, linear_plant=None) -> DampingController:
+        lp = linear_plant
         idf = Identifier(identifier, sample_rate_hz, config.min_frequency_hz, config.max_frequency_hz,
-                         config.amplitude_window_s, config.amplitude_gate_m_s2)
+                         config.amplitude_window_s, config.amplitude_gate_m_s2,
+                         road=(lp.M, lp.m, lp.k_m) if lp is not None else None)
         pol_p, pol_s = policy.make(
             mode, sample_rate_hz, points.points_hz, points.first, config.hysteresis, config.dwell_s,
             config.amplitude_gate_m_s2, config.gate_hysteresis, config.smooth_width,
             [(a, list(pts), first) for a, pts, first in points.schedule] or None,
             config.settled_hysteresis)
         # without the plant's masses and tyre the lock-in reads the wheel's amplitude for the input's
-        lp = linear_plant
+        # (and the identifier times the wheel's acceleration, not the road's)
         lock_in = input_amplitude.make(sample_rate_hz, config.min_frequency_hz, config.max_frequency_hz,
                                        *((lp.M, lp.m, lp.k_m, lp.c_m) if lp is not None else ()))
         return cls(mode, sample_rate_hz, criterion=criterion, identifier=idf, points=points, pol=(pol_p, pol_s),

@@ -6,6 +6,15 @@ refuses samples that are not finite (the last good sample is held in their place
 estimate is invalid, so no NaN ever reaches an estimator's state), adds the sliding-RMS amplitude
 and the validity gate, and offers the same kernel one sample at a time (for the closed loop and
 real time) or a block at a time (offline). Nothing here allocates per sample.
+
+Given the body's acceleration too (the closed loop's `estimate_step`) and the plant's masses and
+tyre stiffness (`Identifier(road=...)`), it reconstructs the road's acceleration from the tyre force,
+Newton on the two masses (M a_body + m a_wheel = k_t (h - z_wheel), so h'' = a_wheel + (M a_body +
+m a_wheel)'' / k_t; the tyre's damping, 50 N s/m against 290 kN/m, is left out), for the
+zero-crossing counters' low channels to time (see zero_crossing.ROAD_BELOW_HZ): whatever acts
+between the masses (the damper, its friction, its switching) cancels in it, and so does the
+suspension's free response. The wheel's acceleration alone (`Identifier.update`, `rig identify` of a
+file without the body's channel) is timed as before.
 """
 
 from __future__ import annotations
@@ -43,12 +52,18 @@ ESTIMATORS: dict[str, Estimator] = {
 # amplitude (m, from the bank's band at the estimate: the fundamental's, not the harmonics' or a
 # ringing's), the bank's coarse frequency; then the bank's state
 D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
-D_BANK = 10
+# the road's acceleration reconstructed from the tyre force: two low-passes each of the tyre force and
+# of the wheel's acceleration, and the force's second low-pass a sample before that
+D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2 = range(10, 15)
+D_BANK = 15
 FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
 # pole; then the bank's parameters
 C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_HP = range(6)
-C_BANK = 6
+# the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2
+C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2 = range(6, 11)
+C_BANK = 11
+ROAD_CORNER_HZ = 50.0  # the reconstruction's two low-passes (the second difference is taken of them)
 
 
 # where each estimator reads the bank's coarse frequency, and (-1: does not) its steeper opinion, by
@@ -57,6 +72,7 @@ GUIDE_SLOTS = np.array([zero_crossing.S_GUIDE, sogi_fll.S_GUIDE, notch.S_GUIDE, 
                         fft_peak.S_GUIDE], dtype=np.int64)
 GUIDE_LOW_SLOTS = np.array([zero_crossing.S_GUIDE_LOW, sogi_fll.S_ZC + zero_crossing.S_GUIDE_LOW, -1, -1, -1],
                            dtype=np.int64)
+ROAD_SLOTS = np.array([zero_crossing.S_ROAD, sogi_fll.S_ZC + zero_crossing.S_ROAD, -1, -1, -1], dtype=np.int64)
 
 
 @njit(cache=True)
@@ -81,8 +97,33 @@ def flush_subnormal(state):
             state[i] = 0.0
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _road_acceleration(common, disp, x, a_body):
+    """The road's acceleration from Newton on the two masses, M a_body + m a_wheel = k_t (h - z_wheel):
+    h'' = a_wheel + (M a_body + m a_wheel)'' / k_t, both terms through the same two low-passes and the
+    second derivative their second difference, so the reading is the previous sample's (1 ms late);
+    NaN without the plant's masses and tyre, or without a finite body acceleration. (The one-pole's
+    own derivative, w (x - y), is a continuous-time identity: at 50 Hz and 1 kHz it is 14 % off the
+    discrete filter's, which left a fifth of the wheel mode's ringing in the sum.)"""
+    kt = common[C_KT]
+    if not (kt > 0.0 and math.isfinite(a_body)):
+        return math.nan
+    a = common[C_ROAD_ALPHA]
+    force = common[C_M] * a_body + common[C_MW] * x
+    f1 = disp[D_F1] + a * (force - disp[D_F1])
+    f2 = disp[D_F2] + a * (f1 - disp[D_F2])
+    w1 = disp[D_W1] + a * (x - disp[D_W1])
+    road = disp[D_W2] + common[C_ROAD_FS2] * (f2 - 2.0 * disp[D_F2] + disp[D_F2_BEFORE]) / kt
+    disp[D_F1] = f1
+    disp[D_F2_BEFORE] = disp[D_F2]
+    disp[D_F2] = f2
+    disp[D_W2] += a * (w1 - disp[D_W2])
+    disp[D_W1] = w1
+    return road
+
+
 @njit(cache=True, error_model="numpy")
-def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
+def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
     """One wheel-acceleration sample in; (frequency_hz, amplitude_m_s2, valid) out. The amplitude is the
     paper's (sliding RMS x sqrt 2); validity and the policy's gate use the fundamental's amplitude
     (disp[D_INPUT_AMP] x (2 pi f)^2)."""
@@ -105,6 +146,7 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
     bank = disp[D_BANK:]
     coarse = band_energy.step(bank, common[C_BANK:], hp)
     disp[D_COARSE] = coarse
+    road = _road_acceleration(common, disp, x, a_body) if finite else math.nan
     decimation = common[C_DECIMATION]
     disp[D_SUM] += x
     disp[D_COUNT] += 1.0
@@ -114,6 +156,8 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
         if GUIDE_LOW_SLOTS[code] >= 0:
             low = bank[band_energy.S_F_LOW]
             core_s[GUIDE_LOW_SLOTS[code]] = low if low > 0.0 else 0.0
+        if ROAD_SLOTS[code] >= 0:
+            core_s[ROAD_SLOTS[code]] = road
         disp[D_F] = _core_step(code, core_s, core_p, disp[D_SUM] / disp[D_COUNT])
         disp[D_SUM] = 0.0
         disp[D_COUNT] = 0.0
@@ -135,8 +179,9 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x):
 
 @njit(cache=True, error_model="numpy")
 def estimate_block(common, core_s, core_p, disp, amp_s, amp_p, xs, f_out, amp_out, valid_out):
+    """The wheel's acceleration alone (no body acceleration: no road reconstruction)."""
     for i in range(xs.shape[0]):
-        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, xs[i])
+        f, a, v = estimate_step(common, core_s, core_p, disp, amp_s, amp_p, xs[i], math.nan)
         f_out[i] = f
         amp_out[i] = a
         valid_out[i] = v
@@ -155,7 +200,11 @@ class Identifier:
     """A named estimator with its amplitude and gate, fed blocks of wheel acceleration."""
 
     def __init__(self, name: str, sample_rate_hz: float, f_min_hz: float = 0.4, f_max_hz: float = 25.0,
-                 amplitude_window_s: float = 0.5, amplitude_gate_m_s2: float = 0.02):
+                 amplitude_window_s: float = 0.5, amplitude_gate_m_s2: float = 0.02,
+                 road: tuple[float, float, float] | None = None):
+        """`road`: the sprung and unsprung masses (kg) and the tyre's stiffness (N/m), for the
+        zero-crossing counters to time the road's acceleration reconstructed from the tyre force
+        (given the body acceleration too, see `estimate_step`) instead of the wheel's."""
         if name not in ESTIMATORS:
             raise ValueError(f"unknown identifier {name!r}; expected one of {sorted(ESTIMATORS)}")
         if not 0.0 < f_min_hz < f_max_hz:
@@ -171,12 +220,19 @@ class Identifier:
         wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
                                           weight_low=3.0 if wants_low else None)
+        mass, wheel_mass, kt = road if road is not None else (0.0, 0.0, 0.0)
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
-                highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz)]
+                highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz), mass, wheel_mass, kt,
+                1.0 - math.exp(-2.0 * math.pi * ROAD_CORNER_HZ / sample_rate_hz), sample_rate_hz**2]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan
         self.amp_p, self.amp_s = amplitude.make(sample_rate_hz, amplitude_window_s, f_min_hz)
+
+    def time_the_wheel(self) -> None:
+        """Time the wheel's acceleration in every channel, as without the plant's masses: for a
+        body acceleration that is not measured (zeros in its place would make a wrong road)."""
+        self.common[C_KT] = 0.0
 
     @property
     def input_amplitude_m(self) -> float:

@@ -23,6 +23,12 @@ tracking low-pass that follows its own estimate follows it up onto a harmonic an
   outside the plausible range breaks the chain; a period far from the previous one is held back
   until the next one confirms it (a glitch is one crossing, a real step repeats); no crossing for
   1 / f_min resets;
+- where the identifier is given the body's acceleration and the plant's masses and tyre, the
+  channels below ROAD_BELOW_HZ time the road's acceleration it reconstructs from the tyre force
+  (`identifier._road_acceleration`, written into S_ROAD before each step) instead of the wheel's: in
+  it the suspension's free response after a step or a switch cancels, which in the wheel's
+  acceleration beats with an input near the body mode and moves the crossings by a few percent for
+  seconds; the channels above, near the wheel mode, time the wheel's (the paper's);
 - the output is the chosen channel's frequency while it agrees with the coarse opinion within a
   factor AGREE and a crossing renewed it within STALE_PERIODS, and the coarse opinion otherwise (a
   harmonic, an octave error or the old input's period after a step cannot pass), NaN while neither
@@ -41,13 +47,23 @@ from .dsp import highpass_pole, within_factor
 # parameters: header, then per-channel low-pass coefficients
 # (the sample period and the time-out 1 / f_min are kept beside the rates they come from: a division
 # per channel per sample is a tenth of the estimator's cost)
-P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0, P_DECAY0, P_DT, P_TIMEOUT = range(11)
-P_ALPHA = 11  # one per channel, up to MAX_CHANNELS
+P_FS, P_FMIN, P_FMAX, P_HYST, P_CONSIST, P_HP, P_N_CH, P_FC0, P_DECAY0, P_DT, P_TIMEOUT, P_N_ROAD = range(12)
+P_ALPHA = 12  # one per channel, up to MAX_CHANNELS
 MAX_CHANNELS = 16
 N_PARAMS = P_ALPHA + MAX_CHANNELS
 # state: header (the two guides are the identifier's bank's opinions), then channels of C_SIZE
-S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW = range(7)
-S_CH = 7
+S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW, S_ROAD, S_ROAD_PREV, S_ROAD_HP = range(10)
+# S_ROAD: the road's acceleration as the identifier reconstructs it from the tyre force (NaN: none;
+# every channel then times the wheel's acceleration, x), written by the identifier before each step;
+# S_ROAD_PREV, S_ROAD_HP: its DC blocker
+S_CH = 10
+# the channels whose corners lie below this time the road's acceleration where it is given: in it the
+# body's free response cancels (Newton on the two masses), which in the wheel's acceleration beats with
+# an input near the body mode for seconds after a step (15.03 -> 1.732 Hz at 2 mm: readings 1.725-1.778
+# Hz for 2 s, the road's within 0.1 % from 1.2 s); above, the wheel's, the paper's: near the wheel
+# mode, where the tyre's load swings most, the road's readings were worse (comfort's narrow band at
+# 13.4-14.5 Hz and 2 mm held the wrong setting for 2.5 s in 26 of 13 368 cases)
+ROAD_BELOW_HZ = 10.0
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
  C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT) = range(18)
 C_SIZE = 18
@@ -95,9 +111,11 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     p[P_DECAY0] = _envelope_decay(0.0, f_min, fs)
     p[P_DT] = 1.0 / fs
     p[P_TIMEOUT] = 1.0 / f_min
+    p[P_N_ROAD] = int(np.count_nonzero(corners < ROAD_BELOW_HZ))
     p[P_ALPHA:P_ALPHA + len(corners)] = 1.0 - np.exp(-2.0 * np.pi * corners / fs)
     s = np.zeros(N_STATE)
     s[S_CHOSEN] = len(corners) - 1  # the widest until the bank has an opinion
+    s[S_ROAD] = np.nan
     for c in range(MAX_CHANNELS):
         s[S_CH + C_SIZE * c + C_DECAY] = p[P_DECAY0]
     return p, s
@@ -210,6 +228,12 @@ def step(s, p, x):
     hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
     s[S_X_PREV] = x
     s[S_HP] = hp
+    road = s[S_ROAD]
+    n_road = int(p[P_N_ROAD]) if math.isfinite(road) else 0
+    road = road if n_road > 0 else 0.0
+    hp_road = p[P_HP] * (s[S_ROAD_HP] + road - s[S_ROAD_PREV])
+    s[S_ROAD_PREV] = road
+    s[S_ROAD_HP] = hp_road
     coarse = s[S_GUIDE]
     n_ch = int(p[P_N_CH])
     # the steeper weighting's peak, if well below: a weak low input beside a strong ringing above it
@@ -238,7 +262,7 @@ def step(s, p, x):
     # every channel filters and arms; the few that crossed or timed out then do their bookkeeping
     events = False
     for c in range(n_ch):
-        events |= _filter_and_arm(s, S_CH + C_SIZE * c, p, p[P_ALPHA + c], hp, t)
+        events |= _filter_and_arm(s, S_CH + C_SIZE * c, p, p[P_ALPHA + c], hp_road if c < n_road else hp, t)
     if events:
         for c in range(n_ch):
             _on_event(s, S_CH + C_SIZE * c, p, t)

@@ -4,7 +4,8 @@ Needs nothing of the input but /signals/time, /signals/a_wheel and the root attr
 sample_rate_hz; reads and writes block by block (constant memory for any length). The controller
 is the configured adaptive one with the chosen identifier, called as in real time and lockstep; the
 output is a session file whose /estimates are its identifier's and /control the commands it would
-have given (a_body and defl_susp, for its gate's fallbacks, read where the input has them). When
+have given (a_body and defl_susp read where the input has them: the identifier's low channels time the
+road's acceleration reconstructed with the body's, and without it the wheel's). When
 the input has /truth/frequency_hz the estimates are compared with it.
 """
 
@@ -100,6 +101,8 @@ def identify(source: str | Path, out: str | Path, identifier: str, config: Confi
         others = {name: f[f"signals/{name}"] for name in ("a_body", "defl_susp") if f"signals/{name}" in f}
         at_fs = dataclasses.replace(config, session=dataclasses.replace(config.session, sample_rate_hz=fs))
         ctrl = make_damping(at_fs, "adaptive", identifier=identifier)
+        if "a_body" not in others:
+            ctrl.identifier.time_the_wheel()  # no road's acceleration without the body's
         mode_code, criterion_code = MODES.index(ctrl.mode), CRITERIA.index(ctrl.criterion_in_force)
         mode = str(f.attrs.get("mode", "lockstep"))
         backend = str(f.attrs.get("backend", "mock"))

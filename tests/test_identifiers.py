@@ -224,3 +224,53 @@ def test_sine_fit_does_not_find_the_old_input_again_after_a_step_down(f0, ratio,
     after = f[int((t0 + 4.0 / f0 + 1.0) * FS):]
     old = np.abs(after / f0 - 1.0) <= 0.05
     assert not np.any(old), f"read {after[old][0]:.3f} Hz at {t0 + 4.0 / f0 + 1.0 + np.argmax(old) / FS:.2f} s"
+
+
+@settings(max_examples=10, deadline=None)
+@given(f=st.floats(math.log(0.5), math.log(8.0)).map(math.exp), amplitude_mm=st.floats(1.0, 3.0),
+       switch_s=st.floats(0.2, 0.8))
+def test_the_road_s_acceleration_is_reconstructed_from_the_tyre_force(f, amplitude_mm, switch_s):
+    """What the zero-crossing counters' low channels time (identifier._road_acceleration): the road's
+    acceleration from Newton on the two masses, which holds whatever the damper does, its friction and
+    its switching included (here every switch_s), as long as the tyre touches the road."""
+    from controller import identifier as idm
+    from hil.plant import Plant
+    from rig.config import load_config
+
+    plant_cfg = load_config(None).plant
+    plant = Plant(plant_cfg, FS)
+    n = int(max(6.0, 6.0 / f) * FS)
+    t = np.arange(n) / FS
+    setpoint = amplitude_mm * 1e-3 * np.sin(2 * np.pi * f * t) * np.minimum(t / 0.5, 1.0)
+    u = (np.floor(t / switch_s) % 2).astype(float)
+    out = plant.step(setpoint, u)
+    col = {name: i for i, name in enumerate(Plant.outputs)}
+    a_body, a_wheel = out[:, col["a_body"]], out[:, col["a_wheel"]]
+    road = np.gradient(out[:, col["v_input"]], 1.0 / FS)
+    idf = Identifier("zero_crossing", FS, road=(plant_cfg.sprung_mass_kg, plant_cfg.unsprung_mass_kg,
+                                                 plant_cfg.tyre.stiffness_n_m))
+    rebuilt = np.array([idm._road_acceleration(idf.common, idf.disp, a_wheel[i], a_body[i]) for i in range(n)])
+    # the road's own acceleration through the same two low-passes
+    alpha = idf.common[idm.C_ROAD_ALPHA]
+    ref = np.empty(n)
+    y1 = y2 = 0.0
+    for i in range(n):
+        y1 += alpha * (road[i] - y1)
+        y2 += alpha * (y1 - y2)
+        ref[i] = y2
+    rebuilt = rebuilt[1:]  # (a sample late: the second difference's centre)
+    ref, a_wheel = ref[:-1], a_wheel[:-1]
+    last = slice(n // 2, n - 1)
+    rms = np.sqrt(np.mean(ref[last] ** 2))
+    # within a tenth of the road's size (the wheel's acceleration, which the paper times, was off by
+    # 1-3 times it in the cases measured: its own modes ring at every switch and every stick/slip)
+    assert np.sqrt(np.mean((rebuilt[last] - ref[last]) ** 2)) <= 0.1 * rms
+
+
+def test_without_the_body_s_acceleration_the_wheel_s_is_timed():
+    """`Identifier.update` (the wheel's acceleration only) and a time_the_wheel() identifier read the
+    same as one that has no plant at all: no road is reconstructed from a body acceleration of zeros."""
+    x = wheel_like(2.0, 8.0, snr_db=30.0)
+    plain = Identifier("zero_crossing", FS).update(x)[0]
+    with_plant = Identifier("zero_crossing", FS, road=(365.0, 41.0, 290000.0))
+    assert np.array_equal(with_plant.update(x)[0], plain, equal_nan=True)
