@@ -68,8 +68,7 @@ def step(state, params, t, a_wheel, a_body, defl_susp):
     if disp[D_INPUT_AMP] > 0.0 and math.isfinite(f):
         # the fundamental's (the bank's band at the estimate, see identifier.estimate_step)
         gate_amp = disp[D_INPUT_AMP] * (2.0 * math.pi * f) ** 2
-    u = policy.decide(pol_s, pol_p, t, f, gate_amp, valid, a_body, defl_susp, input_amp,
-                      input_amplitude.input_frequency(in_s))
+    u = policy.decide(pol_s, pol_p, t, f, gate_amp, valid, a_body, defl_susp, input_amp)
     return u, f, amp, valid
 
 

@@ -52,9 +52,10 @@ have stopped ringing, within 15 % while they ring after a start or a step.
 
 The reading's turn from a period to the next also gives the input's frequency (`input_frequency`):
 the demodulation's, averaged over the stretch the turn was taken on, plus the turn a period over
-2 pi. It is the tyre force's, in which the wheel's ringing cancels, and it is what the policy's
-settled decisions take (tests/test_input_amplitude.py: within the policy's settled margin, 0.5 %,
-while the estimate converges by up to 4 %).
+2 pi. It is the tyre force's, in which the wheel's ringing cancels (tests/test_input_amplitude.py:
+within 0.5 % while the estimate converges by up to 4 %). The policy's settled decisions took it until
+the identifier's low channels timed the road's acceleration (controller.zero_crossing), which reads
+closer and sooner after a step; nothing in the controller reads it now.
 
 Kernel: `step(state, params, f_hz, a_wheel, a_body) -> amplitude_m` (0 when no reading is given).
 """

@@ -42,11 +42,14 @@ Skyhook / groundhook (two-state): from velocities estimated from measured signal
 velocity by leaky integration of the body acceleration, the relative velocity by a filtered
 derivative of the suspension deflection, the wheel velocity as their sum.
 
-Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m, f_input_hz) -> u`,
+Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m) -> u`,
 one sample at a time; `amplitude` is what the gate judges (the wheel acceleration's fundamental, m/s^2),
 `input_amplitude_m` the input's displacement amplitude for the schedule (m), 0 while there is no
-reading of it, `f_input_hz` the input's frequency read with it (0 without; the settled decisions take
-it for the estimate's mean).
+reading of it. The settled decisions take the identifier's mean: where the plant's masses and tyre
+are known its low channels time the road's acceleration (controller.zero_crossing), in which the
+wheel's own ringing cancels (the lock-in's frequency, taken for the mean before that, read up to 1 %
+off in its first readings after a step: 1.654 Hz for 1.668 Hz at 5 mm, across the point at 1.646 Hz,
+2 switches in a step the identifier read within 0.1 %).
 """
 
 from __future__ import annotations
@@ -57,19 +60,10 @@ import numpy as np
 from numba import njit
 
 from .dsp import highpass_pole, one_pole_alpha, within_factor
-from .input_amplitude import WINDOW_PERIODS as INPUT_WINDOW_PERIODS  # how far back the input's lock-in looks
 
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
 BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
 BLANK_S = 0.3  # the wheel mode's ringing at minimum damping (tau ~ 0.16 s) dies down
-# within its window and the blank of a switch, the lock-in's frequency decides a settled decision
-# only after its readings have stayed within the settled margin for this many periods: its first
-# readings after a switch converge from a few percent off (3.325 -> 1.598 Hz at 5 mm: 1.656 Hz,
-# then 1.637, 1.624, 1.611 within 0.25 s), and the first, across the point at 1.646 Hz, took
-# minimum damping for 1.2 s where maximum was right. Elsewhere it decides at once: waiting for
-# every reading to calm let the identifier's mean decide first, and the lock-in take it back
-# (2 switches at an input on a point, 1.734 Hz at 2 mm under twice the friction)
-INPUT_CALM_PERIODS = 0.5
 BLANK_BEYOND = 1.25  # ... unless the estimate leaves this factor of its value at the switch: a real
 # step of the input, not the switch's few percent
 # a steady estimate: every reading within STEADY_TOL of their running mean (over MEAN_PERIODS
@@ -190,7 +184,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_FIN_REF, S_FIN_SINCE) = range(36)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE) = range(34)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -199,9 +193,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # samples of readings it holds (see AMP_MEAN_PERIODS)
 # S_AMP_OFF_SIDE, S_AMP_OFF_SINCE: the side (+1 above, -1 below, 0 neither) the readings are off the
 # points' amplitude by more than REBUILD_SHARE, and since when (see AMP_CONFIRM_PERIODS)
-# S_FIN_REF, S_FIN_SINCE: the input's frequency from the lock-in, and since when its readings have
-# stayed within the settled margin of it (see INPUT_CALM_PERIODS)
-S_WORK = 36
+S_WORK = 34
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -524,11 +516,9 @@ def _held_since(s, i_ref, i_since, x, factor, t):
 
 
 @njit(cache=True, error_model="numpy")
-def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
+def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
     mode = int(p[P_MODE])
     dt = p[P_DT]
-    # (f_input 0 is no reading: S_FIN_SINCE matters from the first one on, which leaves a ref of 0)
-    _held_since(s, S_FIN_REF, S_FIN_SINCE, f_input, 1.0 + p[P_SETTLED_HYST], t)
     # velocity estimates from measured signals (kept current in every mode)
     vb_int = p[P_LEAK] * s[S_V_BODY] + a_body * dt
     vb = p[P_HP] * (s[S_V_BODY_HP] + vb_int - s[S_V_BODY])
@@ -679,18 +669,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, f_input):
                 pass  # the band stays
             elif steady and not drifting and (first_after_step or calm or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
-                # the input's frequency from the tyre force where the lock-in reads it: the wheel's
-                # own ringing, which can hold the identifier's mean on the setting's side of a point
-                # (see controller.input_amplitude.input_frequency), cancels in it. Not further from
-                # the mean than the wide margin: the lock-in's turn check passes readings up to 5 %
-                # off in frequency (the first after 18.518 -> 1.711 Hz at 2.6 mm turned as 1.789 Hz
-                # would, the mean at 1.730 Hz), and that far the two are about different inputs
-                # After a switch, only once its readings have held still for INPUT_CALM_PERIODS (see
-                # there); its window then spans no switch, and its first reading decides at once
-                after_switch = (t - s[S_LAST_SWITCH]) * s[S_F_MEAN] < INPUT_WINDOW_PERIODS + BLANK_PERIODS
-                calm_input = not after_switch or (t - s[S_FIN_SINCE]) * s[S_F_MEAN] >= INPUT_CALM_PERIODS
-                f_band = f_input if (calm_input and f_input > 0.0 and input_amp > 0.0 and within_factor(
-                    f_input, s[S_F_MEAN], 1.0 + p[P_HYST])) else s[S_F_MEAN]
+                f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step or tight:
                     h_cap *= FIRST_DECISION_SHARE

@@ -274,3 +274,23 @@ def test_without_the_body_s_acceleration_the_wheel_s_is_timed():
     plain = Identifier("zero_crossing", FS).update(x)[0]
     with_plant = Identifier("zero_crossing", FS, road=(365.0, 41.0, 290000.0))
     assert np.array_equal(with_plant.update(x)[0], plain, equal_nan=True)
+
+
+@settings(max_examples=6, deadline=None)
+@given(f=st.floats(math.log(1.2), math.log(6.0)).map(math.exp), amplitude_mm=st.floats(0.8, 2.0))
+def test_at_minimum_damping_the_closed_loop_s_readings_are_the_road_s_under_stick_slip(f, amplitude_mm):
+    """At minimum damping and 1 mm stick/slip rings the wheel twice a period, and the crossings of its
+    acceleration beat about the input (at 2.25 Hz by up to 1.6 %, across safety's point at 2.262 Hz,
+    for seconds). The closed loop's identifier (the body's acceleration and the plant's masses given)
+    times the road's there: every reading within the settled decisions' margin of the input."""
+    from rig import robustness as rb
+    from rig.config import load_config
+    from rig.strategies import make_damping
+
+    config = load_config(None)
+    cfg = rb._stepped(config, [f], amplitude_mm * 1e-3, 8.0, 2.0)
+    sig = rb.simulate(cfg, make_damping(cfg, "min"), as_measured=True)  # what the sensors read
+    ctrl = make_damping(cfg, "adaptive", "safety")
+    readings = ctrl.update_block(sig["time"], sig["a_wheel"], sig["a_body"], sig["defl_susp"])[1]
+    last = readings[-5000:-1000]  # the step's last seconds (before its fade-out)
+    assert np.all(np.abs(last / f - 1.0) <= config.controller.settled_hysteresis), (np.nanmin(last), np.nanmax(last))

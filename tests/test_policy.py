@@ -23,7 +23,7 @@ def run(p, s, freqs, amp=1.0, valid=True, a_body=None, defl=None, t0=0.0):
     defl = np.zeros(n) if defl is None else defl
     amps = np.broadcast_to(amp, (n,))
     valids = np.broadcast_to(valid, (n,))
-    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i], 0.0, 0.0)
+    return np.array([policy.decide(s, p, t0 + i / FS, freqs[i], amps[i], bool(valids[i]), a_body[i], defl[i], 0.0)
                      for i in range(n)])
 
 
@@ -123,14 +123,14 @@ def test_a_schedule_takes_the_set_of_the_input_amplitude():
     schedule = [(0.001, [10.0], "min"), (0.005, [2.0, 10.0], "max")]
     for amp_m, expected in ((0.001, 0.0), (0.005, 1.0)):
         p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
-        u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m, 0.0) for i in range(5000)]
+        u = [policy.decide(s, p, i / FS, 1.0, 1.0, True, 0.0, 0.0, amp_m) for i in range(5000)]
         assert u[-1] == expected, amp_m
 
 
 def _points_in_force(schedule, amplitude_m, f=5.0, seconds=3.0):
     p, s = policy.make("adaptive", FS, [], "max", dwell_s=0.0, gate_m_s2=0.0, schedule=schedule)
     for i in range(int(seconds * FS)):
-        policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, amplitude_m, 0.0)
+        policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, amplitude_m)
     n = int(s[policy.S_WORK + policy.Q_N_POINTS])
     first = "max" if s[policy.S_WORK + policy.Q_FIRST] == 1.0 else "min"
     return list(s[policy.S_WORK + policy.Q_POINTS:policy.S_WORK + policy.Q_POINTS + n]), first
@@ -198,7 +198,7 @@ def test_readings_scattering_between_two_sets_that_disagree_move_the_damper_once
     for _ in range(int(40.0 * f)):  # 40 s
         reading = middle * (1.0 + rng.uniform(-scatter, scatter))
         for _ in range(int(FS / f)):
-            policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, 0.0)
+            policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading)
             t += 1.0 / FS
         sets.append(int(s[policy.S_SET]))
     assert np.count_nonzero(np.diff(sets)) <= 1, sets
@@ -217,11 +217,11 @@ def test_after_a_switch_the_policy_does_not_believe_what_the_switch_disturbed():
     p, s = policy.make("adaptive", FS, [10.6], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0)
     f = 9.0  # below the point: max
     for i in range(1000):
-        u_prev = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0, 0.0)
+        u_prev = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
     assert u_prev == 1.0
     switches, f = 0, 11.4  # the input steps above: one switch to min is right
     for i in range(1000, 9000):
-        u = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0, 0.0)
+        u = policy.decide(s, p, i / FS, f, 1.0, True, 0.0, 0.0, 0.0)
         if u != u_prev:
             switches += 1
             f = 11.4 if u == 1.0 else 9.9  # the switch's own disturbance: towards the switch back ...
@@ -434,77 +434,16 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone(leak_s):
                        schedule=schedule, settled_hysteresis=0.005)
     t = 0.0
     for _ in range(int(4.0 * FS)):  # a steady 14.8 Hz input read at 1.70 mm
-        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017, 0.0)
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.0017)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
     for _ in range(int(leak_s * FS)):  # the leak: 9 % low, the estimate not yet moved
-        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155, 0.0)
+        policy.decide(s, p, t, 14.8, 1.0, True, 0.0, 0.0, 0.00155)
         t += 1.0 / FS
     confirmed = leak_s * 14.8 >= policy.AMP_CONFIRM_PERIODS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.00155 if confirmed else 0.0017)
-    policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0, 0.0)  # the estimate moves, no reading
+    policy.decide(s, p, t, 14.27, 1.0, True, 0.0, 0.0, 0.0)  # the estimate moves, no reading
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
-
-
-@settings(max_examples=40, deadline=None)
-@given(point=st.floats(0.8, 15.0), off=st.floats(0.003, 0.0049), over=st.floats(0.006, 0.015),
-       transient_s=st.floats(0.35, 0.55), below=st.booleans(), scatter=st.floats(0.0, 0.00005),
-       seed=st.integers(0, 2**31 - 1))
-def test_a_decision_on_a_steps_transient_is_taken_again_where_the_readings_settle(point, off, over, transient_s,
-                                                                                   below, scatter, seed):
-    # after 0.991 -> 13.38 Hz at 2 mm (comfort) the readings passed 13.61 and 13.57 Hz, steady enough
-    # for a first decision on the far side of the point at 13.446 Hz, then dipped out of their band
-    # and settled 0.49 % on the near side, inside the settled margin of any later decision: the
-    # transient's setting was held for the whole step. Required: an input reached by a large step,
-    # whose readings first hold `over` beyond the point for up to 0.55 s, then dip (3 %) out of
-    # their band, and settle `off` (0.3-0.49 %) on the other side, has that side's setting from 1 s
-    # + 2 periods after the step (where the robustness matrix starts judging) and keeps it
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       settled_hysteresis=0.005)
-    side = -1.0 if below else 1.0  # where the input settles
-    run(p, s, _readings(rng, point * (1.0 + side * 0.5), 4.0, 0.0, scatter))
-    f_to = point * (1.0 + side * off)
-    readings = np.concatenate([_readings(rng, point * (1.0 - side * over), transient_s, 0.0, scatter),
-                               _readings(rng, f_to * (1.0 + side * 0.03), 0.1, 0.0, scatter),
-                               _readings(rng, f_to, 6.0, 0.0, scatter)])
-    after = run(p, s, readings, t0=4.0)
-    expected = 1.0 if below else 0.0  # max below the point, min above
-    judged = after[int((1.0 + 2.0 / f_to) * FS):]
-    assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
-
-
-@settings(max_examples=40, deadline=None)
-@given(point=st.floats(0.8, 15.0), off=st.floats(0.003, 0.01), bias=st.floats(0.006, 0.015),
-       from_below=st.booleans(), beat=st.floats(0.0, 0.004), seed=st.integers(0, 2**31 - 1))
-def test_settled_decisions_follow_the_inputs_frequency_read_from_the_tyre_force(point, off, bias, from_below,
-                                                                                 beat, seed):
-    # at minimum damping and 1 mm stick/slip rings the wheel, and the zero-crossing readings of a
-    # 2.25 Hz input beat by +-1 % about 2.265 Hz, the far side of safety's point at 2.262 Hz, for
-    # seconds; the lock-in's reading of the tyre force gave 2.25 Hz. Required: an input `off` on one
-    # side of a point whose identifier readings sit `bias` on the other (a beat on them), the two
-    # within the wide margin (3 %) of each other, while the lock-in reads the input, has the input's
-    # side's setting a second after the reading comes
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       settled_hysteresis=0.005)
-    sign = -1.0 if from_below else 1.0
-    f_true = point * (1.0 + sign * off)
-    f_read = point * (1.0 - sign * bias)
-    right = 1.0 if f_true < point else 0.0
-    t = 0.0
-    for _ in range(int(3.0 * FS)):  # the step before, from far on the readings' side, read there
-        policy.decide(s, p, t, f_read * 2.0 ** -sign, 1.0, True, 0.0, 0.0, 0.001, f_read * 2.0 ** -sign)
-        t += 1.0 / FS
-    step = t
-    for _ in range(int(6.0 * FS)):
-        f = f_read * (1.0 + beat * math.sin(2.0 * math.pi * 0.3 * t)) * (1.0 + 1e-4 * rng.standard_normal())
-        reading = 0.001 if t >= step + 2.0 else 0.0  # the lock-in's first reading 2 s after the step
-        u = policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, f_true if reading else 0.0)
-        if t >= step + 3.0:
-            assert u == right, (f"input {f_true:.4f} Hz, readings about {f_read:.4f} Hz, point {point:.4f} Hz: "
-                                f"u = {u:g} {t - step:.2f} s after the step")
-        t += 1.0 / FS
 
 
 @settings(max_examples=30, deadline=None)
@@ -523,18 +462,18 @@ def test_amplitude_readings_move_the_points_only_when_held_off_them(f, depth, ph
     amp = 0.002
     t = 0.0
     for _ in range(int(3.0 * FS)):  # a steady input read at 2 mm: the points are built at 2 mm
-        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0)
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(amp)
     beat_s = 2.0 * beat_share * policy.AMP_CONFIRM_PERIODS / f  # half a beat: shorter than the confirmation
     for i in range(int(6.0 * FS)):
         reading = amp * (1.0 + depth * math.sin(2.0 * math.pi * i / FS / beat_s + phase))
-        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading, 0.0)
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, reading)
         t += 1.0 / FS
         assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(amp), (i / FS, reading)
     held = amp * (1.0 - held_off if low else 1.0 + held_off)
     for _ in range(int((policy.AMP_CONFIRM_PERIODS / f + 0.3) * FS)):
-        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, held, 0.0)
+        policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, held)
         t += 1.0 / FS
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(held)
 
@@ -557,7 +496,7 @@ def test_points_undone_while_frozen_after_a_switch_keep_its_setting(dip_hz):
         if 1.0 <= tr < 1.05:
             f = dip_hz  # the switch's transient, 0.1 s after it
         amp = 0.0027 if tr < 0.64 else 0.0028  # the points rebuilt at 2.8 mm just before the switch
-        us.append(policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0))
+        us.append(policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp))
         t += 1.0 / FS
     after = np.array(us[-n_ramp:])
     switched = int(np.argmax(after == 1.0))
@@ -579,7 +518,7 @@ def test_before_the_first_amplitude_reading_a_decision_the_sets_disagree_on_wait
                        schedule=schedule, settled_hysteresis=0.005)
     t = 0.0
     for _ in range(int(3.0 * FS)):  # above every point, no amplitude reading (the tyre leaves the road)
-        assert policy.decide(s, p, t, 5.0, 1.0, True, 0.0, 0.0, 0.0, 0.0) in (0.0, 1.0)
+        assert policy.decide(s, p, t, 5.0, 1.0, True, 0.0, 0.0, 0.0) in (0.0, 1.0)
         t += 1.0 / FS
     assert s[policy.S_U] == 0.0
     # the step onto f, inside the 2 mm point's wide hysteresis (its settled margin takes maximum), above
@@ -589,7 +528,7 @@ def test_before_the_first_amplitude_reading_a_decision_the_sets_disagree_on_wait
     wait_over = step + policy.AMP_WAIT_PERIODS / f  # (the readings held steady from the step on)
     while t < step + (policy.AMP_WAIT_PERIODS + 2.0) / f:
         amp = reading if reading is not None and t >= first_reading else 0.0
-        us.append((t, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, 0.0)))
+        us.append((t, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp)))
         t += 1.0 / FS
     until = first_reading if reading is not None else wait_over - 2.0 / FS
     assert all(u == 0.0 for tu, u in us if tu < until), "a decision before the reading (or the wait's end)"
