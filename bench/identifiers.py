@@ -60,7 +60,7 @@ def _false_switches(name, point_hz, hysteresis, dwell_s, seconds=20.0):
     for i in range(len(x)):
         if i == start:
             s[policy.S_SWITCHES] = 0.0
-        policy.decide(s, p, i / FS, f[i], amp[i], bool(valid[i]), 0.0, 0.0, 0.0, 0.0)
+        policy.decide(s, p, i / FS, f[i], amp[i], bool(valid[i]), 0.0, 0.0, 0.0)
     return int(s[policy.S_SWITCHES])
 
 

@@ -61,8 +61,9 @@ S_CH = 10
 # body's free response cancels (Newton on the two masses), which in the wheel's acceleration beats with
 # an input near the body mode for seconds after a step (15.03 -> 1.732 Hz at 2 mm: readings 1.725-1.778
 # Hz for 2 s, the road's within 0.1 % from 1.2 s); above, the wheel's, the paper's: near the wheel
-# mode, where the tyre's load swings most, the road's readings were worse (comfort's narrow band at
-# 13.4-14.5 Hz and 2 mm held the wrong setting for 2.5 s in 26 of 13 368 cases)
+# mode, where the tyre's load swings most, a first reconstruction (its derivative 14 % off) read worse
+# than the wheel (comfort's narrow band at 13.4-14.5 Hz and 2 mm held the wrong setting for 2.5 s in
+# 26 of 13 368 cases); the exact one has not been tried there
 ROAD_BELOW_HZ = 10.0
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
  C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT) = range(18)
