@@ -54,8 +54,9 @@ ESTIMATORS: dict[str, Estimator] = {
 D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
 # the road's acceleration reconstructed from the tyre force: two low-passes each of the tyre force and
 # of the wheel's acceleration, and the force's second low-pass a sample before that
-D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2 = range(10, 15)
-D_BANK = 15
+# (and the last finite body acceleration, held in place of one that is not, as the wheel's is)
+D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2, D_LAST_BODY = range(10, 16)
+D_BANK = 16
 FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
 # pole; then the bank's parameters
@@ -102,12 +103,20 @@ def _road_acceleration(common, disp, x, a_body):
     """The road's acceleration from Newton on the two masses, M a_body + m a_wheel = k_t (h - z_wheel):
     h'' = a_wheel + (M a_body + m a_wheel)'' / k_t, both terms through the same two low-passes and the
     second derivative their second difference, so the reading is the previous sample's (1 ms late);
-    NaN without the plant's masses and tyre, or without a finite body acceleration. (The one-pole's
+    NaN without the plant's masses and tyre, or before the first finite body acceleration (none is
+    measured: `estimate_block`). One that is not finite after that is replaced by the last one that
+    was (a NaN here would switch the channels to the wheel for a sample). (The one-pole's
     own derivative, w (x - y), is a continuous-time identity: at 50 Hz and 1 kHz it is 14 % off the
     discrete filter's, which left a fifth of the wheel mode's ringing in the sum.)"""
     kt = common[C_KT]
-    if not (kt > 0.0 and math.isfinite(a_body)):
+    if not kt > 0.0:
         return math.nan
+    if math.isfinite(a_body):
+        disp[D_LAST_BODY] = a_body
+    else:
+        a_body = disp[D_LAST_BODY]
+        if not math.isfinite(a_body):
+            return math.nan
     a = common[C_ROAD_ALPHA]
     force = common[C_M] * a_body + common[C_MW] * x
     f1 = disp[D_F1] + a * (force - disp[D_F1])
@@ -146,12 +155,13 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
     bank = disp[D_BANK:]
     coarse = band_energy.step(bank, common[C_BANK:], hp)
     disp[D_COARSE] = coarse
-    road = _road_acceleration(common, disp, x, a_body) if finite else math.nan
+    code = int(common[C_CODE])
+    # (x is the last good sample where this one is not; only the zero-crossing counters read the road)
+    road = _road_acceleration(common, disp, x, a_body) if ROAD_SLOTS[code] >= 0 else math.nan
     decimation = common[C_DECIMATION]
     disp[D_SUM] += x
     disp[D_COUNT] += 1.0
     if disp[D_COUNT] >= decimation:
-        code = int(common[C_CODE])
         core_s[GUIDE_SLOTS[code]] = coarse if coarse > 0.0 else 0.0
         if GUIDE_LOW_SLOTS[code] >= 0:
             low = bank[band_energy.S_F_LOW]
@@ -227,6 +237,7 @@ class Identifier:
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan
+        self.disp[D_LAST_BODY] = np.nan  # (no body acceleration seen yet)
         self.amp_p, self.amp_s = amplitude.make(sample_rate_hz, amplitude_window_s, f_min_hz)
 
     def time_the_wheel(self) -> None:

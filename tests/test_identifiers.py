@@ -294,3 +294,24 @@ def test_at_minimum_damping_the_closed_loop_s_readings_are_the_road_s_under_stic
     readings = ctrl.update_block(sig["time"], sig["a_wheel"], sig["a_body"], sig["defl_susp"])[1]
     last = readings[-5000:-1000]  # the step's last seconds (before its fade-out)
     assert np.all(np.abs(last / f - 1.0) <= config.controller.settled_hysteresis), (np.nanmin(last), np.nanmax(last))
+
+
+def test_a_lost_body_acceleration_sample_does_not_upset_the_road_s_readings():
+    """A body acceleration that is not finite is held at the last one that was, as the wheel's is: a
+    NaN there switched every channel to the wheel's acceleration for that sample."""
+    from rig import robustness as rb
+    from rig.config import load_config
+    from rig.strategies import make_damping
+
+    config = load_config(None)
+    cfg = rb._stepped(config, [2.0], 1e-3, 8.0, 2.0)
+    sig = rb.simulate(cfg, make_damping(cfg, "min"), as_measured=True)
+    a_body = sig["a_body"].copy()
+    a_body[3000::997] = np.nan  # one sample a second lost, from 3 s on
+    clean = make_damping(cfg, "adaptive", "safety").update_block(sig["time"], sig["a_wheel"], sig["a_body"],
+                                                                 sig["defl_susp"])[1]
+    lossy = make_damping(cfg, "adaptive", "safety").update_block(sig["time"], sig["a_wheel"], a_body,
+                                                                 sig["defl_susp"])[1]
+    last = slice(len(clean) - 5000, len(clean) - 1000)
+    assert np.all(np.isfinite(lossy[last]))
+    assert np.max(np.abs(lossy[last] / clean[last] - 1.0)) <= 1e-3
