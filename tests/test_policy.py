@@ -446,6 +446,34 @@ def test_a_reading_taken_just_before_the_estimate_moves_is_undone(leak_s):
     assert math.exp(s[policy.S_WORK_LOG_AMP]) == pytest.approx(0.0017)
 
 
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), off=st.floats(0.003, 0.0049), over=st.floats(0.006, 0.015),
+       transient_s=st.floats(0.35, 0.55), below=st.booleans(), scatter=st.floats(0.0, 0.00005),
+       seed=st.integers(0, 2**31 - 1))
+def test_a_decision_on_a_steps_transient_is_taken_again_where_the_readings_settle(point, off, over, transient_s,
+                                                                                   below, scatter, seed):
+    # after 0.991 -> 13.38 Hz at 2 mm (comfort) the readings passed 13.61 and 13.57 Hz, steady enough
+    # for a first decision on the far side of the point at 13.446 Hz, then dipped out of their band
+    # and settled 0.49 % on the near side, inside the settled margin of any later decision: the
+    # transient's setting was held for the whole step. Required: an input reached by a large step,
+    # whose readings first hold `over` beyond the point for up to 0.55 s, then dip (3 %) out of
+    # their band, and settle `off` (0.3-0.49 %) on the other side, has that side's setting from 1 s
+    # + 2 periods after the step (where the robustness matrix starts judging) and keeps it
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    side = -1.0 if below else 1.0  # where the input settles
+    run(p, s, _readings(rng, point * (1.0 + side * 0.5), 4.0, 0.0, scatter))
+    f_to = point * (1.0 + side * off)
+    readings = np.concatenate([_readings(rng, point * (1.0 - side * over), transient_s, 0.0, scatter),
+                               _readings(rng, f_to * (1.0 + side * 0.03), 0.1, 0.0, scatter),
+                               _readings(rng, f_to, 6.0, 0.0, scatter)])
+    after = run(p, s, readings, t0=4.0)
+    expected = 1.0 if below else 0.0  # max below the point, min above
+    judged = after[int((1.0 + 2.0 / f_to) * FS):]
+    assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
+
+
 @settings(max_examples=30, deadline=None)
 @given(f=st.floats(0.8, 12.0), depth=st.floats(0.015, 0.09), phase=st.floats(0.0, 2.0 * math.pi),
        beat_share=st.floats(0.3, 0.95), held_off=st.floats(0.015, 0.09), low=st.booleans())
