@@ -42,7 +42,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dsp import highpass_pole, within_factor
+from .dsp import dc_block, highpass_pole, within_factor
 
 # parameters: header, then per-channel low-pass coefficients
 # (the sample period and the time-out 1 / f_min are kept beside the rates they come from: a division
@@ -226,15 +226,10 @@ def step(s, p, x):
     n = s[S_N] + 1.0
     s[S_N] = n
     t = n / p[P_FS]
-    hp = p[P_HP] * (s[S_HP] + x - s[S_X_PREV])
-    s[S_X_PREV] = x
-    s[S_HP] = hp
+    hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     road = s[S_ROAD]
     n_road = int(p[P_N_ROAD]) if math.isfinite(road) else 0
-    road = road if n_road > 0 else 0.0
-    hp_road = p[P_HP] * (s[S_ROAD_HP] + road - s[S_ROAD_PREV])
-    s[S_ROAD_PREV] = road
-    s[S_ROAD_HP] = hp_road
+    hp_road = dc_block(s, S_ROAD_PREV, S_ROAD_HP, p[P_HP], road if n_road > 0 else 0.0)
     coarse = s[S_GUIDE]
     n_ch = int(p[P_N_CH])
     # the steeper weighting's peak, if well below: a weak low input beside a strong ringing above it
