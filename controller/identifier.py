@@ -54,17 +54,26 @@ ESTIMATORS: dict[str, Estimator] = {
 D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
 # the road's acceleration reconstructed from the tyre force: two low-passes each of the tyre force and
 # of the wheel's acceleration, and the force's second low-pass a sample before that
-# (and the last finite body acceleration, held in place of one that is not, as the wheel's is)
-D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2, D_LAST_BODY = range(10, 16)
-D_BANK = 16
+# (and the last finite body acceleration, held in place of one that is not, as the wheel's is);
+# the fundamental's acceleration amplitude smoothed for the gate (m/s^2, see GATE_SMOOTH_SHARE)
+D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2, D_LAST_BODY, D_FUNDAMENTAL = range(10, 17)
+D_BANK = 17
 FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
 # pole; then the bank's parameters
 C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_HP = range(6)
-# the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2
-C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2 = range(6, 11)
-C_BANK = 11
+# the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2;
+# the sample period, the square of the bank's DC blocker's corner (Hz^2)
+C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2, C_DT, C_HP_CORNER2 = range(6, 13)
+C_BANK = 13
 ROAD_CORNER_HZ = 50.0  # the reconstruction's two low-passes (the second difference is taken of them)
+# the gate judges the fundamental's amplitude through a one-pole low-pass at this share of the
+# estimate's frequency (about two thirds of a period): the band's energy is smoothed over half a
+# period only, and at low frequencies the stick/slip harmonics leaking into it add more, so a single
+# reading swung by +-17 % at 0.558 Hz (0.018-0.026 m/s^2 for a steady 2 mm input, 0.0246 m/s^2), wider
+# than the gate's hysteresis (0.02 to close, 0.025 to open): the gate closed and opened again, two
+# switches in a step where the estimate was right within 0.5 %. Through it, 0.0234-0.0249 m/s^2.
+GATE_SMOOTH_SHARE = 0.25
 
 
 # where each estimator reads the bank's coarse frequency, and (-1: does not) its steeper opinion, by
@@ -176,11 +185,16 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
     if coarse > 0.0:
         # the band of the estimate itself (not the strongest: that can be a ringing beside a weak input)
         f_at = f if f > 0.0 else coarse
-        fundamental = math.sqrt(2.0 * max(band_energy.energy_at(bank, common[C_BANK:], f_at), 0.0))
+        # (the DC blocker's loss undone: at 0.5 Hz its 0.2 Hz corner took 7 % of the amplitude)
+        reading = math.sqrt(2.0 * max(band_energy.energy_at(bank, common[C_BANK:], f_at), 0.0)
+                            * (1.0 + common[C_HP_CORNER2] / (f_at * f_at)))
         w = 2.0 * math.pi * f_at
+        x_pole = GATE_SMOOTH_SHARE * w * common[C_DT]
+        disp[D_FUNDAMENTAL] += x_pole / (1.0 + x_pole) * (reading - disp[D_FUNDAMENTAL])  # (1 - e^-x, near)
+        fundamental = disp[D_FUNDAMENTAL]
         disp[D_INPUT_AMP] = fundamental / (w * w)
     amp = amplitude.step(amp_s, amp_p, x)
-    # the gate judges the fundamental's amplitude, smoothed over a period by the bank: the sliding
+    # the gate judges the fundamental's amplitude, smoothed by the bank and GATE_SMOOTH_SHARE: the sliding
     # RMS (the paper's amplitude, still returned) holds sensor noise and friction's harmonics and at
     # 0.8 Hz swings across a 0.02 m/s^2 gate within its 0.5 s window
     valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and fundamental >= common[C_GATE]
@@ -231,9 +245,11 @@ class Identifier:
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
                                           weight_low=3.0 if wants_low else None)
         mass, wheel_mass, kt = road if road is not None else (0.0, 0.0, 0.0)
+        dc_corner = zero_crossing.DC_BLOCK * f_min_hz
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
-                highpass_pole(zero_crossing.DC_BLOCK * f_min_hz, sample_rate_hz), mass, wheel_mass, kt,
-                1.0 - math.exp(-2.0 * math.pi * ROAD_CORNER_HZ / sample_rate_hz), sample_rate_hz**2]
+                highpass_pole(dc_corner, sample_rate_hz), mass, wheel_mass, kt,
+                1.0 - math.exp(-2.0 * math.pi * ROAD_CORNER_HZ / sample_rate_hz), sample_rate_hz**2,
+                1.0 / sample_rate_hz, dc_corner**2]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan

@@ -315,3 +315,39 @@ def test_a_lost_body_acceleration_sample_does_not_upset_the_road_s_readings():
     last = slice(len(clean) - 5000, len(clean) - 1000)
     assert np.all(np.isfinite(lossy[last]))
     assert np.max(np.abs(lossy[last] / clean[last] - 1.0)) <= 1e-3
+
+
+@settings(max_examples=8, deadline=None)
+@given(f=st.floats(math.log(0.5), math.log(1.0)).map(math.exp), share=st.floats(1.06, 1.18),
+       setting=st.sampled_from(["min", "max"]))
+def test_the_gate_s_reading_of_a_steady_input_stays_between_its_thresholds(f, share, setting):
+    """The gate closes below its level and opens again only 25 % above it: a steady input whose wheel
+    acceleration's fundamental lies between the two (by at least 5 %) must not move it either way, so
+    the reading the gate judges (the policy's, as damping_controller.step passes it) stays between
+    them. At 0.56 Hz a 2 mm input (0.0246 m/s^2) read 0.018-0.026 m/s^2 and closed and opened the
+    gate, two switches in a step where the frequency was right. Below 1 Hz: friction's harmonics and
+    the sensors' noise against a weak fundamental."""
+    from hypothesis import assume
+
+    from controller.identifier import D_INPUT_AMP
+    from rig import robustness as rb
+    from rig.config import load_config
+    from rig.strategies import make_damping
+
+    config = load_config(None)
+    gate = config.controller.amplitude_gate_m_s2
+    top = gate * (1.0 + config.controller.gate_hysteresis)
+    cfg = rb._stepped(config, [f], share * gate / (2 * np.pi * f) ** 2, max(8.0, 8.0 / f), 2.0)
+    sig = rb.simulate(cfg, make_damping(cfg, setting), as_measured=True)
+    n = len(sig["time"])
+    last = slice(n - 1000 - int(round(math.ceil(4.0 * f) / f * FS)), n - 1000)  # whole periods, before the fade
+    t, a = sig["time"][last], sig["a_wheel"][last] - np.mean(sig["a_wheel"][last])
+    fundamental = 2.0 * abs(np.mean(a * np.exp(-2j * np.pi * f * t)))
+    assume(1.05 * gate <= fundamental <= top / 1.05)  # (the wheel's is the input's within a few % here)
+    ctrl = make_damping(cfg, "adaptive", "safety")
+    reading = np.empty(n)
+    for i in range(n):
+        f_est = ctrl.update(sig["time"][i], sig["a_wheel"][i], sig["a_body"][i], sig["defl_susp"][i]).frequency_hz
+        reading[i] = ctrl.identifier.disp[D_INPUT_AMP] * (2.0 * np.pi * f_est) ** 2
+    lo, hi = np.min(reading[last]), np.max(reading[last])
+    assert gate <= lo and hi < top, f"read {lo:.4f}-{hi:.4f} m/s^2 of {fundamental:.4f} (gate {gate}-{top:g})"
