@@ -153,13 +153,16 @@ LOG_AMP_JUMP = math.log(1.1)
 # (3.573 -> 1.835 Hz: 1.70 mm, 9 % low, in the 0.4 s before the estimate moved). A move beyond
 # LOG_AMP_JUMP is another input and is taken at once
 AMP_CONFIRM_PERIODS = 2.0
-# before the first amplitude reading of a session the middle set's points are in force; where the
-# sets disagree on the setting at the steady mean, a settled decision on them waits for that reading,
-# up to AMP_WAIT_PERIODS periods from when the readings began to hold steady (it took about three).
+# before the first amplitude reading of a session, or of an input after a step (by BLANK_BEYOND), the
+# points in force are the middle set's or the old input's; where the sets disagree on the setting at
+# the steady mean, a settled decision on them waits for that reading, up to AMP_WAIT_PERIODS periods
+# from when the readings began to hold steady (it took about three).
 # After 15.439 -> 1.734 Hz at 5 mm (comfort; the tyre had left the road at 15.4 Hz, so no reading
 # before the step) the 2 mm set's point took maximum damping 1.7 s after the step, 0.4 s before the
 # first reading moved the points to the 5 mm set's, where minimum was right; the switch's freeze and
-# transient held maximum 1.1 s longer
+# transient held maximum 1.1 s longer. After 14.412 -> 1.903 Hz at 2 mm (comfort; the vibrator gave
+# 1.59 mm at 14.4 Hz) the old input's points (1.952 Hz) took maximum 1.7 s after the step, 0.5 s before
+# the new input's first reading, whose points (1.763 Hz) have minimum, and the freeze held it 0.5 s more
 AMP_WAIT_PERIODS = 4.0
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
@@ -184,7 +187,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE) = range(34)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP) = range(35)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -193,7 +196,8 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # samples of readings it holds (see AMP_MEAN_PERIODS)
 # S_AMP_OFF_SIDE, S_AMP_OFF_SINCE: the side (+1 above, -1 below, 0 neither) the readings are off the
 # points' amplitude by more than REBUILD_SHARE, and since when (see AMP_CONFIRM_PERIODS)
-S_WORK = 34
+# S_READ_SINCE_STEP: 1 once an amplitude reading came since the last step of the input (see AMP_WAIT_PERIODS)
+S_WORK = 35
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -560,6 +564,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_STEP_AT] = t
             s[S_AMP_COUNT] = 0.0  # the amplitude's mean starts again with the new input's readings
             s[S_AMP_OFF_SIDE] = 0.0  # ... and so does their time off the points' amplitude
+            s[S_READ_SINCE_STEP] = 0.0  # ... and the points are the old input's until its first reading
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -615,6 +620,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_STEP_AT] = t
         if input_amp > 0.0:
             s[S_SET_CHOSEN] = 1.0
+            s[S_READ_SINCE_STEP] = 1.0
         if mode == 1:
             if not holding:
                 s[S_U] = _smooth_u(p, s, q, f) if gate_open else 0.0
@@ -662,7 +668,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             # (see AMP_WAIT_PERIODS)
-            waiting = (steady and s[S_SET_CHOSEN] == 0.0 and p[P_N_SETS] >= 2.0
+            waiting = (steady and s[S_READ_SINCE_STEP] == 0.0 and p[P_N_SETS] >= 2.0
                        and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
                        and not _sets_agree(p, s[S_F_MEAN]))
             if waiting:
