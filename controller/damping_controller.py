@@ -122,7 +122,7 @@ class DampingController:
         lp = linear_plant
         idf = Identifier(identifier, sample_rate_hz, config.min_frequency_hz, config.max_frequency_hz,
                          config.amplitude_window_s, config.amplitude_gate_m_s2,
-                         road=(lp.M, lp.m, lp.k_m) if lp is not None else None)
+                         road=(lp.M, lp.m, lp.k_m, lp.c_m) if lp is not None else None)
         pol_p, pol_s = policy.make(
             mode, sample_rate_hz, points.points_hz, points.first, config.hysteresis, config.dwell_s,
             config.amplitude_gate_m_s2, config.gate_hysteresis, config.smooth_width,

@@ -8,10 +8,10 @@ and the validity gate, and offers the same kernel one sample at a time (for the 
 real time) or a block at a time (offline). Nothing here allocates per sample.
 
 Given the body's acceleration too (the closed loop's `estimate_step`) and the plant's masses and
-tyre stiffness (`Identifier(road=...)`), it reconstructs the road's acceleration from the tyre force,
-Newton on the two masses (M a_body + m a_wheel = k_t (h - z_wheel), so h'' = a_wheel + (M a_body +
-m a_wheel)'' / k_t; the tyre's damping, 50 N s/m against 290 kN/m, is left out), for the
-zero-crossing counters' low channels to time (see zero_crossing.ROAD_BELOW_HZ): whatever acts
+tyre (`Identifier(road=...)`), it reconstructs the road's acceleration from the tyre force, Newton on
+the two masses (M a_body + m a_wheel = k_t (h - z_wheel) + c_t (h' - z_wheel'), so h'' = a_wheel +
+((M a_body + m a_wheel) / (k_t + s c_t))'': dsp.road_acceleration), for the zero-crossing counters'
+low channels to time (see zero_crossing.ROAD_BELOW_HZ): whatever acts
 between the masses (the damper, its friction, its switching) cancels in it, and so does the
 suspension's free response. The wheel's acceleration alone (`Identifier.update`, `rig identify` of a
 file without the body's channel) is timed as before.
@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from . import amplitude, band_energy, fft_peak, notch, sine_fit, sogi_fll, zero_crossing
-from .dsp import highpass_pole
+from .dsp import ROAD_CORNER_HZ, ROAD_STATE, highpass_pole, road_acceleration
 
 
 @dataclass(frozen=True)
@@ -52,21 +52,20 @@ ESTIMATORS: dict[str, Estimator] = {
 # amplitude (m, from the bank's band at the estimate: the fundamental's, not the harmonics' or a
 # ringing's), the bank's coarse frequency; then the bank's state
 D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT_AMP, D_COARSE = range(10)
-# the road's acceleration reconstructed from the tyre force: two low-passes each of the tyre force and
-# of the wheel's acceleration, and the force's second low-pass a sample before that
-# (and the last finite body acceleration, held in place of one that is not, as the wheel's is);
-# the fundamental's acceleration amplitude smoothed for the gate (m/s^2, see GATE_SMOOTH_SHARE)
-D_F1, D_F2, D_F2_BEFORE, D_W1, D_W2, D_LAST_BODY, D_FUNDAMENTAL = range(10, 17)
-D_BANK = 17
+# the last finite body acceleration (held in place of one that is not, as the wheel's is), the
+# fundamental's acceleration amplitude smoothed for the gate (m/s^2, see GATE_SMOOTH_SHARE); then the
+# road's acceleration's reconstruction (dsp.road_acceleration, dsp.ROAD_STATE values), then the bank's
+D_LAST_BODY, D_FUNDAMENTAL = range(10, 12)
+D_ROAD = 12
+D_BANK = D_ROAD + ROAD_STATE
 FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
 # pole; then the bank's parameters
 C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_HP = range(6)
-# the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2;
-# the sample period, the square of the bank's DC blocker's corner (Hz^2)
-C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2, C_DT, C_HP_CORNER2 = range(6, 13)
-C_BANK = 13
-ROAD_CORNER_HZ = 50.0  # the reconstruction's two low-passes (the second difference is taken of them)
+# the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2,
+# the tyre's delay c_t / k_t x fs; the sample period, the square of the bank's DC blocker's corner (Hz^2)
+C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2, C_ROAD_TAU_FS, C_DT, C_HP_CORNER2 = range(6, 14)
+C_BANK = 14
 # the gate judges the fundamental's amplitude through a one-pole low-pass at this share of the
 # estimate's frequency (about two thirds of a period): the band's energy is smoothed over half a
 # period only, and at low frequencies the stick/slip harmonics leaking into it add more, so a single
@@ -109,9 +108,7 @@ def flush_subnormal(state):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _road_acceleration(common, disp, x, a_body):
-    """The road's acceleration from Newton on the two masses, M a_body + m a_wheel = k_t (h - z_wheel):
-    h'' = a_wheel + (M a_body + m a_wheel)'' / k_t, both terms through the same two low-passes and the
-    second derivative their second difference, so the reading is the previous sample's (1 ms late);
+    """The road's acceleration from the tyre force (dsp.road_acceleration), the previous sample's;
     NaN without the plant's masses and tyre, or before the first finite body acceleration (none is
     measured: `estimate_block`). One that is not finite after that is replaced by the last one that
     was (a NaN here would switch the channels to the wheel for a sample). (The one-pole's
@@ -126,18 +123,9 @@ def _road_acceleration(common, disp, x, a_body):
         a_body = disp[D_LAST_BODY]
         if not math.isfinite(a_body):
             return math.nan
-    a = common[C_ROAD_ALPHA]
     force = common[C_M] * a_body + common[C_MW] * x
-    f1 = disp[D_F1] + a * (force - disp[D_F1])
-    f2 = disp[D_F2] + a * (f1 - disp[D_F2])
-    w1 = disp[D_W1] + a * (x - disp[D_W1])
-    road = disp[D_W2] + common[C_ROAD_FS2] * (f2 - 2.0 * disp[D_F2] + disp[D_F2_BEFORE]) / kt
-    disp[D_F1] = f1
-    disp[D_F2_BEFORE] = disp[D_F2]
-    disp[D_F2] = f2
-    disp[D_W2] += a * (w1 - disp[D_W2])
-    disp[D_W1] = w1
-    return road
+    return road_acceleration(disp, D_ROAD, common[C_ROAD_ALPHA], common[C_ROAD_FS2], common[C_ROAD_TAU_FS], kt,
+                             force, x)
 
 
 @njit(cache=True, error_model="numpy")
@@ -225,10 +213,11 @@ class Identifier:
 
     def __init__(self, name: str, sample_rate_hz: float, f_min_hz: float = 0.4, f_max_hz: float = 25.0,
                  amplitude_window_s: float = 0.5, amplitude_gate_m_s2: float = 0.02,
-                 road: tuple[float, float, float] | None = None):
-        """`road`: the sprung and unsprung masses (kg) and the tyre's stiffness (N/m), for the
-        zero-crossing counters to time the road's acceleration reconstructed from the tyre force
-        (given the body acceleration too, see `estimate_step`) instead of the wheel's."""
+                 road: tuple[float, ...] | None = None):
+        """`road`: the sprung and unsprung masses (kg), the tyre's stiffness (N/m) and optionally its
+        damping (N s/m, else 0), for the zero-crossing counters to time the road's acceleration
+        reconstructed from the tyre force (given the body acceleration too, see `estimate_step`)
+        instead of the wheel's."""
         if name not in ESTIMATORS:
             raise ValueError(f"unknown identifier {name!r}; expected one of {sorted(ESTIMATORS)}")
         if not 0.0 < f_min_hz < f_max_hz:
@@ -244,12 +233,12 @@ class Identifier:
         wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
                                           weight_low=3.0 if wants_low else None)
-        mass, wheel_mass, kt = road if road is not None else (0.0, 0.0, 0.0)
+        mass, wheel_mass, kt, ct = (tuple(road) + (0.0,) * (4 - len(road))) if road is not None else (0.0,) * 4
         dc_corner = zero_crossing.DC_BLOCK * f_min_hz
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
                 highpass_pole(dc_corner, sample_rate_hz), mass, wheel_mass, kt,
                 1.0 - math.exp(-2.0 * math.pi * ROAD_CORNER_HZ / sample_rate_hz), sample_rate_hz**2,
-                1.0 / sample_rate_hz, dc_corner**2]
+                ct / kt * sample_rate_hz if kt > 0.0 else 0.0, 1.0 / sample_rate_hz, dc_corner**2]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan

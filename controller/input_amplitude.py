@@ -1,5 +1,5 @@
-"""The input's displacement amplitude from the tyre force: a lock-in of the measured wheel and body
-accelerations at the estimated frequency.
+"""The input's displacement amplitude from the tyre force: a lock-in of the road's acceleration,
+reconstructed from the measured wheel and body accelerations, at the estimated frequency.
 
 Why not the wheel's amplitude taken back through a transmissibility: friction, the digressive damper
 and the setting itself move the wheel's response (at the wheel mode it moves 3.4 x a 1 mm input at
@@ -9,18 +9,25 @@ acts between them cancels, and
 
     M a_body + m a_wheel = k_t (h - z_wheel) + c_t (h' - z_wheel')   (the tyre's dynamic force)
 
-so for the fundamental's phasors at w (Z_wheel = -A_wheel / w^2)
+so the road's own acceleration is h'' = a_wheel + ((M a_body + m a_wheel) / (k_t + s c_t))'', sample
+by sample (dsp.road_acceleration, the identifier's reconstruction), and the reading is its phasor
+at w, H = -A_road / w^2 (less the reconstruction's low-passes' loss at w). The suspension's free
+vibrations cancel in h'' whatever their frequency; the phasors of the wheel and body taken apart
+(H = -A_wheel / w^2 + (M A_body + m A_wheel) / (k_t + j w c_t), as before) are exact only for a
+sine at w, and a ringing near it leaks into the demodulation: each switch near the wheel mode
+(14.394 Hz at 2 mm) rang the wheel at 13-14 Hz, and that read 1.14-4.43 mm for 0.4 s after every
+switch, the schedule's points moved with it, and comfort's settings alternated five times in 6 s
+(through h'': 1.989-1.998 mm).
 
-    H = -A_wheel / w^2 + (M A_body + m A_wheel) / (k_t + j w c_t)
-
-as long as the tyre touches the road. Where it leaves it, the force is clipped and the reading is off
+This holds as long as the tyre touches the road. Where it leaves it, the force is clipped and the reading is off
 (+11 % at 12.6 Hz and 5 mm at minimum damping, -31 % at 13.57 Hz and 3.4 mm, which took the 2 mm set
 and its maximum damping, where minimum was right): no reading is given while the window holds a
 sample whose dynamic force says the tyre was unloaded (M a_body + m a_wheel <= -LIFT_SHARE (M + m) g).
 It needs the masses and the tyre's stiffness, which a rig has weighed and measured; without them
 (k_t = 0) it reads the wheel's displacement amplitude.
 
-The lock-in: both accelerations are demodulated with the phase of the estimated frequency
+The lock-in: the road's acceleration (and the wheel's, for the FREE_SHARE check) is demodulated
+with the phase of the estimated frequency
 (integrated sample by sample) and averaged over one period of it, twice (a triangular window two
 periods long). One period's average removes every harmonic of the input exactly; the second takes
 the wheel mode's ringing, which stick/slip sets off twice a period at low frequency, from +-9 % of
@@ -67,6 +74,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .dsp import ROAD_CORNER_HZ, ROAD_STATE, one_pole_alpha, road_acceleration, road_gain
+
 REF_TOL = 0.05  # the estimate held within this of its running mean for the window
 COHERENCE = 0.1  # the reading a period ago within this share of the reading's size
 RATE_SLACK = 5.0
@@ -85,19 +94,24 @@ WINDOW_PERIODS = 2.0  # the triangular window's length
 # within a window (after 0.555 -> 10.91 Hz at 2.7 mm it read 2.29 mm 0.35 s after the step, the
 # estimate following the ringing at 11.7 Hz)
 RING_S = 0.3
-N_CHANNELS = 5  # real and imaginary parts of the demodulated wheel and body accelerations, and the
+N_CHANNELS = 5  # real and imaginary parts of the demodulated wheel and road accelerations, and the
 # demodulation's frequency (averaged as they are: the frequency their phase was taken at)
 
-P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N = range(9)
-N_PARAMS = 9
+# the road's reconstruction (dsp.road_acceleration): its low-passes' smoothing, fs^2, c_t / k_t x fs
+P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N, P_ALPHA, P_FS2, P_TAU_FS = range(12)
+N_PARAMS = 12
 # state: the reference's phasor (cos, sin), the frequency last demodulated at, the estimate's running
 # mean and samples since it was last reset, samples in, the ring's write index, the last reading, the
 # sample count when the tyre was last unloaded, samples since the checks last failed, the last
-# sample's amplitude (checked or not), the input's frequency with the reading (0 without); then the
+# sample's amplitude (checked or not), the input's frequency with the reading (0 without), the last
+# finite wheel and body accelerations (held in place of one that is not: a NaN would stay in the
+# running sums for good); the road's reconstruction (dsp.ROAD_STATE values); then the
 # rings of running sums: the first average's (N_CHANNELS x n), the second's (N_CHANNELS x n); then
 # the rings of the reading's phasor (re, im: 2 x n) and of the averaged demodulation frequency (n)
-S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST, S_F_INPUT = range(12)
-S_RINGS = 12
+(S_COS, S_SIN, S_F, S_F_REF, S_SINCE, S_COUNT, S_IDX, S_AMP, S_LIFT_AT, S_PASSING, S_RAW_LAST, S_F_INPUT,
+ S_LAST_WHEEL, S_LAST_BODY) = range(14)
+S_ROAD = 14
+S_RINGS = S_ROAD + ROAD_STATE
 TAN_TURN = math.tan(2.0 * math.pi * TURN_TOL)  # the phase check without an atan2 (a turn below pi / 2)
 SMALL_STEP = 0.5  # rad a sample: below it the reference turns by a series, not cos and sin
 
@@ -114,8 +128,9 @@ def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, uns
     n = int(math.ceil(fs / f_min)) + 3  # a period at f_min, and the fraction's sample
     # no lift-off test without the masses (the dynamic force is then unknown)
     lift_n = LIFT_SHARE * (sprung_mass_kg + unsprung_mass_kg) * gravity_m_s2 if tyre_stiffness_n_m > 0 else math.inf
+    tau_fs = tyre_damping_ns_m / tyre_stiffness_n_m * fs if tyre_stiffness_n_m > 0 else 0.0
     p = np.array([fs, f_min, f_max, float(n), sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m,
-                  tyre_damping_ns_m, lift_n])
+                  tyre_damping_ns_m, lift_n, one_pole_alpha(ROAD_CORNER_HZ, fs), fs * fs, tau_fs])
     s = np.zeros(S_RINGS + (2 * N_CHANNELS + 3) * n)
     s[S_COS] = 1.0
     s[S_LIFT_AT] = -math.inf
@@ -153,26 +168,11 @@ def _channel(s, b1, b2, n, prev, idx, n0, frac, length, y):
 
 
 @njit(cache=True, inline="always")
-def _input_phasor(p, w, aw_re, aw_im, ab_re, ab_im):
-    """(re, im) of H from the accelerations' phasors at w (see the module's equation)."""
-    zr = -aw_re / (w * w)
-    zi = -aw_im / (w * w)
-    kt = p[P_KT]
-    if kt <= 0.0:
-        return zr, zi
-    fr = p[P_M] * ab_re + p[P_MW] * aw_re
-    fi = p[P_M] * ab_im + p[P_MW] * aw_im
-    dr = kt
-    di = w * p[P_CT]
-    d2 = dr * dr + di * di
-    return zr + (fr * dr + fi * di) / d2, zi + (fi * dr - fr * di) / d2
-
-
-@njit(cache=True, inline="always")
 def _turn_reference(s, step_rad):
     """The reference phasor turned by step_rad: a product of phasors, not a cos and a sin a sample
     (their series to the 7th power below SMALL_STEP; its error turns the phase by < 1e-8 rad a
-    sample, a frequency error of < 2e-6 Hz at 1 kHz), kept on the unit circle by one Newton step."""
+    sample, a frequency error of < 2e-6 Hz at 1 kHz), kept on the unit circle by one Newton step.
+    Returns cos(step_rad)."""
     if step_rad < SMALL_STEP:
         x2 = step_rad * step_rad
         cd = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 / 720.0))
@@ -186,6 +186,7 @@ def _turn_reference(s, step_rad):
     g = 1.5 - 0.5 * (c * c + sn * sn)
     s[S_COS] = c * g
     s[S_SIN] = sn * g
+    return cd
 
 
 @njit(cache=True, error_model="numpy")
@@ -209,7 +210,7 @@ def step(s, p, f_hz, a_wheel, a_body):
         s[S_F_REF] = ref + (f - ref) / min(s[S_SINCE], window)
     # demodulated at the running mean: the estimate's sample-to-sample scatter would turn the phase
     f = s[S_F_REF]
-    _turn_reference(s, 2.0 * math.pi * f / fs)
+    cos_wt = _turn_reference(s, 2.0 * math.pi * f / fs)
     c = s[S_COS]
     sn = s[S_SIN]
     prev = int(s[S_IDX])
@@ -218,8 +219,20 @@ def step(s, p, f_hz, a_wheel, a_body):
         idx = 0
     s[S_IDX] = idx
     s[S_COUNT] += 1.0
-    if p[P_M] * a_body + p[P_MW] * a_wheel <= -p[P_LIFT_N]:
+    if math.isfinite(a_wheel):
+        s[S_LAST_WHEEL] = a_wheel
+    else:
+        a_wheel = s[S_LAST_WHEEL]
+    if math.isfinite(a_body):
+        s[S_LAST_BODY] = a_body
+    else:
+        a_body = s[S_LAST_BODY]
+    force = p[P_M] * a_body + p[P_MW] * a_wheel
+    if force <= -p[P_LIFT_N]:
         s[S_LIFT_AT] = s[S_COUNT]
+    kt = p[P_KT]
+    road = (road_acceleration(s, S_ROAD, p[P_ALPHA], p[P_FS2], p[P_TAU_FS], kt, force, a_wheel)
+            if kt > 0.0 else a_wheel)
     length = fs / f
     n0 = int(length)
     frac = length - n0
@@ -227,8 +240,8 @@ def step(s, p, f_hz, a_wheel, a_body):
     second = S_RINGS + N_CHANNELS * n
     w2 = _channel(s, first, second, n, prev, idx, n0, frac, length, a_wheel * c)
     x2 = _channel(s, first + n, second + n, n, prev, idx, n0, frac, length, -a_wheel * sn)
-    b2 = _channel(s, first + 2 * n, second + 2 * n, n, prev, idx, n0, frac, length, a_body * c)
-    y2 = _channel(s, first + 3 * n, second + 3 * n, n, prev, idx, n0, frac, length, -a_body * sn)
+    r2 = _channel(s, first + 2 * n, second + 2 * n, n, prev, idx, n0, frac, length, road * c)
+    q2 = _channel(s, first + 3 * n, second + 3 * n, n, prev, idx, n0, frac, length, -road * sn)
     f2 = _channel(s, first + 4 * n, second + 4 * n, n, prev, idx, n0, frac, length, f)
     if idx == 0:
         # the running sums grow with time: rebased once a ring's length, so that their differences
@@ -239,8 +252,11 @@ def step(s, p, f_hz, a_wheel, a_body):
             for i in range(n):
                 s[base + i] -= c0
     w = 2.0 * math.pi * f
-    # phasor = twice the average of the demodulated signal
-    hr, hi = _input_phasor(p, w, 2.0 * w2, 2.0 * x2, 2.0 * b2, 2.0 * y2)
+    # phasor = twice the average of the demodulated signal; H = -A_road / w^2, less the low-passes'
+    # loss (without the tyre: the wheel's displacement)
+    scale = -2.0 / (w * w * (road_gain(p[P_ALPHA], cos_wt) if kt > 0.0 else 1.0))
+    hr = scale * r2
+    hi = scale * q2
     history = second + N_CHANNELS * n
     s[history + idx] = hr
     s[history + n + idx] = hi

@@ -248,7 +248,7 @@ def test_the_road_s_acceleration_is_reconstructed_from_the_tyre_force(f, amplitu
     a_body, a_wheel = out[:, col["a_body"]], out[:, col["a_wheel"]]
     road = np.gradient(out[:, col["v_input"]], 1.0 / FS)
     idf = Identifier("zero_crossing", FS, road=(plant_cfg.sprung_mass_kg, plant_cfg.unsprung_mass_kg,
-                                                 plant_cfg.tyre.stiffness_n_m))
+                                                 plant_cfg.tyre.stiffness_n_m, plant_cfg.tyre.damping_ns_m))
     rebuilt = np.array([idm._road_acceleration(idf.common, idf.disp, a_wheel[i], a_body[i]) for i in range(n)])
     # the road's own acceleration through the same two low-passes
     alpha = idf.common[idm.C_ROAD_ALPHA]

@@ -174,3 +174,33 @@ def test_the_input_frequency_read_with_a_reading_is_the_inputs_while_the_estimat
     assert np.all(np.abs(errors) <= FREQUENCY_TOLERANCE), (
         f"{f_hz} Hz, {amplitude_mm:.2f} mm, {damping}, estimate {offset:+.1%} converging over {tau_s:.2f} s: "
         f"the input's frequency read {errors.min():+.3%} .. {errors.max():+.3%} off")
+
+
+@settings(max_examples=8, deadline=None)
+@given(f_hz=st.floats(math.log(10.0), math.log(18.0)).map(math.exp), amplitude_mm=st.floats(1.0, 3.0),
+       switch_s=st.floats(0.3, 0.9))
+def test_a_switch_s_ringing_does_not_move_the_reading(f_hz, amplitude_mm, switch_s):
+    """Each switch near the wheel mode sets the wheel ringing at 13-14 Hz, which a lock-in of the
+    wheel's and body's phasors took in with the input (14.394 Hz at 2 mm read 1.14-4.43 mm for 0.4 s
+    after every switch, and the schedule's points moved with it): the road's acceleration, in which
+    the free vibrations cancel, is read instead. With the damper switched every switch_s, every
+    reading given is the input's within the settled tolerance."""
+    from hil.plant import Plant
+
+    config = load_config(CONFIGS / "mock.toml")
+    fs = config.session.sample_rate_hz
+    n = int(8.0 * fs)
+    t = np.arange(n) / fs
+    setpoint = amplitude_mm * 1e-3 * np.sin(2 * np.pi * f_hz * t) * np.minimum(t / 0.5, 1.0)
+    u = (np.floor(t / switch_s) % 2).astype(float)
+    out = Plant(config.plant, fs).step(setpoint, u)
+    col = {name: i for i, name in enumerate(Plant.outputs)}
+    sig = {name: out[:, col[name]] for name in ("x_input", "a_wheel", "a_body", "defl_tyre")} | {"time": t}
+    assume(tyre_unloaded_share(config, sig) > 0.1)  # (the tyre on the road throughout)
+    amp = readings(config, np.full(n, f_hz), sig)
+    given_ = (t >= 3.0) & (amp > 0.0)  # after the fade-in's ringing: every reading is across switches
+    assume(np.count_nonzero(given_) > 0)
+    true = input_amplitude_of(sig, f_hz, 3.0, t[-1])
+    errors = amp[given_] / true - 1.0
+    assert np.all(np.abs(errors) <= TOLERANCE), (f"{f_hz:.3f} Hz, {amplitude_mm:.2f} mm, switched every "
+                                                 f"{switch_s:.2f} s: read {errors.min():+.1%} .. {errors.max():+.1%}")
