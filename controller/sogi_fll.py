@@ -94,19 +94,22 @@ def _estimate_hz(w, dt):
 @njit(cache=True, inline="always")
 def _believed(s, p, f_counter, g):
     """Whether the counter's reading may re-seed the FLL: it agrees with the bank's coarse opinion
-    g, or (see LOW_CONFIRM_PERIODS) with its low opinion and has held for long enough."""
-    if g <= 0.0 or within_factor(f_counter, g, GUIDE_AGREE):
-        s[S_LOW_REF] = 0.0
-        return True
+    g, or (see LOW_CONFIRM_PERIODS) with its low opinion and has held for long enough. The time it
+    has held runs on while g agrees too: under the stuck suspension g swung between the ringing
+    (4.03 Hz) and the input (0.72 Hz) every 50-100 ms, and a confirmation started again at each
+    agreement never finished, so the FLL was re-seeded at the ringing every time g swung to it
+    (113 re-seeds in 25 s, the median 1.1 % off a 0.75 Hz input)."""
     low = s[S_ZC + zero_crossing.S_GUIDE_LOW]
-    if not (f_counter > 0.0 and low > 0.0 and within_factor(f_counter, low, GUIDE_AGREE)):
-        s[S_LOW_REF] = 0.0
-        return False
+    backed_low = f_counter > 0.0 and low > 0.0 and within_factor(f_counter, low, GUIDE_AGREE)
     n = s[S_ZC + zero_crossing.S_N]
-    if not (s[S_LOW_REF] > 0.0 and within_factor(f_counter, s[S_LOW_REF], LOW_SAME)):
+    if not backed_low:
+        s[S_LOW_REF] = 0.0
+    elif not (s[S_LOW_REF] > 0.0 and within_factor(f_counter, s[S_LOW_REF], LOW_SAME)):
         s[S_LOW_REF] = f_counter
         s[S_LOW_SINCE] = n
-    return (n - s[S_LOW_SINCE]) / p[P_FS] * f_counter >= LOW_CONFIRM_PERIODS
+    if g <= 0.0 or within_factor(f_counter, g, GUIDE_AGREE):
+        return True
+    return backed_low and (n - s[S_LOW_SINCE]) / p[P_FS] * f_counter >= LOW_CONFIRM_PERIODS
 
 
 @njit(cache=True, error_model="numpy")
