@@ -72,7 +72,11 @@ C_BANK = 14
 # reading swung by +-17 % at 0.558 Hz (0.018-0.026 m/s^2 for a steady 2 mm input, 0.0246 m/s^2), wider
 # than the gate's hysteresis (0.02 to close, 0.025 to open): the gate closed and opened again, two
 # switches in a step where the estimate was right within 0.5 %. Through it, 0.0234-0.0249 m/s^2.
+# A reading beyond GATE_JUMP of the smoothed one is taken at once: a step's drop is no ripple (after
+# 2.2 -> 0.6 Hz at 1 mm, 0.16 to 0.014 m/s^2, the smoothing alone held the gate open 3 s longer, and
+# its closing fell into the step's judged window: 2-3 switches in 23 of 26 628 cases)
 GATE_SMOOTH_SHARE = 0.25
+GATE_JUMP = 1.5
 
 
 # where each estimator reads the bank's coarse frequency, and (-1: does not) its steeper opinion, by
@@ -177,8 +181,12 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
         reading = math.sqrt(2.0 * max(band_energy.energy_at(bank, common[C_BANK:], f_at), 0.0)
                             * (1.0 + common[C_HP_CORNER2] / (f_at * f_at)))
         w = 2.0 * math.pi * f_at
-        x_pole = GATE_SMOOTH_SHARE * w * common[C_DT]
-        disp[D_FUNDAMENTAL] += x_pole / (1.0 + x_pole) * (reading - disp[D_FUNDAMENTAL])  # (1 - e^-x, near)
+        held = disp[D_FUNDAMENTAL]
+        if held > 0.0 and held / GATE_JUMP <= reading <= held * GATE_JUMP:
+            x_pole = GATE_SMOOTH_SHARE * w * common[C_DT]
+            disp[D_FUNDAMENTAL] = held + x_pole / (1.0 + x_pole) * (reading - held)  # (1 - e^-x, near)
+        else:
+            disp[D_FUNDAMENTAL] = reading
         fundamental = disp[D_FUNDAMENTAL]
         disp[D_INPUT_AMP] = fundamental / (w * w)
     amp = amplitude.step(amp_s, amp_p, x)

@@ -153,16 +153,20 @@ LOG_AMP_JUMP = math.log(1.1)
 # (3.573 -> 1.835 Hz: 1.70 mm, 9 % low, in the 0.4 s before the estimate moved). A move beyond
 # LOG_AMP_JUMP is another input and is taken at once
 AMP_CONFIRM_PERIODS = 2.0
-# before the first amplitude reading of a session, or of an input after a step (by BLANK_BEYOND), the
-# points in force are the middle set's or the old input's; where the sets disagree on the setting at
-# the steady mean, a settled decision on them waits for that reading, up to AMP_WAIT_PERIODS periods
-# from when the readings began to hold steady (it took about three).
+# before the first amplitude reading of a session the middle set's points are in force; where the
+# sets disagree on the setting at the steady mean, a settled decision on them waits for that reading,
+# up to AMP_WAIT_PERIODS periods from when the readings began to hold steady (it took about three).
 # After 15.439 -> 1.734 Hz at 5 mm (comfort; the tyre had left the road at 15.4 Hz, so no reading
 # before the step) the 2 mm set's point took maximum damping 1.7 s after the step, 0.4 s before the
 # first reading moved the points to the 5 mm set's, where minimum was right; the switch's freeze and
-# transient held maximum 1.1 s longer. After 14.412 -> 1.903 Hz at 2 mm (comfort; the vibrator gave
-# 1.59 mm at 14.4 Hz) the old input's points (1.952 Hz) took maximum 1.7 s after the step, 0.5 s before
-# the new input's first reading, whose points (1.763 Hz) have minimum, and the freeze held it 0.5 s more
+# transient held maximum 1.1 s longer.
+# After a step of the input (by BLANK_BEYOND) the old input's points decide at once (waiting for
+# the new input's first reading, about 1.6 s after the estimate holds steady at 1.6 Hz, put 118 of
+# 26 628 matrix cases' decisions past the judged window's start; their amplitude had not changed), and the
+# new input's first reading moves them also while the band is frozen after a switch: after
+# 14.412 -> 1.903 Hz at 2 mm (comfort; the vibrator gave 1.59 mm at 14.4 Hz) the old reading's
+# point (1.952 Hz) took maximum 1.7 s after the step, the new input's first reading (2.0 mm: minimum)
+# came 0.5 s later, and the freeze held maximum 0.5 s more
 AMP_WAIT_PERIODS = 4.0
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
@@ -608,7 +612,10 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         q = S_WORK
         # (only a schedule reads the mean: without one, no logarithm a sample for it)
         log_mean = _log_amplitude_mean(s, input_amp, s[S_F_MEAN], dt) if p[P_N_SETS] >= 2.0 else math.nan
-        rebuilt = _update_points(s, p, input_amp, log_mean, (steady and not frozen) or s[S_SET_CHOSEN] == 0.0,
+        # the new input's first reading after a step is taken also while frozen (see AMP_WAIT_PERIODS)
+        first_of_input = steady and input_amp > 0.0 and s[S_READ_SINCE_STEP] == 0.0
+        rebuilt = _update_points(s, p, input_amp, log_mean,
+                                 (steady and not frozen) or s[S_SET_CHOSEN] == 0.0 or first_of_input,
                                  s[S_F_MEAN], t, True)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
@@ -618,6 +625,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             # step, the tyre having left the road at 15.4 Hz; the default set's maximum was kept,
             # the mean 1.4 % above the 5 mm point, inside its wide hysteresis, for 4.5 s)
             s[S_STEP_AT] = t
+            if first_of_input:
+                frozen = False  # (the freeze is for a switch's swing of the estimate, not for new points)
+                s[S_FROZEN_UNTIL] = t
         if input_amp > 0.0:
             s[S_SET_CHOSEN] = 1.0
             s[S_READ_SINCE_STEP] = 1.0
@@ -668,7 +678,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             # (see AMP_WAIT_PERIODS)
-            waiting = (steady and s[S_READ_SINCE_STEP] == 0.0 and p[P_N_SETS] >= 2.0
+            waiting = (steady and s[S_SET_CHOSEN] == 0.0 and p[P_N_SETS] >= 2.0
                        and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
                        and not _sets_agree(p, s[S_F_MEAN]))
             if waiting:

@@ -566,17 +566,17 @@ def test_before_the_first_amplitude_reading_a_decision_the_sets_disagree_on_wait
 
 
 @settings(max_examples=30, deadline=None)
-@given(f=st.floats(2.33, 2.39), reading_periods=st.floats(1.5, 3.5),
-       reading=st.sampled_from([None, 0.001, 0.002, 0.005]))
-def test_after_a_step_a_decision_the_sets_disagree_on_waits_for_the_new_input_s_reading(f, reading_periods, reading):
-    # 14.412 -> 1.903 Hz at 2 mm (comfort): the vibrator gave 1.59 mm at 14.4 Hz, and that reading's
-    # points (1.952 Hz) took maximum damping 1.7 s after the step, 0.5 s before the new input's first
-    # reading, whose points have minimum there. Required: after a step of the input, a settled
-    # decision the sets disagree on waits for a reading of the new input (up to AMP_WAIT_PERIODS
-    # periods from when the readings began to hold steady), then takes its set; without one, the old
-    # input's
+@given(f=st.floats(2.33, 2.39), reading_periods=st.floats(1.5, 3.5), reading=st.sampled_from([0.001, 0.002, 0.005]))
+def test_after_a_step_the_new_input_s_first_reading_moves_the_points_also_while_frozen(f, reading_periods, reading):
+    # 14.412 -> 1.903 Hz at 2 mm (comfort): the vibrator gave 1.59 mm at 14.4 Hz, that reading's point
+    # (1.952 Hz) took maximum damping 1.7 s after the step, the new input's first reading (2.0 mm,
+    # minimum) came 0.5 s later, and the freeze after the switch held maximum 0.5 s more. Required:
+    # after a step the old input's points decide as soon as the estimate holds steady (not waiting
+    # for the new input's reading: most steps keep their amplitude), and the new input's first
+    # reading moves the points and the setting at once (within the dwell), frozen or not
     schedule = [(0.001, [2.4], "max"), (0.002, [2.0], "max"), (0.005, [1.6], "max")]
-    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+    dwell_s = 0.2
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=dwell_s, gate_m_s2=0.0,
                        schedule=schedule, settled_hysteresis=0.005)
     t = 0.0
     for _ in range(int(3.0 * FS)):  # the old input: above every point, read as 1 mm
@@ -587,13 +587,12 @@ def test_after_a_step_a_decision_the_sets_disagree_on_waits_for_the_new_input_s_
     # maximum), above the others' points (minimum)
     step, us = t, []
     first_reading = step + reading_periods / f
-    wait_over = step + policy.AMP_WAIT_PERIODS / f  # (the readings held steady from the step on)
-    while t < step + (policy.AMP_WAIT_PERIODS + 2.0) / f:
-        amp = reading if reading is not None and t >= first_reading else 0.0
+    while t < step + (reading_periods + 3.0) / f:
+        amp = reading if t >= first_reading else 0.0
         us.append((t, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp)))
         t += 1.0 / FS
-    until = first_reading if reading is not None else wait_over - 2.0 / FS
-    assert all(u == 0.0 for tu, u in us if tu < until), "a decision on the old input's points"
-    right = 0.0 if reading in (0.002, 0.005) else 1.0
-    assert us[-1][1] == right
-    assert sum(1 for (_, a), (_, b) in zip(us, us[1:], strict=False) if a != b) <= 1
+    before = [u for tu, u in us if tu < first_reading]
+    assert before[-1] == 1.0, "no decision on the old input's points before the new input's reading"
+    right = 1.0 if reading == 0.001 else 0.0
+    assert all(u == right for tu, u in us if tu >= first_reading + dwell_s + 2.0 / FS), "the new points not taken"
+    assert sum(1 for (_, a), (_, b) in zip(us, us[1:], strict=False) if a != b) <= 2
