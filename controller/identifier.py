@@ -241,6 +241,8 @@ class Identifier:
         wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
         bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
                                           weight_low=3.0 if wants_low else None)
+        if road is not None and len(road) not in (3, 4):
+            raise ValueError(f"road: (sprung kg, unsprung kg, tyre N/m[, tyre N s/m]), got {road!r}")
         mass, wheel_mass, kt, ct = (tuple(road) + (0.0,) * (4 - len(road))) if road is not None else (0.0,) * 4
         dc_corner = zero_crossing.DC_BLOCK * f_min_hz
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,

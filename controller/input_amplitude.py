@@ -13,7 +13,7 @@ so the road's own acceleration is h'' = a_wheel + ((M a_body + m a_wheel) / (k_t
 by sample (dsp.road_acceleration, the identifier's reconstruction), and the reading is its phasor
 at w, H = -A_road / w^2 (less the reconstruction's low-passes' loss at w). The suspension's free
 vibrations cancel in h'' whatever their frequency; the phasors of the wheel and body taken apart
-(H = -A_wheel / w^2 + (M A_body + m A_wheel) / (k_t + j w c_t), as before) are exact only for a
+(H = -A_wheel / w^2 + (M A_body + m A_wheel) / (k_t + j w c_t), this lock-in's first form) are exact only for a
 sine at w, and a ringing near it leaks into the demodulation: each switch near the wheel mode
 (14.394 Hz at 2 mm) rang the wheel at 13-14 Hz, and that read 1.14-4.43 mm for 0.4 s after every
 switch, the schedule's points moved with it, and comfort's settings alternated five times in 6 s
