@@ -578,7 +578,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                     s[S_STEP_AT] = t  # the decision since the step was on its transient (see RETAKE_S)
                     s[S_RETAKEN_AT] = t
                 prev = s[S_PREV_LOG_AMP]
-                if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean):
+                # (not when the rebuild switched the damper and the estimate moved by a switch's
+                # swing: under a wheel mass 15 % off the controller's, readings near the wheel mode
+                # differ by 2 x between the settings, and undoing the points on the swing of each
+                # switch they caused switched back: 26 switches in 8 s at 14 Hz)
+                own_swing = s[S_LAST_SWITCH] >= s[S_REBUILT_AT] and within_factor(f, s[S_F_AT_SWITCH], BLANK_BEYOND)
+                if mean > 0.0 and math.isfinite(prev) and t - s[S_REBUILT_AT] <= _leak_s(mean) and not own_swing:
                     # the last rebuild may have read the new input through the old frequency: undone
                     if _update_points(s, p, math.exp(prev), prev, True, mean, t):
                         # the band of the estimate, or while frozen after a switch that of the
