@@ -168,6 +168,15 @@ AMP_CONFIRM_PERIODS = 2.0
 # point (1.952 Hz) took maximum 1.7 s after the step, the new input's first reading (2.0 mm: minimum)
 # came 0.5 s later, and the freeze held maximum 0.5 s more
 AMP_WAIT_PERIODS = 4.0
+# new points that would take back a switch made on this input's own points (a reading of it had come
+# before the switch, and the estimate has not stepped by BLANK_BEYOND since) are the readings
+# answering the switch, not the input: they are not taken, and this input's points are held until
+# it steps. Where the controller's wheel mass is 15 % off the plant's, the tyre force near the wheel
+# mode is mostly the wheel's inertia and the reading moves with the setting (4 -> 13.5 Hz at 2.5 mm:
+# 2.0 mm at minimum, whose points have the narrow maximum band, 2.43 mm at maximum, whose points have
+# none; 3 -> 14 Hz at 3 mm: 1.75 and 2.89 mm): 4 and 11 switches in a step. Points that take back a
+# switch made on the old input's points (before the new input's first reading) are taken (see
+# AMP_WAIT_PERIODS). With the masses right the readings agree across a switch (controller.input_amplitude)
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -191,7 +200,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP) = range(35)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD) = range(37)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -201,7 +210,9 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # S_AMP_OFF_SIDE, S_AMP_OFF_SINCE: the side (+1 above, -1 below, 0 neither) the readings are off the
 # points' amplitude by more than REBUILD_SHARE, and since when (see AMP_CONFIRM_PERIODS)
 # S_READ_SINCE_STEP: 1 once an amplitude reading came since the last step of the input (see AMP_WAIT_PERIODS)
-S_WORK = 35
+# S_SWITCH_ON_READ: 1 if the last switch was made on this input's own points; S_AMP_HELD: 1 while this
+# input's points are held (both above AMP_WAIT_PERIODS)
+S_WORK = 37
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -569,6 +580,8 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             s[S_AMP_COUNT] = 0.0  # the amplitude's mean starts again with the new input's readings
             s[S_AMP_OFF_SIDE] = 0.0  # ... and so does their time off the points' amplitude
             s[S_READ_SINCE_STEP] = 0.0  # ... and the points are the old input's until its first reading
+            s[S_SWITCH_ON_READ] = 0.0  # ... and a new input's points are free again
+            s[S_AMP_HELD] = 0.0
         steady = False
         if known:
             mean = s[S_F_MEAN]
@@ -619,9 +632,15 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         log_mean = _log_amplitude_mean(s, input_amp, s[S_F_MEAN], dt) if p[P_N_SETS] >= 2.0 else math.nan
         # the new input's first reading after a step is taken also while frozen (see AMP_WAIT_PERIODS)
         first_of_input = steady and input_amp > 0.0 and s[S_READ_SINCE_STEP] == 0.0
+        built_before = s[S_WORK_LOG_AMP]
         rebuilt = _update_points(s, p, input_amp, log_mean,
-                                 (steady and not frozen) or s[S_SET_CHOSEN] == 0.0 or first_of_input,
-                                 s[S_F_MEAN], t, True)
+                                 ((steady and not frozen) or first_of_input) and s[S_AMP_HELD] == 0.0
+                                 or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t, True)
+        if rebuilt == 2 and s[S_SWITCH_ON_READ] != 0.0 and math.isfinite(built_before):
+            # they would take back a switch made on this input's own points: held as they were
+            _update_points(s, p, math.exp(built_before), built_before, True, s[S_F_MEAN], t)
+            s[S_AMP_HELD] = 1.0
+            rebuilt = 0
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:
@@ -704,6 +723,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         u = s[S_U]
         target = u if holding else (_setting(s, q, band) if gate_open else 0.0)
         if target != u and t - s[S_LAST_SWITCH] >= p[P_DWELL]:
+            s[S_SWITCH_ON_READ] = s[S_READ_SINCE_STEP]
             u = target
             s[S_LAST_SWITCH] = t
             s[S_SWITCHES] += 1.0

@@ -253,3 +253,28 @@ def test_gains_below_the_floor_count_as_equal():
     assert rb.right_levels(1.0, 2.0, 1e-3) == [0.0]  # above it, the floor changes nothing
     assert rb.gain_ratio(2e-4, 1e-5, 3e-5, 1e-3) == 1.0
     assert rb.gain_ratio(2.0, 1.0, 3.0, 1e-3) == 2.0
+
+
+@settings(max_examples=6, deadline=None)
+@given(f1=st.floats(3.0, 8.0), f2=st.floats(12.5, 15.5), amplitude_mm=st.floats(1.5, 3.0),
+       wheel_mass_factor=st.sampled_from([0.85, 1.15]))
+def test_a_controller_whose_wheel_mass_is_off_does_not_chatter_near_the_wheel_mode(f1, f2, amplitude_mm,
+                                                                                    wheel_mass_factor):
+    """Near the wheel mode the tyre force is mostly the wheel's inertia, so a wheel mass 15 % off the
+    controller's moves the input-amplitude reading by tens of percent, differently at each setting
+    (a 2 mm input at 14 Hz read 1.56 mm at maximum and 3.37 mm at minimum): the points may then be
+    wrong, but the switches must not feed on the readings they cause (26 switches in 8 s at 14 Hz,
+    comfort). At most one switch after settling, as the matrix requires."""
+    nominal = load_config(CONFIGS / "mock.toml")
+    mass = nominal.plant.unsprung_mass_kg * wheel_mass_factor
+    plant = load_config(CONFIGS / "mock.toml", [f"plant.unsprung_mass_kg={mass}"])
+    cfg_plant = rb._two_step(plant, f1, f2, amplitude_mm * 1e-3, 6.0, 2.0)
+    cfg_ctrl = rb._two_step(nominal, f1, f2, amplitude_mm * 1e-3, 6.0, 2.0)
+    from rig.strategies import make_damping
+
+    sig = rb.simulate(cfg_plant, make_damping(cfg_ctrl, "adaptive", "comfort"))
+    step_s = 6.0 + rb.measure_window_s(f1, f2, 2.0)
+    fs = cfg_plant.session.sample_rate_hz
+    judged = sig["u"][int(round((step_s + 1.0 + 2.0 / f2) * fs)):int(round(2 * step_s * fs))]
+    switches = int(np.count_nonzero(np.diff(judged) != 0))
+    assert switches <= rb.SWITCH_TARGET, f"{switches} switches after {f1:.3f} -> {f2:.3f} Hz at {amplitude_mm:.2f} mm"
