@@ -33,8 +33,10 @@ not) are not blended: the nearer is taken, changed only when the other is nearer
 The choice between sets that do not blend reads the mean of the input's amplitude readings (over
 AMP_MEAN_PERIODS, started again at each step of the input): single readings scatter by more than
 SET_HYSTERESIS. The points are rebuilt on a steady estimate only (nor while the band is frozen after a
-switch), when the reading has moved by REBUILD_SHARE; on a change the band is that of the estimate in
-the new set.
+switch, but for a new input's first reading after a step), when the reading has moved by
+REBUILD_SHARE; on a change the band is that of the estimate in the new set. New points that would take
+back a switch made on the input's own points are readings answering the switch (a model's masses off
+the plant's), and are not taken (see AMP_WAIT_PERIODS).
 
 Smooth: u ramps linearly between the settings across +-w % around each point (paper, section 5).
 
