@@ -62,6 +62,7 @@ import numpy as np
 from numba import njit
 
 from .dsp import highpass_pole, one_pole_alpha, within_factor
+from .input_amplitude import RING_S, WINDOW_PERIODS
 
 MODES = {"adaptive": 0, "smooth": 1, "skyhook": 2, "groundhook": 3}
 BLANK_PERIODS = 1.5  # a period spanning the switch, and the next
@@ -178,7 +179,11 @@ AMP_WAIT_PERIODS = 4.0
 # 2.0 mm at minimum, whose points have the narrow maximum band, 2.43 mm at maximum, whose points have
 # none; 3 -> 14 Hz at 3 mm: 1.75 and 2.89 mm): 4 and 11 switches in a step. Points that take back a
 # switch made on the old input's points (before the new input's first reading) are taken (see
-# AMP_WAIT_PERIODS). With the masses right the readings agree across a switch (controller.input_amplitude)
+# AMP_WAIT_PERIODS). With the masses right the readings agree across a switch (controller.input_amplitude).
+# Only the readings until the first whose lock-in window lies wholly after the switch (ANSWER_PERIODS
+# of the estimate and the lock-in's RING_S) are its answer: an amplitude that changes later is the
+# input's (1.84 Hz, 1.5 -> 2.5 -> 1.2 -> 2 mm: each step switches)
+ANSWER_PERIODS = WINDOW_PERIODS
 
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
@@ -635,14 +640,19 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
         # the new input's first reading after a step is taken also while frozen (see AMP_WAIT_PERIODS)
         first_of_input = steady and input_amp > 0.0 and s[S_READ_SINCE_STEP] == 0.0
         built_before = s[S_WORK_LOG_AMP]
-        rebuilt = _update_points(s, p, input_amp, log_mean,
-                                 ((steady and not frozen) or first_of_input) and s[S_AMP_HELD] == 0.0
-                                 or s[S_SET_CHOSEN] == 0.0, s[S_F_MEAN], t, True)
-        if rebuilt == 2 and s[S_SWITCH_ON_READ] != 0.0 and math.isfinite(built_before):
-            # they would take back a switch made on this input's own points: held as they were
-            _update_points(s, p, math.exp(built_before), built_before, True, s[S_F_MEAN], t)
-            s[S_AMP_HELD] = 1.0
-            rebuilt = 0
+        may_change = ((steady and not frozen) or first_of_input) and s[S_AMP_HELD] == 0.0 or s[S_SET_CHOSEN] == 0.0
+        rebuilt = _update_points(s, p, input_amp, log_mean, may_change, s[S_F_MEAN], t, True)
+        if s[S_SWITCH_ON_READ] != 0.0 and input_amp > 0.0:
+            # the first reading whose lock-in window lies wholly after the switch answers it
+            answer = s[S_F_MEAN] > 0.0 and t - s[S_LAST_SWITCH] > ANSWER_PERIODS / s[S_F_MEAN] + RING_S
+            if rebuilt == 2 and math.isfinite(built_before):
+                # new points would take back a switch made on this input's own points: not taken
+                _update_points(s, p, math.exp(built_before), built_before, True, s[S_F_MEAN], t)
+                rebuilt = 0
+                if answer:
+                    s[S_AMP_HELD] = 1.0  # ... and none for this input after the answer
+            elif answer and may_change:
+                s[S_SWITCH_ON_READ] = 0.0  # (an answer that agrees: later points are the input's)
         if rebuilt:
             s[S_BAND] = _band_keeping_the_setting(s, q, f, s[S_U])
         if rebuilt == 2:
