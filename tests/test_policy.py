@@ -596,3 +596,25 @@ def test_after_a_step_the_new_input_s_first_reading_moves_the_points_also_while_
     right = 1.0 if reading == 0.001 else 0.0
     assert all(u == right for tu, u in us if tu >= first_reading + dwell_s + 2.0 / FS), "the new points not taken"
     assert sum(1 for (_, a), (_, b) in zip(us, us[1:], strict=False) if a != b) <= 2
+
+
+@settings(max_examples=20, deadline=None)
+@given(f=st.floats(2.12, 2.32), hold_s=st.floats(3.0, 8.0))
+def test_an_input_s_amplitude_steps_at_one_frequency_each_move_the_setting(f, hold_s):
+    # `rig sim --profile amplitude-steps`: 1.84 Hz, 1.5 -> 2.5 -> 1.2 -> 2 mm, each step switches.
+    # Holding a switch's answer (the readings right after it, which a model's masses off the plant's
+    # make depend on the setting) must not hold the input's later amplitude steps: every step of the
+    # reading to a set with the other setting at f switches within the dwell
+    schedule = [(0.001, [2.4], "max"), (0.002, [2.0], "max"), (0.005, [1.6], "max")]
+    dwell_s = 0.2
+    p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=dwell_s, gate_m_s2=0.0,
+                       schedule=schedule, settled_hysteresis=0.005)
+    t, us = 0.0, []
+    for k, amp in enumerate((0.001, 0.002, 0.001, 0.005)):  # max, min, max, min at f
+        start = t
+        while t < start + hold_s:
+            us.append((k, t - start, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp)))
+            t += 1.0 / FS
+    for k, right in enumerate((1.0, 0.0, 1.0, 0.0)):
+        late = [u for step, since, u in us if step == k and since >= 1.5]
+        assert late and all(u == right for u in late), f"amplitude step {k} at {k * hold_s:.1f} s not followed"
