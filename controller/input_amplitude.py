@@ -98,8 +98,8 @@ N_CHANNELS = 5  # real and imaginary parts of the demodulated wheel and road acc
 # demodulation's frequency (averaged as they are: the frequency their phase was taken at)
 
 # the road's reconstruction (dsp.road_acceleration): its low-passes' smoothing, fs^2, c_t / k_t x fs
-P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_CT, P_LIFT_N, P_ALPHA, P_FS2, P_TAU_FS = range(12)
-N_PARAMS = 12
+P_FS, P_F_MIN, P_F_MAX, P_N, P_M, P_MW, P_KT, P_LIFT_N, P_ALPHA, P_FS2, P_TAU_FS = range(11)
+N_PARAMS = 11
 # state: the reference's phasor (cos, sin), the frequency last demodulated at, the estimate's running
 # mean and samples since it was last reset, samples in, the ring's write index, the last reading, the
 # sample count when the tyre was last unloaded, samples since the checks last failed, the last
@@ -130,7 +130,7 @@ def make(fs: float, f_min: float, f_max: float, sprung_mass_kg: float = 0.0, uns
     lift_n = LIFT_SHARE * (sprung_mass_kg + unsprung_mass_kg) * gravity_m_s2 if tyre_stiffness_n_m > 0 else math.inf
     tau_fs = tyre_damping_ns_m / tyre_stiffness_n_m * fs if tyre_stiffness_n_m > 0 else 0.0
     p = np.array([fs, f_min, f_max, float(n), sprung_mass_kg, unsprung_mass_kg, tyre_stiffness_n_m,
-                  tyre_damping_ns_m, lift_n, one_pole_alpha(ROAD_CORNER_HZ, fs), fs * fs, tau_fs])
+                  lift_n, one_pole_alpha(ROAD_CORNER_HZ, fs), fs * fs, tau_fs])
     s = np.zeros(S_RINGS + (2 * N_CHANNELS + 3) * n)
     s[S_COS] = 1.0
     s[S_LIFT_AT] = -math.inf
