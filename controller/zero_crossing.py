@@ -20,9 +20,9 @@ tracking low-pass that follows its own estimate follows it up onto a harmonic an
 - in a channel a crossing counts only after the signal has been beyond a hysteresis band of the
   other sign (a fraction of the decaying peak envelope); its instant is interpolated between the two
   samples; a period is the sum of the last two half periods (robust to an offset); a half period
-  outside the plausible range breaks the chain; a period far from the previous one is held back
-  until the next one confirms it (a glitch is one crossing, a real step repeats); no crossing for
-  1 / f_min resets;
+  outside the plausible range breaks the chain; a period far from the previous one (or the first of a chain) is
+  held back until the next one confirms it (a glitch is one crossing, a real step repeats), unless
+  the bank's coarse opinion confirms it within CONFIRM; no crossing for 1 / f_min resets;
 - where the identifier is given the body's acceleration and the plant's masses and tyre, the
   channels below ROAD_BELOW_HZ time the road's acceleration it reconstructs from the tyre force
   (`identifier._road_acceleration`, written into S_ROAD before each step) instead of the wheel's: in
@@ -84,6 +84,10 @@ SAME = 0.1
 # stopped and 13.35 Hz was held for 0.45 s, read as steady while the amplitude at it decayed,
 # which took the 1 mm switching points for a 2 mm input)
 STALE_PERIODS = 1.5
+# a period the previous one does not confirm (the first after a reset or a step) is taken at once if the
+# bank's coarse opinion, which the crossings never feed, confirms it within this factor (a third of an
+# octave, the bank's spacing): waiting for the next crossing cost a whole period, 2 s at 0.5 Hz
+CONFIRM = 2.0 ** (1.0 / 3.0)
 
 
 def channel_corners_hz(f_min: float, f_max: float, fs: float) -> np.ndarray:
@@ -185,7 +189,9 @@ def _on_event(s, b, p, t):
                     period = half + last_half
                     raw = s[b + C_LAST_RAW]
                     accepted = period
-                    if raw > 0.0 and abs(period - raw) <= p[P_CONSIST] * raw:
+                    coarse = s[S_COARSE]
+                    if ((raw > 0.0 and abs(period - raw) <= p[P_CONSIST] * raw)
+                            or (coarse > 0.0 and within_factor(1.0 / period, coarse, CONFIRM))):
                         older = s[b + C_HALF3] + s[b + C_HALF4]
                         if period < AVERAGE_BELOW_S and s[b + C_HALF4] > 0.0 and abs(older - period) <= SAME * period:
                             accepted = 0.5 * (period + older)
