@@ -60,6 +60,11 @@ from .strategies import linearised, make_damping
 RIGHT_TARGET = 0.97
 SWITCH_TARGET = 1
 GAIN_TARGET = 1.03
+# a case that misses the gain target is run again with the better fixed setting taken this long after
+# the step (the other one held till then): where friction gives the plant coexisting responses, which
+# one a run lands on depends on when the damping changed, and the branch switched at the step itself
+# (what the gain ratio divides by) is one draw of them that no causal controller can aim at
+LATE_SWITCH_S = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
 DETECTION_SIGMAS = 3.0  # a gain is seen when it is this many of its fit's noise (see gain_floor)
 SETTLE_TOLERANCE = 0.03
 REFERENCE_SETTLE_S = 20.0  # the gain curves' values: 20 s at f2 (1.157 Hz at 5 mm: within 0.5 % of 40 s)
@@ -114,6 +119,8 @@ class CaseResult:
     gain_floor: float = 0.0  # the smallest gain the sensors resolve (see gain_floor)
     wrong_s: float = math.nan  # time at a wrong setting in the judging window (s)
     last_wrong_s: float = math.nan  # after the step, the end of the last of it (s); NaN if none
+    late_gains: tuple[float, ...] = ()  # for a gain miss: the better fixed setting taken LATE_SWITCH_S late
+    first_switch_s: float = math.nan  # after the step, the adaptive run's first change of setting (s)
 
     @property
     def passed(self) -> bool:
@@ -333,6 +340,12 @@ def why(r: CaseResult) -> str:
             text += (f", whose own steady curve is {higher:.3f} x higher "
                      f"({own:.3g}), and the adaptive run ({r.gain_adaptive:.3g}) is within {GAIN_TARGET:g} x of "
                      "the steady envelope: the response depends on its history")
+        if r.late_gains:
+            within = sum(gain_ratio(r.gain_adaptive, g, g, r.gain_floor) <= GAIN_TARGET for g in r.late_gains)
+            text += (f"; {setting} taken {1000 * LATE_SWITCH_S[0]:.0f}-{1000 * LATE_SWITCH_S[-1]:.0f} ms after the "
+                     f"step instead reads {min(r.late_gains):.3g}-{max(r.late_gains):.3g}, in {within} of "
+                     f"{len(r.late_gains)} as high as the adaptive run within {GAIN_TARGET:g} x (whose first "
+                     f"switch came {1000 * r.first_switch_s:.0f} ms after the step)")
         parts.append(text)
     return "; ".join(parts)
 
@@ -379,10 +392,31 @@ def run_case(config: Config, case: Case, settle_s: float, measure_s: float,
     off = np.nonzero(~(after <= SETTLE_TOLERANCE))[0]
     settle = (off[-1] + 1) / fs if off.size else 0.0
     window_err = err[i0:i1]
+    ratio = gain_ratio(g_ad, g_min, g_max, floor)
+    moved = np.nonzero(signals["u"][i_step:i1] != signals["u"][i_step - 1])[0]
+    late = late_switch_gains(cfg, signals["branch"], name, signals["u"][i_step - 1],
+                             0.0 if g_min <= g_max else 1.0) if ratio > GAIN_TARGET else ()
     return CaseResult(case, right, switches,
                       float(np.nanmedian(window_err)) if np.any(np.isfinite(window_err)) else math.inf,
-                      settle, settle * case.f2_hz, gain_ratio(g_ad, g_min, g_max, floor),
-                      g_min, g_max, g_ad, c_min, c_max, floor, wrong.size / fs, last_wrong)
+                      settle, settle * case.f2_hz, ratio,
+                      g_min, g_max, g_ad, c_min, c_max, floor, wrong.size / fs, last_wrong, late,
+                      moved[0] / fs if moved.size else math.nan)
+
+
+def late_switch_gains(cfg: Config, branch: Branch, name: str, before: float, better: float) -> tuple[float, ...]:
+    """The second step's gain of `name` with the fixed setting `better` (0 = min, 1 = max) taken each of
+    LATE_SWITCH_S after the step, `before` (the adaptive run's setting at the step) held till then;
+    () if the two are the same setting (no switch to delay)."""
+    if abs(better - before) < 0.5:
+        return ()
+    fs = cfg.session.sample_rate_hz
+    held, taken = ("max" if s >= 0.5 else "min" for s in (before, better))
+    gains = []
+    for delay in LATE_SWITCH_S:
+        at = simulate(cfg, make_damping(cfg, held), start=branch,
+                      branch_at=branch.sample + int(round(delay * fs)))["branch"]
+        gains.append(_step_gain(cfg, simulate(cfg, make_damping(cfg, taken), start=at), name))
+    return tuple(gains)
 
 
 @dataclass(frozen=True)

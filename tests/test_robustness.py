@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from rig import robustness as rb
 from rig.cli import main
 from rig.config import load_config
+from rig.strategies import make_damping
 
 from .conftest import CONFIGS
 
@@ -85,9 +86,9 @@ def test_a_miss_says_what_it_missed():
     case = rb.Case("safety", 1.0, 6.1, 0.002, rb.PlantVariant(), "zero_crossing")
 
     def result(right=1.0, switches=1, ratio=1.0, g_min=0.30, g_max=0.76, g_ad=0.30, c_min=0.30, c_max=0.76,
-               floor=0.0, wrong_s=0.0, last_wrong_s=float("nan")):
+               floor=0.0, wrong_s=0.0, last_wrong_s=float("nan"), late=(), first_switch_s=float("nan")):
         return rb.CaseResult(case, right, switches, 0.001, 0.5, 3.0, ratio, g_min, g_max, g_ad, c_min, c_max, floor,
-                             wrong_s, last_wrong_s)
+                             wrong_s, last_wrong_s, late, first_switch_s)
 
     assert rb.why(result()) == ""
     assert rb.why(result(right=0.9, wrong_s=0.58, last_wrong_s=2.91)) == (
@@ -114,6 +115,30 @@ def test_a_miss_says_what_it_missed():
         "gain 1.500 x the better fixed branch (min from the step, 0.01)")
     assert rb.why(result(ratio=1.5, g_min=0.005, g_ad=0.015, c_min=0.005, floor=0.01)) == (
         "gain 1.500 x the better fixed branch (min from the step, 0.005), taken as the sensors' floor (0.01)")
+    # the better setting taken later instead: how many of those runs end as high as the adaptive one
+    late = (0.297, 0.326, 0.30, 0.326, 0.31, 0.297, 0.33, 0.30, 0.297, 0.32)
+    assert rb.why(result(ratio=1.3, g_min=0.25, g_ad=0.326, c_min=0.25, late=late, first_switch_s=0.146)) == (
+        "gain 1.300 x the better fixed branch (min from the step, 0.25); min taken 50-500 ms after the step "
+        "instead reads 0.297-0.33, in 4 of 10 as high as the adaptive run within 1.03 x (whose first switch came "
+        "146 ms after the step)")
+
+
+def test_a_late_switch_is_the_better_setting_taken_that_late():
+    """late_switch_gains: fixed max held from the step for each delay, then min: each run ends near fixed
+    min's gain (the window starts seconds after the switch), far from fixed max's (at 6 Hz, above the
+    safety points, max's tyre deflection is twice min's); nothing to delay where the setting at the step
+    is already the better one."""
+    config = load_config(None)
+    cfg = rb._two_step(config, 1.5, 6.0, 0.002, 2.0, 1.0)
+    fs = cfg.session.sample_rate_hz
+    i_step = int(round(3.0 * fs))
+    at_step = rb.simulate(cfg, make_damping(cfg, "max"), branch_at=i_step)
+    late = rb.late_switch_gains(cfg, at_step["branch"], "defl_tyre", 1.0, 0.0)
+    g_min, g_max = (rb._step_gain(cfg, rb.simulate(cfg, make_damping(cfg, s), start=at_step["branch"]),
+                                  "defl_tyre") for s in ("min", "max"))
+    assert len(late) == len(rb.LATE_SWITCH_S)
+    assert all(abs(g / g_min - 1.0) < 0.25 * (g_max / g_min - 1.0) for g in late), (g_min, late, g_max)
+    assert rb.late_switch_gains(cfg, at_step["branch"], "defl_tyre", 0.0, 0.0) == ()
 
 def test_cli_refuses_a_bad_identifier(capsys):
     assert main(["robustness", "--identifier", "kalman", "--frequencies", "3"]) == 2
