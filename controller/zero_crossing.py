@@ -22,7 +22,8 @@ tracking low-pass that follows its own estimate follows it up onto a harmonic an
   samples; a period is the sum of the last two half periods (robust to an offset); a half period
   outside the plausible range breaks the chain; a period far from the previous one (or the first of a chain) is
   held back until the next one confirms it (a glitch is one crossing, a real step repeats), unless
-  the bank's coarse opinion confirms it within CONFIRM; no crossing for 1 / f_min resets;
+  the bank's coarse opinion, held still since the last crossing, confirms it within CONFIRM; no
+  crossing for 1 / f_min resets;
 - where the identifier is given the body's acceleration and the plant's masses and tyre, the
   channels below ROAD_BELOW_HZ time the road's acceleration it reconstructs from the tyre force
   (`identifier._road_acceleration`, written into S_ROAD before each step) instead of the wheel's: in
@@ -66,8 +67,9 @@ S_CH = 10
 # 26 of 13 368 cases); the exact one has not been tried there
 ROAD_BELOW_HZ = 10.0
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
- C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT) = range(18)
-C_SIZE = 18
+ C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT, C_COARSE_AT) = range(19)
+# C_COARSE_AT: the coarse opinion at the channel's last crossing (see CONFIRM)
+C_SIZE = 19
 N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
@@ -86,8 +88,12 @@ SAME = 0.1
 STALE_PERIODS = 1.5
 # a period the previous one does not confirm (the first after a reset or a step) is taken at once if the
 # bank's coarse opinion, which the crossings never feed, confirms it within this factor (a third of an
-# octave, the bank's spacing): waiting for the next crossing cost a whole period, 2 s at 0.5 Hz
+# octave, the bank's spacing) and has held within STILL of its value at the last crossing: waiting for
+# the next crossing cost half a period (1 s at 0.5 Hz). An opinion still on its way down after a step
+# agrees in passing with periods the step's transient stretches (19.59 -> 1.704 Hz at 5 mm: 2.00 Hz
+# taken 0.7 s after the step, which restarted the amplitude lock-in's window 0.2 s later)
 CONFIRM = 2.0 ** (1.0 / 3.0)
+STILL = 1.05
 
 
 def channel_corners_hz(f_min: float, f_max: float, fs: float) -> np.ndarray:
@@ -191,7 +197,8 @@ def _on_event(s, b, p, t):
                     accepted = period
                     coarse = s[S_COARSE]
                     if ((raw > 0.0 and abs(period - raw) <= p[P_CONSIST] * raw)
-                            or (coarse > 0.0 and within_factor(1.0 / period, coarse, CONFIRM))):
+                            or (coarse > 0.0 and within_factor(1.0 / period, coarse, CONFIRM)
+                                and within_factor(coarse, s[b + C_COARSE_AT], STILL))):
                         older = s[b + C_HALF3] + s[b + C_HALF4]
                         if period < AVERAGE_BELOW_S and s[b + C_HALF4] > 0.0 and abs(older - period) <= SAME * period:
                             accepted = 0.5 * (period + older)
@@ -206,6 +213,7 @@ def _on_event(s, b, p, t):
                 s[b + C_HALF3] = 0.0
                 s[b + C_HALF4] = 0.0
         s[b + C_LAST_T] = tc
+        s[b + C_COARSE_AT] = s[S_COARSE]
     if s[b + C_LAST_T] > 0.0 and t - s[b + C_LAST_T] > p[P_TIMEOUT]:
         _set_period(s, b, p, 0.0)
         s[b + C_LAST_HALF] = 0.0

@@ -354,15 +354,19 @@ def test_the_gate_s_reading_of_a_steady_input_stays_between_its_thresholds(f, sh
     assert gate <= lo and hi < top, f"read {lo:.4f}-{hi:.4f} m/s^2 of {fundamental:.4f} (gate {gate}-{top:g})"
 
 
-def _first_period_s(f_hz: float, guide_hz: float) -> float:
-    """The zero-crossing estimator alone, its coarse opinion held at guide_hz, on a sine of f_hz from
-    rest: when it first gives its crossings' frequency instead of the coarse opinion."""
+def _first_period_s(f_hz: float, guide_hz: float, fall_per_half_period: float = 0.0) -> float:
+    """The zero-crossing estimator alone, its coarse opinion at guide_hz (falling by this share every
+    half period of f_hz), on a sine of f_hz from rest: when it first gives its crossings' frequency
+    instead of the coarse opinion."""
     p, s = zero_crossing.make(FS, 0.4, 25.0)
-    s[zero_crossing.S_GUIDE] = guide_hz
     t = np.arange(int(4.0 / f_hz * FS)) / FS
     x = (2 * np.pi * f_hz) ** 2 * 0.002 * np.sin(2 * np.pi * f_hz * t)
-    out = np.array([zero_crossing.step(s, p, v) for v in x])
-    own = np.nonzero(out != guide_hz)[0]
+    guide = guide_hz * np.exp(math.log1p(-fall_per_half_period) * 2.0 * f_hz * t)
+    out = np.empty(t.size)
+    for i in range(t.size):
+        s[zero_crossing.S_GUIDE] = guide[i]
+        out[i] = zero_crossing.step(s, p, x[i])
+    own = np.nonzero(out != guide)[0]
     return own[0] / FS if own.size else math.inf
 
 
@@ -370,9 +374,13 @@ def _first_period_s(f_hz: float, guide_hz: float) -> float:
 @given(f=log_frequency, bias=st.floats(0.85, 1.15))
 def test_zero_crossing_takes_a_first_period_the_bank_confirms(f, bias):
     """A first period (the two half periods since the chain began) is given at once where the bank's
-    coarse opinion confirms it within CONFIRM, half a period earlier than where it waits for the next
-    period to confirm it (beyond CONFIRM). (How close the readings come after a step is the settling
-    tests' and `rig bench`'s.)"""
+    coarse opinion confirms it within CONFIRM and has held still (within STILL) since the last
+    crossing, half a period earlier than where it waits for the next period to confirm it: beyond
+    CONFIRM, or while the opinion is still moving (after a step it walks down through the periods the
+    step's transient stretches). (How close the readings come after a step is the settling tests' and
+    `rig bench`'s.)"""
     at = _first_period_s(f, f * bias)
-    waited = _first_period_s(f, f * zero_crossing.CONFIRM * 1.05)
-    assert at <= 2.0 / f < waited
+    beyond = _first_period_s(f, f * zero_crossing.CONFIRM * 1.05)
+    # falling 10 % a half period from 1.2 f: within CONFIRM of f at the third crossing, not still
+    moving = _first_period_s(f, f * 1.2, 0.1)
+    assert at <= 2.0 / f < min(beyond, moving)
