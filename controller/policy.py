@@ -90,7 +90,11 @@ FIRST_DECISION_SHARE = 0.5
 # value for this long (see `decide`):
 # the readings' beat after a switch (2-3 %, down to 0.2 Hz) moves it by more than that in any 3 s,
 # while an input that has moved is calm (after 0.94 -> 13.339 Hz a decision taken on the step's
-# transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz)
+# transient at 13.53 Hz held maximum for 9 s, the readings within +-0.004 % of 13.339 Hz).
+# Once the mean has been calm that long after a narrow decision, the beat that decision's switch set
+# off is over: until the next switch the mean decides on the narrow margin whenever it is steady and
+# not drifting (S_NARROW_FREED), so a small step across a point long after the last switch does not
+# wait for a calm time of its own (2.17 -> 2.288 Hz at 1 mm across 2.262 Hz: maximum held 4.4 s)
 CALM_S = 3.0
 # ... or once it has moved by less than a tenth of the settled margin (TIGHT_CALM_SHARE) against its
 # lag (a period, at least STEADY_MIN_S) for TIGHT_CALM_S: a beat that can carry the mean across the
@@ -207,7 +211,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD) = range(37)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD, S_NARROW_FREED) = range(38)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -219,7 +223,8 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # S_READ_SINCE_STEP: 1 once an amplitude reading came since the last step of the input (see AMP_WAIT_PERIODS)
 # S_SWITCH_ON_READ: 1 if the last switch was made on this input's own points; S_AMP_HELD: 1 while this
 # input's points are held (both above AMP_WAIT_PERIODS)
-S_WORK = 37
+# S_NARROW_FREED: 1 once the mean has been calm for CALM_S since the last narrow decision (see CALM_S)
+S_WORK = 38
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -712,14 +717,17 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 abs(f - s[S_F_MEAN]) > 0.5 * margin and band_now != _band_without_hysteresis(s, q, f))
             tight = t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT]
             calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
+            if t - max(s[S_CALM_SINCE], s[S_NARROW_AT]) >= CALM_S:
+                s[S_NARROW_FREED] = 1.0  # calm since the decision (also if since before it)
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             # (see AMP_WAIT_PERIODS)
             waiting = (steady and s[S_SET_CHOSEN] == 0.0 and p[P_N_SETS] >= 2.0
                        and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
                        and not _sets_agree(p, s[S_F_MEAN]))
+            freed = s[S_NARROW_FREED] != 0.0
             if waiting:
                 pass  # the band stays
-            elif steady and not drifting and (first_after_step or calm or not within_factor(
+            elif steady and not drifting and (first_after_step or calm or freed or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
@@ -742,6 +750,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             if steady:
                 s[S_F_NARROW] = s[S_F_MEAN]
                 s[S_NARROW_AT] = t
+                s[S_NARROW_FREED] = 0.0
             if math.isfinite(f) and f > 0.0:
                 s[S_FROZEN_UNTIL] = t + BLANK_PERIODS / f + BLANK_S
                 s[S_F_AT_SWITCH] = f

@@ -373,6 +373,23 @@ def test_a_small_step_across_a_point_is_decided_once_the_readings_are_calm(point
 
 
 @settings(max_examples=30, deadline=None)
+@given(point=st.floats(4.0, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.008, 0.028),
+       up=st.booleans(), scatter=st.floats(0.0002, 0.001), seed=st.integers(0, 2**31 - 1))
+def test_a_small_step_long_after_the_last_switch_does_not_wait_for_a_calm_time(point, before_off, after_off, up,
+                                                                              scatter, seed):
+    # the narrow decision's hold is against the beat its own switch sets off: once the mean has been
+    # calm for CALM_S since that switch (here 8 s before the step), the beat is over, and a small step
+    # across a point is decided as soon as the mean is steady beyond the settled margin and not
+    # drifting, not after a calm time of its own (2.17 -> 2.288 Hz at 1 mm across 2.262 Hz held
+    # maximum 4.4 s). Required: the new side's setting in one switch before CALM_S has passed since
+    # the step, where the running mean itself converges well within it (its time constant is
+    # MEAN_PERIODS periods: half a second at 4 Hz; below, the mean's own convergence takes seconds,
+    # and the bound of the test above holds); the scatter keeps the mean off the very calm route
+    last, after = _small_step_across(point, before_off, after_off, up, scatter, seed, policy.CALM_S + 2.0)
+    _decided_once_by(last, after, policy.CALM_S, up)
+
+
+@settings(max_examples=30, deadline=None)
 @given(point=st.floats(0.8, 15.0), before_off=st.floats(0.008, 0.028), after_off=st.floats(0.003, 0.028),
        up=st.booleans(), scatter=st.floats(0.0, 0.00005), seed=st.integers(0, 2**31 - 1))
 def test_a_small_step_onto_a_steady_input_is_decided_once_the_mean_is_very_calm(point, before_off, after_off,
