@@ -344,8 +344,9 @@ def why(r: CaseResult) -> str:
             within = sum(gain_ratio(r.gain_adaptive, g, g, r.gain_floor) <= GAIN_TARGET for g in r.late_gains)
             text += (f"; {setting} taken {1000 * LATE_SWITCH_S[0]:.0f}-{1000 * LATE_SWITCH_S[-1]:.0f} ms after the "
                      f"step instead reads {min(r.late_gains):.3g}-{max(r.late_gains):.3g}, in {within} of "
-                     f"{len(r.late_gains)} as high as the adaptive run within {GAIN_TARGET:g} x (whose first "
-                     f"switch came {1000 * r.first_switch_s:.0f} ms after the step)")
+                     f"{len(r.late_gains)} as high as the adaptive run within {GAIN_TARGET:g} x ("
+                     + (f"whose first switch came {1000 * r.first_switch_s:.0f} ms after the step)"
+                        if math.isfinite(r.first_switch_s) else "which did not switch after the step)"))
         parts.append(text)
     return "; ".join(parts)
 

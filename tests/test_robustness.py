@@ -121,6 +121,8 @@ def test_a_miss_says_what_it_missed():
         "gain 1.300 x the better fixed branch (min from the step, 0.25); min taken 50-500 ms after the step "
         "instead reads 0.297-0.33, in 4 of 10 as high as the adaptive run within 1.03 x (whose first switch came "
         "146 ms after the step)")
+    assert rb.why(result(ratio=1.3, g_min=0.25, g_ad=0.326, c_min=0.25, late=late)).endswith(
+        "(which did not switch after the step)")
 
 
 def test_a_late_switch_is_the_better_setting_taken_that_late():
