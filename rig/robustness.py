@@ -61,9 +61,11 @@ RIGHT_TARGET = 0.97
 SWITCH_TARGET = 1
 GAIN_TARGET = 1.03
 # a case that misses the gain target is run again with the better fixed setting taken this long after
-# the step (the other one held till then): where friction gives the plant coexisting responses, which
-# one a run lands on depends on when the damping changed, and the branch switched at the step itself
-# (what the gain ratio divides by) is one draw of them that no causal controller can aim at
+# the step (the other one held till then): where friction leaves the plant a transient that outlasts
+# the settling time, or several responses, what a run reads in the window depends on when the damping
+# changed, and the branch switched at the step itself (what the gain ratio divides by) is one draw of
+# it that no causal controller can aim at (seed 19, 1.546 -> 6.1 Hz at 2 mm: fixed minimum reads 0.297
+# 6 s after the step and 0.326 from 14 s on, and switched 50-500 ms late 0.297-0.326)
 LATE_SWITCH_S = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
 DETECTION_SIGMAS = 3.0  # a gain is seen when it is this many of its fit's noise (see gain_floor)
 SETTLE_TOLERANCE = 0.03
