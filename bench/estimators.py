@@ -19,10 +19,10 @@ Steps: every ordered pair of a set of frequencies in 0.5-20 Hz, twice: the fixed
 (the grid the notes have reported since issue 11) and as many drawn from a seed (stratified
 log-uniform, as `rig robustness` draws them), which is a grid nobody tuned on; the wheel acceleration of a
 phase-continuous displacement sine of 1 mm with a 2nd harmonic of 10 %, a 3rd of 5 % and white noise
-at 20 dB of the second step. Settled: the last time the estimate was more than 2 % off; targets (issue
-11): zero_crossing and sogi_fll within 3 periods or 0.3 s, whichever is longer; the windowed ones
-within their window plus one period; notch: re-acquires (no settling target); every one a median
-error <= 1 % after settling.
+at 20 dB of the second step, each step with NOISE_DRAWS draws of the noise and phase. Settled: the
+last time the estimate was more than 2 % off; targets (issue 11): zero_crossing and sogi_fll within
+3 periods or 0.3 s, whichever is longer; the windowed ones within their window plus one period;
+notch: re-acquires (no settling target); every one a median error <= 1 % after settling.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ TRIALS = 100
 ACCURACY_FREQUENCIES = (0.7, 2.0, 5.0, 10.0, 15.0)
 SETTLE_FREQUENCIES = (0.5, 0.8, 1.3, 2.0, 3.2, 5.0, 8.0, 12.0, 16.0, 20.0)
 SETTLE_TOLERANCE = 0.02
+NOISE_DRAWS = 3  # each step's noise and phase drawn this many times (see noise_seeds)
 
 
 def crlb_std_hz(n: int, snr_db: float = SNR_DB, fs: float = FS) -> float:
@@ -112,6 +113,20 @@ def _step_signal(f0: float, f1: float, t0: float, t1: float, seed: int) -> np.nd
     return a[2:-2]
 
 
+def _step_case(name: str, f0: float, f1: float, t0: float, t1: float, seed: int) -> dict:
+    est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(_step_signal(f0, f1, t0, t1, seed))[0]
+    n0 = int(t0 * FS)
+    err = np.abs(est[n0:] / f1 - 1.0)
+    off = np.nonzero(~(err <= SETTLE_TOLERANCE))[0]
+    settle = (off[-1] + 1) / FS if off.size else 0.0
+    reacquired = settle < t1 - 1.0
+    median = float(np.nanmedian(err[int(settle * FS):])) if reacquired else math.inf
+    target = settle_target_s(name, f1)
+    return {"f0": f0, "f1": f1, "seed": seed, "settle_s": float(settle), "settle_periods": float(settle * f1),
+            "target_s": target, "within": None if target is None else bool(settle <= target),
+            "reacquired": bool(reacquired), "median_error": float(median)}
+
+
 def settle_target_s(name: str, f: float) -> float | None:
     if name in ("zero_crossing", "sogi_fll"):
         return max(3.0 / f, 0.3)
@@ -122,24 +137,22 @@ def settle_target_s(name: str, f: float) -> float | None:
     return None
 
 
-def steps(name: str, freqs) -> dict:
+def noise_seeds(seed: int, draws: int) -> list[int]:
+    """The noise (and phase) seeds each step is run with: the one every earlier note's rows used
+    (0: the pair's 31 i + j), then draws - 1 more from the run's seed. One draw of the noise made
+    180 of 180 steps settle in time where three draws found 3 of 270 late (a review's own seeds)."""
+    return [0] + [int(s) for s in np.random.default_rng([seed, 7]).integers(1, 2**31 - 1, draws - 1)]
+
+
+def steps(name: str, freqs, seeds=(0,)) -> dict:
     cases = []
     for i, f0 in enumerate(freqs):
         for j, f1 in enumerate(freqs):
             if f0 == f1:
                 continue
             t0, t1 = max(6.0, 8.0 / f0), max(8.0, 12.0 / f1)
-            est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(_step_signal(f0, f1, t0, t1, 31 * i + j))[0]
-            n0 = int(t0 * FS)
-            err = np.abs(est[n0:] / f1 - 1.0)
-            off = np.nonzero(~(err <= SETTLE_TOLERANCE))[0]
-            settle = (off[-1] + 1) / FS if off.size else 0.0
-            reacquired = settle < t1 - 1.0
-            median = float(np.nanmedian(err[int(settle * FS):])) if reacquired else math.inf
-            target = settle_target_s(name, f1)
-            cases.append({"f0": f0, "f1": f1, "settle_s": float(settle), "settle_periods": float(settle * f1),
-                          "target_s": target, "within": None if target is None else bool(settle <= target),
-                          "reacquired": bool(reacquired), "median_error": float(median)})
+            for base in seeds:
+                cases.append(_step_case(name, f0, f1, t0, t1, base + 31 * i + j))
     within = [c["within"] for c in cases if c["within"] is not None]
     worst = max(cases, key=lambda c: c["settle_s"] / (c["target_s"] or 1.0))
     return {"cases": len(cases), "reacquired": int(sum(c["reacquired"] for c in cases)),
@@ -154,13 +167,14 @@ def run(quick: bool = False, seed: int = 0) -> dict:
     acc_freqs = (2.0, 10.0) if quick else ACCURACY_FREQUENCIES
     settle_freqs = (0.8, 2.0, 5.0, 12.0, 20.0) if quick else SETTLE_FREQUENCIES
     drawn = [round(f, 3) for f in draw_frequencies(len(settle_freqs), seed)]
+    seeds = noise_seeds(seed, 1 if quick else NOISE_DRAWS)
     rows = []
     for name in ESTIMATORS:
         acc = accuracy(name, trials, acc_freqs)
         rows.append({"identifier": name, "accuracy": acc,
                      "rmse_over_crlb_median": float(np.median([a["rmse_over_crlb"] for a in acc])),
                      "any_below_the_bound": any(a["below_the_bound"] for a in acc),
-                     "steps_fixed_grid": steps(name, settle_freqs), "steps": steps(name, drawn)})
+                     "steps_fixed_grid": steps(name, settle_freqs, seeds), "steps": steps(name, drawn, seeds)})
     return {"benchmark": "estimators", "sample_rate_hz": FS, "snr_db": SNR_DB, "trials": trials, "rows": rows,
-            "fixed_grid_hz": list(settle_freqs), "drawn_grid_hz": drawn, "seed": seed,
+            "fixed_grid_hz": list(settle_freqs), "drawn_grid_hz": drawn, "seed": seed, "noise_draws": len(seeds),
             "targets": {"best_rmse_over_crlb_max": 1.5, "median_error_max": 0.01}}

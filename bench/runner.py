@@ -251,7 +251,8 @@ def summary_rows(results: dict) -> list[dict]:
         grids = (r["steps_fixed_grid"], r["steps"])
         cases = sum(g["cases"] for g in grids)
         reacquired = sum(g["reacquired"] for g in grids)
-        grid = (f"the fixed grid and {len(est['drawn_grid_hz'])} frequencies drawn with seed {est['seed']}")
+        grid = (f"the fixed grid and {len(est['drawn_grid_hz'])} frequencies drawn with seed {est['seed']}, "
+                f"x {est.get('noise_draws', 1)} noise draws")
         row(f"identifier {r['identifier']}", f"steps 0.5-20 Hz ({grid}), harmonics, 20 dB: re-acquired / {cases}",
             reacquired, NO_PEER_REQUIREMENT, None, None, "all", reacquired == cases)
         if all(g["has_target"] for g in grids):

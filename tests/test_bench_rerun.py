@@ -42,3 +42,17 @@ def test_rerun_refuses_what_it_cannot_do(tmp_path, capsys):
     assert rerun.main(["estimators", "--quick", "--why", "x", "--json", str(src),
                        "--markdown", str(tmp_path / "b.md")]) == 2
     assert "full run" in capsys.readouterr().err
+
+
+def test_estimator_steps_are_judged_over_several_draws_of_the_noise():
+    """Each step of the estimator bench runs with NOISE_DRAWS draws of its noise and phase: the first is
+    the draw every earlier row used, the others follow the run's seed (a second `make bench` with the
+    same seed repeats them) and differ between seeds."""
+    from bench import estimators
+
+    seeds = estimators.noise_seeds(2026, estimators.NOISE_DRAWS)
+    assert len(set(seeds)) == len(seeds) == estimators.NOISE_DRAWS
+    assert seeds[0] == 0 and seeds == estimators.noise_seeds(2026, estimators.NOISE_DRAWS)
+    assert seeds[1:] != estimators.noise_seeds(2027, estimators.NOISE_DRAWS)[1:]
+    result = estimators.steps("zero_crossing", (2.0, 5.0), seeds)
+    assert result["cases"] == 2 * len(seeds)
