@@ -716,9 +716,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 or band_now != _band_without_hysteresis(s, q, 2.0 * s[S_F_MEAN] - s[S_F_LAG]))) or (
                 abs(f - s[S_F_MEAN]) > 0.5 * margin and band_now != _band_without_hysteresis(s, q, f))
             tight = t - s[S_TIGHT_SINCE] >= TIGHT_CALM_S and s[S_TIGHT_SINCE] > s[S_NARROW_AT]
-            calm = tight or (t - s[S_CALM_SINCE] >= CALM_S and s[S_CALM_SINCE] > s[S_NARROW_AT])
+            # calm for CALM_S since the decision (also if since before it): freed until the next one
             if t - max(s[S_CALM_SINCE], s[S_NARROW_AT]) >= CALM_S:
-                s[S_NARROW_FREED] = 1.0  # calm since the decision (also if since before it)
+                s[S_NARROW_FREED] = 1.0
             first_after_step = s[S_STEP_AT] > s[S_NARROW_AT]
             # (see AMP_WAIT_PERIODS)
             waiting = (steady and s[S_SET_CHOSEN] == 0.0 and p[P_N_SETS] >= 2.0
@@ -727,7 +727,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
             freed = s[S_NARROW_FREED] != 0.0
             if waiting:
                 pass  # the band stays
-            elif steady and not drifting and (first_after_step or calm or freed or not within_factor(
+            elif steady and not drifting and (first_after_step or tight or freed or not within_factor(
                     s[S_F_MEAN], s[S_F_NARROW], 1.0 + 2.0 * p[P_HYST])):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]

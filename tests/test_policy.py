@@ -621,7 +621,8 @@ def test_an_input_s_amplitude_steps_at_one_frequency_each_move_the_setting(f, ho
     # `rig sim --profile amplitude-steps`: 1.84 Hz, 1.5 -> 2.5 -> 1.2 -> 2 mm, each step switches.
     # Holding a switch's answer (the readings right after it, which a model's masses off the plant's
     # make depend on the setting) must not hold the input's later amplitude steps: every step of the
-    # reading to a set with the other setting at f switches within the dwell
+    # reading to a set with the other setting at f has switched 1.5 s after it (a bound chosen above
+    # the readings' confirmation, AMP_CONFIRM_PERIODS periods, and the dwell; not an issue's target)
     schedule = [(0.001, [2.4], "max"), (0.002, [2.0], "max"), (0.005, [1.6], "max")]
     dwell_s = 0.2
     p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=dwell_s, gate_m_s2=0.0,
