@@ -12,7 +12,9 @@ SOGI's band leaves the input: 4-6 periods to come within 2 % after 0.92 -> 1.73 
 of 3) and the filter bank's coarse opinion, which re-seeded it before, wanders by 20 % while the old
 and the new bands trade energy. So the zero-crossing identifier (`zero_crossing`, with the same
 guides) runs beside it, and when its frequency and the FLL's disagree by more than REACQUIRE the
-FLL is re-seeded at the counter's frequency (and its output smoothing restarts there). Between steps
+FLL is re-seeded at the counter's frequency (and its output smoothing restarts there). After a
+step's re-seed the FLL acquires: for ACQUIRE_PERIODS it is re-seeded at each new reading of the
+counter that differs from it, since a step's first reading is often its transient's. Between steps
 the two agree and the FLL is left alone: its noise and ripple are its own, not the counter's.
 """
 
@@ -37,7 +39,8 @@ S_CORNER = 12  # the prefilter's corner (Hz), set at each re-seed
 S_RESEEDS = 13  # re-seeds so far (how often the counter overruled the FLL)
 S_LAST_COUNTER, S_JITTER = 14, 15  # the counter's last reading; its scatter about the FLL's (relative)
 S_LOW_REF, S_LOW_SINCE = 16, 17  # a counter reading only the bank's low opinion backs, and since when
-S_ZC = 18  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
+S_ACQUIRE = 18  # periods left of acquisition after a step's re-seed (see ACQUIRE_PERIODS)
+S_ZC = 19  # then the frequency counter's state (its guides: S_ZC + zero_crossing.S_GUIDE, _LOW)
 N_STATE = S_ZC + zero_crossing.N_STATE
 # the FLL is re-seeded at the counter's frequency when the two differ by more than this factor,
 # or by JITTER_TIMES the counter's own scatter about the FLL where that is more: at 20 dB the
@@ -62,6 +65,14 @@ STEP_CHANGE = 0.1  # a reading this far off the FLL's is a step, no scatter
 GUIDE_AGREE = 1.4
 LOW_SAME = 1.05
 LOW_CONFIRM_PERIODS = 1.0
+# after a re-seed at a step the counter's next readings re-seed the FLL again, for up to this many
+# periods, until one agrees with the FLL within ACQUIRE_TOL (or the scatter's JITTER_TIMES where that
+# is more). The first reading after a step is often a transient's (4.14 Hz after 0.92 -> 4.23 Hz,
+# 2.2 % off): the next one, 1.8 % off, was under REACQUIRE and left to the FLL, which took 0.2 s
+# more (4 periods) to pull the last 2 %. Only a step's re-seed opens acquisition, so a noisy counter
+# cannot keep it open and make the output its own
+ACQUIRE_PERIODS = 4.0
+ACQUIRE_TOL = 0.005
 HOLD_PERIODS = 1.0  # after a re-seed the FLL holds the counter's frequency while the SOGI settles
 DC_BLOCK = 0.5  # the input DC blocker corner, times f_min (as the counter's)
 PREFILTER = 2.0  # four one-pole low-passes at this many times the guide: friction's 3rd harmonic,
@@ -124,12 +135,22 @@ def step(s, p, x):
     w = s[S_W]
     f_now = s[S_F_OUT] if s[S_F_OUT] > 0.0 else _estimate_hz(w, dt)
     seed = 0.0
+    acquiring = s[S_ACQUIRE] > 0.0
+    if acquiring:
+        s[S_ACQUIRE] -= dt * f_now
     if f_counter > 0.0 and _believed(s, p, f_counter, g):
         off = abs(f_counter / f_now - 1.0)
-        if f_counter != s[S_LAST_COUNTER] and s[S_HOLD] <= 0.0 and off < STEP_CHANGE:
-            s[S_JITTER] += JITTER_ALPHA * (off - s[S_JITTER])  # a new reading, the FLL tracking
-        if off > max(REACQUIRE - 1.0, JITTER_TIMES * s[S_JITTER]):
-            seed = f_counter
+        new_reading = f_counter != s[S_LAST_COUNTER]
+        if acquiring:
+            if new_reading and off > ACQUIRE_TOL:
+                seed = f_counter
+        else:
+            if new_reading and s[S_HOLD] <= 0.0 and off < STEP_CHANGE:
+                s[S_JITTER] += JITTER_ALPHA * (off - s[S_JITTER])  # a new reading, the FLL tracking
+            if off > max(REACQUIRE - 1.0, JITTER_TIMES * s[S_JITTER]):
+                seed = f_counter
+                if off > STEP_CHANGE:
+                    s[S_ACQUIRE] = ACQUIRE_PERIODS
     elif g > 0.0 and not within_factor(f_now, g, GUIDE_AGREE) and not (
             math.isnan(f_counter) and s[S_LOW_REF] > 0.0 and within_factor(f_now, s[S_LOW_REF], LOW_SAME)):
         seed = g  # (not when the counter only paused, reading nothing, while the FLL follows its low reading)

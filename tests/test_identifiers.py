@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from controller import zero_crossing
@@ -188,6 +188,28 @@ def test_every_estimator_reacquires_after_any_step(f0, f1, seed):
         settle_s = (off[-1] + 1) / FS if off.size else 0.0
         assert settle_s < t1 - 2.0, f"{name} did not re-acquire {f0:.3f} -> {f1:.3f} Hz"
         assert np.median(err[int(settle_s * FS):]) <= 0.01, name
+
+
+def _settle_s(name, x, n0, f1):
+    f, _, _ = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(x)
+    off = np.nonzero(~(np.abs(f[n0:] / f1 - 1.0) <= 0.02))[0]
+    return (off[-1] + 1) / FS if off.size else 0.0
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f0=st.floats(math.log(0.5), math.log(10.0)).map(math.exp), ratio=st.floats(1.2, 20.0),
+       seed=st.integers(0, 2**31 - 1))
+@example(f0=6.996, ratio=3.0, seed=1040842845)
+def test_sogi_fll_takes_the_counter_s_readings_while_it_acquires(f0, ratio, seed):
+    """After a step the counter's first reading is often a transient's; sogi_fll follows its next
+    readings (acquisition) instead of leaving the last 2 % to the FLL's slow pull, so it settles
+    within one period of its counter, and within the target (3 periods or 0.3 s)."""
+    f1 = min(f0 * ratio, 20.0)
+    t0, t1 = max(6.0, 8.0 / f0), max(8.0, 12.0 / f1)
+    x = harmonic_step(f0, f1, t0, t1, seed)
+    sogi, counter = _settle_s("sogi_fll", x, int(t0 * FS), f1), _settle_s("zero_crossing", x, int(t0 * FS), f1)
+    assert sogi <= counter + 1.0 / f1, f"sogi_fll settled {sogi:.3f} s, its counter {counter:.3f} s"
+    assert sogi <= max(3.0 / f1, 0.3)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
