@@ -70,6 +70,9 @@ ROAD_BELOW_HZ = 10.0
  C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT, C_COARSE_AT) = range(19)
 # C_COARSE_AT: the coarse opinion at the channel's last crossing (see CONFIRM)
 C_SIZE = 19
+# channel state field-major (S_CH + field * MAX_CHANNELS + channel): each field of every channel is
+# contiguous, so the per-sample loop over the channels runs in the machine's vector width (one
+# channel's fields contiguous kept it scalar: 4x slower)
 N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
@@ -127,9 +130,14 @@ def make(fs: float, f_min: float, f_max: float, hysteresis: float = 0.2, consist
     s = np.zeros(N_STATE)
     s[S_CHOSEN] = len(corners) - 1  # the widest until the bank has an opinion
     s[S_ROAD] = np.nan
-    for c in range(MAX_CHANNELS):
-        s[S_CH + C_SIZE * c + C_DECAY] = p[P_DECAY0]
+    s[_at(C_DECAY, 0):_at(C_DECAY, MAX_CHANNELS)] = p[P_DECAY0]
     return p, s
+
+
+@njit(cache=True, inline="always")
+def _at(field, c):
+    """Where channel c's field lies in the state."""
+    return S_CH + field * MAX_CHANNELS + c
 
 
 @njit(cache=True, inline="always")
@@ -143,83 +151,99 @@ def _envelope_decay(period, f_min, fs):
 
 
 @njit(cache=True, inline="always")
-def _set_period(s, b, p, period):
-    """The channel's period, with its frequency (0 while none) and its envelope's decay."""
-    s[b + C_PERIOD] = period
-    s[b + C_FREQ] = 1.0 / period if period > 0.0 else 0.0
-    s[b + C_DECAY] = _envelope_decay(period, p[P_FMIN], p[P_FS]) if period > 0.0 else p[P_DECAY0]
+def _set_period(s, c, p, period):
+    """Channel c's period, with its frequency (0 while none) and its envelope's decay."""
+    s[_at(C_PERIOD, c)] = period
+    s[_at(C_FREQ, c)] = 1.0 / period if period > 0.0 else 0.0
+    s[_at(C_DECAY, c)] = _envelope_decay(period, p[P_FMIN], p[P_FS]) if period > 0.0 else p[P_DECAY0]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _filter_and_arm(s, b, p, alpha, x, t):
-    """A channel's sample, the part every sample needs: its four low-passes, the peak envelope, the
-    arming beyond the hysteresis band, and whether it crossed (its instant interpolated between the
-    two samples, into C_CROSS_T) or timed out. Written without branches (selects, `&`, `|`) so the
-    channels run at the machine's width; what a crossing or a time-out changes is `_on_event`'s.
-    Returns True if `_on_event` must see this sample."""
-    y = x
-    for i in range(C_LP1, C_LP4 + 1):
-        y = s[b + i] + alpha * (y - s[b + i])
-        s[b + i] = y
+def _filter_and_arm(s, p, n_ch, n_road, x, x_road, t):
+    """Every channel's sample, the part every sample needs: its four low-passes, the peak envelope,
+    the arming beyond the hysteresis band, and whether it crossed (its instant interpolated between
+    the two samples, into C_CROSS_T) or timed out. Written without branches (selects) over
+    field-major state, so LLVM runs the channels in the machine's vector width; what a crossing or a
+    time-out changes is `_on_event`'s. Returns True if `_on_event` must see this sample."""
     dt = p[P_DT]
-    env = max(abs(y), s[b + C_ENV] * s[b + C_DECAY])
-    s[b + C_ENV] = env
-    band = p[P_HYST] * env
-    prev = s[b + C_PREV]
-    armed = s[b + C_ARMED]
-    crossed = ((armed < 0.0) & (prev < 0.0) & (0.0 <= y)) | ((armed > 0.0) & (prev > 0.0) & (0.0 >= y))
-    tc = t - dt + dt * prev / (prev - y)  # used only if it crossed (else it may be 0 / 0)
-    s[b + C_CROSS_T] = tc
-    armed = 0.0 if crossed else armed
-    armed = -1.0 if y < -band else (1.0 if y > band else armed)
-    s[b + C_ARMED] = armed
-    s[b + C_PREV] = y
-    last_t = tc if crossed else s[b + C_LAST_T]
-    timed_out = (last_t > 0.0) & (t - last_t > p[P_TIMEOUT])
-    s[b + C_CROSSED] = 1.0 if crossed else 0.0
-    return crossed | timed_out
+    hyst = p[P_HYST]
+    timeout = p[P_TIMEOUT]
+    m = MAX_CHANNELS
+    events = 0
+    for c in range(n_ch):
+        alpha = p[P_ALPHA + c]
+        k = S_CH + c
+        y = x_road if c < n_road else x
+        y = s[k + C_LP1 * m] + alpha * (y - s[k + C_LP1 * m])
+        s[k + C_LP1 * m] = y
+        y = s[k + C_LP2 * m] + alpha * (y - s[k + C_LP2 * m])
+        s[k + C_LP2 * m] = y
+        y = s[k + C_LP3 * m] + alpha * (y - s[k + C_LP3 * m])
+        s[k + C_LP3 * m] = y
+        y = s[k + C_LP4 * m] + alpha * (y - s[k + C_LP4 * m])
+        s[k + C_LP4 * m] = y
+        a = abs(y)
+        held = s[k + C_ENV * m] * s[k + C_DECAY * m]
+        env = a if a >= held else held
+        s[k + C_ENV * m] = env
+        band = hyst * env
+        prev = s[k + C_PREV * m]
+        armed = s[k + C_ARMED * m]
+        crossed = ((armed < 0.0) & (prev < 0.0) & (0.0 <= y)) | ((armed > 0.0) & (prev > 0.0) & (0.0 >= y))
+        tc = t - dt + dt * prev / (prev - y)  # used only if it crossed (else it may be 0 / 0)
+        s[k + C_CROSS_T * m] = tc
+        armed = 0.0 if crossed else armed
+        armed = -1.0 if y < -band else (1.0 if y > band else armed)
+        s[k + C_ARMED * m] = armed
+        s[k + C_PREV * m] = y
+        last_t = tc if crossed else s[k + C_LAST_T * m]
+        timed_out = (last_t > 0.0) & (t - last_t > timeout)
+        s[k + C_CROSSED * m] = 1.0 if crossed else 0.0
+        events += 1 if crossed | timed_out else 0
+    return events > 0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _on_event(s, b, p, t):
+def _on_event(s, c, p, t):
     """A crossing's bookkeeping (half periods, the period's consistency, the chain broken by an
     implausible half period) and the reset after no crossing for 1 / f_min."""
-    if s[b + C_CROSSED] != 0.0:
-        tc = s[b + C_CROSS_T]
-        last_t = s[b + C_LAST_T]
+    if s[_at(C_CROSSED, c)] != 0.0:
+        tc = s[_at(C_CROSS_T, c)]
+        last_t = s[_at(C_LAST_T, c)]
         if last_t > 0.0:
             half = tc - last_t
             if 0.5 / p[P_FMAX] <= half <= 0.5 / p[P_FMIN]:
-                last_half = s[b + C_LAST_HALF]
+                last_half = s[_at(C_LAST_HALF, c)]
                 if last_half > 0.0:
                     period = half + last_half
-                    raw = s[b + C_LAST_RAW]
+                    raw = s[_at(C_LAST_RAW, c)]
                     accepted = period
                     coarse = s[S_COARSE]
                     if ((raw > 0.0 and abs(period - raw) <= p[P_CONSIST] * raw)
                             or (coarse > 0.0 and within_factor(1.0 / period, coarse, CONFIRM)
-                                and within_factor(coarse, s[b + C_COARSE_AT], STILL))):
-                        older = s[b + C_HALF3] + s[b + C_HALF4]
-                        if period < AVERAGE_BELOW_S and s[b + C_HALF4] > 0.0 and abs(older - period) <= SAME * period:
+                                and within_factor(coarse, s[_at(C_COARSE_AT, c)], STILL))):
+                        half4 = s[_at(C_HALF4, c)]
+                        older = s[_at(C_HALF3, c)] + half4
+                        if period < AVERAGE_BELOW_S and half4 > 0.0 and abs(older - period) <= SAME * period:
                             accepted = 0.5 * (period + older)
-                        _set_period(s, b, p, accepted)
-                        s[b + C_PERIOD_AT] = tc
-                    s[b + C_LAST_RAW] = period
-                s[b + C_HALF4] = s[b + C_HALF3]
-                s[b + C_HALF3] = last_half
-                s[b + C_LAST_HALF] = half
+                        _set_period(s, c, p, accepted)
+                        s[_at(C_PERIOD_AT, c)] = tc
+                    s[_at(C_LAST_RAW, c)] = period
+                s[_at(C_HALF4, c)] = s[_at(C_HALF3, c)]
+                s[_at(C_HALF3, c)] = last_half
+                s[_at(C_LAST_HALF, c)] = half
             else:
-                s[b + C_LAST_HALF] = 0.0  # implausible: break the chain
-                s[b + C_HALF3] = 0.0
-                s[b + C_HALF4] = 0.0
-        s[b + C_LAST_T] = tc
-        s[b + C_COARSE_AT] = s[S_COARSE]
-    if s[b + C_LAST_T] > 0.0 and t - s[b + C_LAST_T] > p[P_TIMEOUT]:
-        _set_period(s, b, p, 0.0)
-        s[b + C_LAST_HALF] = 0.0
-        s[b + C_LAST_RAW] = 0.0
-        s[b + C_HALF3] = 0.0
-        s[b + C_HALF4] = 0.0
+                s[_at(C_LAST_HALF, c)] = 0.0  # implausible: break the chain
+                s[_at(C_HALF3, c)] = 0.0
+                s[_at(C_HALF4, c)] = 0.0
+        s[_at(C_LAST_T, c)] = tc
+        s[_at(C_COARSE_AT, c)] = s[S_COARSE]
+    if s[_at(C_LAST_T, c)] > 0.0 and t - s[_at(C_LAST_T, c)] > p[P_TIMEOUT]:
+        _set_period(s, c, p, 0.0)
+        s[_at(C_LAST_HALF, c)] = 0.0
+        s[_at(C_LAST_RAW, c)] = 0.0
+        s[_at(C_HALF3, c)] = 0.0
+        s[_at(C_HALF4, c)] = 0.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -231,7 +255,7 @@ def _channel_for(p, f, n_ch):
 
 @njit(cache=True, inline="always")
 def _channel_frequency(s, p, c):
-    return s[S_CH + C_SIZE * c + C_FREQ]
+    return s[_at(C_FREQ, c)]
 
 
 @njit(cache=True, error_model="numpy")
@@ -258,7 +282,7 @@ def step(s, p, x):
         # confirmed by a period its crossings renewed within the last one: the lowest channel also
         # times the sensor's noise, and a period of 0.426 Hz it had held for seconds "confirmed"
         # the bank's ringing after a step from 13.3 to 3.49 Hz for 3 s
-        fresh = t - s[S_CH + C_SIZE * c_low + C_PERIOD_AT] <= 1.0 / f_low if f_low > 0.0 else False
+        fresh = t - s[_at(C_PERIOD_AT, c_low)] <= 1.0 / f_low if f_low > 0.0 else False
         if fresh and within_factor(f_low, low, AGREE):
             coarse = low
     s[S_COARSE] = coarse
@@ -270,15 +294,12 @@ def step(s, p, x):
             chosen = _channel_for(p, coarse, n_ch)
             s[S_CHOSEN] = chosen
     # every channel filters and arms; the few that crossed or timed out then do their bookkeeping
-    events = False
-    for c in range(n_ch):
-        events |= _filter_and_arm(s, S_CH + C_SIZE * c, p, p[P_ALPHA + c], hp_road if c < n_road else hp, t)
-    if events:
+    if _filter_and_arm(s, p, n_ch, n_road, hp, hp_road, t):
         for c in range(n_ch):
-            _on_event(s, S_CH + C_SIZE * c, p, t)
+            _on_event(s, c, p, t)
     fine = _channel_frequency(s, p, chosen)
     # a period no crossing has renewed for STALE_PERIODS of it is the old input's, not a reading
-    stale = t - s[S_CH + C_SIZE * chosen + C_PERIOD_AT] > STALE_PERIODS / fine if fine > 0.0 else True
+    stale = t - s[_at(C_PERIOD_AT, chosen)] > STALE_PERIODS / fine if fine > 0.0 else True
     if fine > 0.0 and not (stale and coarse > 0.0):
         if not coarse > 0.0 or within_factor(fine, coarse, AGREE):
             return fine
