@@ -59,6 +59,10 @@ P_N_BANDS, P_WANT_LOW, P_DT = range(3)
 P_BASE = 3
 PB_B0, PB_A1, PB_A2, PB_ALPHA, PB_FC, PB_W, PB_W_LOW, PB_LOG_FC = range(8)
 PB_SIZE = 8
+# parameters and state field-major (P_BASE + field * MAX_BANDS + band): each field of every band is
+# contiguous at a stride the compiler knows, so the per-sample loop over the bands runs in the
+# machine's vector width (one band's fields contiguous kept it scalar)
+MAX_BANDS = 32  # ten octaves
 # state: the two opinions (Hz), samples since the steeper one was formed, then per band (two
 # biquads of two delays each, energy)
 S_F, S_F_LOW, S_SINCE = range(3)
@@ -82,7 +86,9 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
     fc = centres_hz(f_min, f_max)
     fc = fc[fc < 0.45 * fs]
     n = len(fc)
-    p = np.zeros(P_BASE + PB_SIZE * n)
+    if n > MAX_BANDS:
+        raise ValueError(f"band_energy: {f_min:g}-{f_max:g} Hz needs {n} bands, at most {MAX_BANDS}")
+    p = np.zeros(P_BASE + PB_SIZE * MAX_BANDS)
     p[P_N_BANDS] = n
     p[P_WANT_LOW] = weight_low is not None
     p[P_DT] = 1.0 / fs
@@ -90,16 +96,15 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
         a0 = 1.0 + alpha
-        base = P_BASE + PB_SIZE * k
-        p[base + PB_B0] = alpha / a0  # unit gain at the centre
-        p[base + PB_A1] = -2.0 * math.cos(w0) / a0
-        p[base + PB_A2] = (1.0 - alpha) / a0
-        p[base + PB_ALPHA] = 1.0 - math.exp(-f / (SMOOTH_PERIODS * fs))
-        p[base + PB_FC] = f
-        p[base + PB_W] = (f / fc[0]) ** -weight
-        p[base + PB_W_LOW] = (f / fc[0]) ** -(weight_low or 0.0)
-        p[base + PB_LOG_FC] = math.log(f)
-    s = np.zeros(S_BASE + SB_SIZE * n)
+        p[P_BASE + PB_B0 * MAX_BANDS + k] = alpha / a0  # unit gain at the centre
+        p[P_BASE + PB_A1 * MAX_BANDS + k] = -2.0 * math.cos(w0) / a0
+        p[P_BASE + PB_A2 * MAX_BANDS + k] = (1.0 - alpha) / a0
+        p[P_BASE + PB_ALPHA * MAX_BANDS + k] = 1.0 - math.exp(-f / (SMOOTH_PERIODS * fs))
+        p[P_BASE + PB_FC * MAX_BANDS + k] = f
+        p[P_BASE + PB_W * MAX_BANDS + k] = (f / fc[0]) ** -weight
+        p[P_BASE + PB_W_LOW * MAX_BANDS + k] = (f / fc[0]) ** -(weight_low or 0.0)
+        p[P_BASE + PB_LOG_FC * MAX_BANDS + k] = math.log(f)
+    s = np.zeros(S_BASE + SB_SIZE * MAX_BANDS)
     s[S_F] = np.nan
     s[S_F_LOW] = np.nan
     s[S_SINCE] = OPINION_EVERY - 1  # the first sample forms them
@@ -115,18 +120,22 @@ def _biquad(s, i1, i2, b0, a1, a2, x):
     return y
 
 
+@njit(cache=True, inline="always")
+def _energy(s, k):
+    return s[S_BASE + SB_E * MAX_BANDS + k]
+
+
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     n = int(p[P_N_BANDS])
-    for k in range(n):
-        pb = P_BASE + PB_SIZE * k
-        sb = S_BASE + SB_SIZE * k
-        b0 = p[pb + PB_B0]
-        a1 = p[pb + PB_A1]
-        a2 = p[pb + PB_A2]
-        y = _biquad(s, sb + SB_Z1, sb + SB_Z2, b0, a1, a2, x)
-        y = _biquad(s, sb + SB_Z3, sb + SB_Z4, b0, a1, a2, y)
-        s[sb + SB_E] += p[pb + PB_ALPHA] * (y * y - s[sb + SB_E])
+    for k in range(n):  # every band's field contiguous: vectorised
+        b0 = p[P_BASE + PB_B0 * MAX_BANDS + k]
+        a1 = p[P_BASE + PB_A1 * MAX_BANDS + k]
+        a2 = p[P_BASE + PB_A2 * MAX_BANDS + k]
+        y = _biquad(s, S_BASE + SB_Z1 * MAX_BANDS + k, S_BASE + SB_Z2 * MAX_BANDS + k, b0, a1, a2, x)
+        y = _biquad(s, S_BASE + SB_Z3 * MAX_BANDS + k, S_BASE + SB_Z4 * MAX_BANDS + k, b0, a1, a2, y)
+        e = S_BASE + SB_E * MAX_BANDS + k
+        s[e] += p[P_BASE + PB_ALPHA * MAX_BANDS + k] * (y * y - s[e])
     # the outermost bands (a third of an octave beyond f_min and f_max) only shape the interpolation
     # at the ends of the range, and only a local maximum is an input: a velocity jump (a step down
     # from 20 Hz) leaves every band ringing, lowest longest, a slope falling from the lowest band
@@ -192,7 +201,7 @@ def _strongest_band(s, p, column):
 
 @njit(cache=True, inline="always")
 def _weighted(s, p, k, column):
-    return s[S_BASE + SB_SIZE * k + SB_E] * p[P_BASE + PB_SIZE * k + column]
+    return _energy(s, k) * p[P_BASE + column * MAX_BANDS + k]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -200,7 +209,7 @@ def _interpolated(s, p, k, column):
     """The band's centre moved by a parabola through the logarithms of its and its neighbours'
     weighted energies."""
     n = int(p[P_N_BANDS])
-    lf = p[P_BASE + PB_SIZE * k + PB_LOG_FC]
+    lf = p[P_BASE + PB_LOG_FC * MAX_BANDS + k]
     delta = 0.0
     if 0 < k < n - 1:
         em = _weighted(s, p, k - 1, column)
@@ -222,15 +231,15 @@ def energy_at(s, p, f):
     band's power gain at f (two biquads of 1 / (1 + Q^2 (r - 1/r)^2) each, r = f / centre), which
     half-way between two centres is 0.68 (the amplitude read 18 % short)."""
     n = int(p[P_N_BANDS])
-    k = int(round(math.log2(f / p[P_BASE + PB_FC]) * BANDS_PER_OCTAVE))
+    k = int(round(math.log2(f / p[P_BASE + PB_FC * MAX_BANDS]) * BANDS_PER_OCTAVE))
     k = min(max(k, 0), n - 1)
-    r = f / p[P_BASE + PB_SIZE * k + PB_FC]
+    r = f / p[P_BASE + PB_FC * MAX_BANDS + k]
     d = Q * (r - 1.0 / r)
     inv_gain = min(1.0 + d * d, 1.5)  # (beyond the bank's ends f is not this band's to correct)
-    return s[S_BASE + SB_SIZE * k + SB_E] * inv_gain * inv_gain
+    return _energy(s, k) * inv_gain * inv_gain
 
 
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The bands' mean squares (unweighted), for inspection."""
     n = int(p[P_N_BANDS])
-    return np.array([s[S_BASE + SB_SIZE * k + SB_E] for k in range(n)])
+    return s[S_BASE + SB_E * MAX_BANDS:S_BASE + SB_E * MAX_BANDS + n].copy()
