@@ -16,8 +16,8 @@ from numba import njit
 from .dsp import dc_block, highpass_pole
 
 P_N, P_HP = range(2)
-S_COUNT, S_SUM, S_X_PREV, S_HP = range(4)
-S_BUFFER = 4
+S_COUNT, S_SUM, S_X_PREV, S_HP, S_NEXT = range(5)  # S_NEXT: the ring's next slot (no modulo a sample)
+S_BUFFER = 5
 
 
 def make(fs: float, window_s: float, f_min: float) -> tuple[np.ndarray, np.ndarray]:
@@ -31,17 +31,18 @@ def make(fs: float, window_s: float, f_min: float) -> tuple[np.ndarray, np.ndarr
 def step(s, p, x):
     n = int(p[P_N])
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
-    count = int(s[S_COUNT])
-    i = count % n
+    i = int(s[S_NEXT])
     sq = hp * hp
     total = s[S_SUM] + sq - s[S_BUFFER + i]
     s[S_BUFFER + i] = sq
-    count += 1
-    s[S_COUNT] = count
-    if count % n == 0:  # exact resum once per window
+    s[S_COUNT] += 1.0
+    i += 1
+    if i == n:  # exact resum once per window
+        i = 0
         total = 0.0
         for k in range(n):
             total += s[S_BUFFER + k]
+    s[S_NEXT] = i
     s[S_SUM] = total
-    filled = min(count, n)
+    filled = min(s[S_COUNT], float(n))
     return math.sqrt(2.0 * max(total, 0.0) / filled)
