@@ -17,9 +17,10 @@ result.
 
 Steps: every ordered pair of a set of frequencies in 0.5-20 Hz, twice: the fixed SETTLE_FREQUENCIES
 (the grid the notes have reported since issue 11) and as many drawn from a seed (stratified
-log-uniform, as `rig robustness` draws them), which is a grid nobody tuned on; the wheel acceleration of a
-phase-continuous displacement sine of 1 mm with a 2nd harmonic of 10 %, a 3rd of 5 % and white noise
-at 20 dB of the second step, each step with NOISE_DRAWS draws of the noise and phase. Settled: the
+log-uniform, as `rig robustness` draws them), which is a grid nobody tuned on; the acceleration of a
+phase-continuous displacement sine of 1 mm through a vibrator's servo with a 2nd harmonic of 10 %, a
+3rd of 5 % and white noise at 20 dB of the second step (`step_acceleration`), each step with
+NOISE_DRAWS draws of the noise and phase. Settled: the
 last time the estimate was more than 2 % off; targets (issue 11): zero_crossing and sogi_fll within
 3 periods or 0.3 s, whichever is longer; the windowed ones within their window plus one period;
 notch: re-acquires (no settling target); every one a median error <= 1 % after settling.
@@ -101,16 +102,37 @@ def accuracy(name: str, trials: int, freqs) -> list[dict]:
     return rows
 
 
-def _step_signal(f0: float, f1: float, t0: float, t1: float, seed: int) -> np.ndarray:
+SERVO_HZ, SERVO_DAMPING = 60.0, 0.7  # the mock vibrator's position servo (configs/plant.toml)
+
+
+def step_acceleration(f0: float, f1: float, t0: float, t1: float, seed: int, amplitude_m: float = 1e-3,
+                      snr_db: float = SNR_DB) -> np.ndarray:
+    """The acceleration of a phase-continuous displacement sine stepping f0 -> f1 at t0 (t0 + t1
+    seconds at FS), with a 2nd harmonic of 10 % and a 3rd of 5 % and white noise at snr_db of the
+    second step. The displacement goes through a vibrator's position servo (SERVO_HZ, SERVO_DAMPING)
+    before it is differentiated: the step changes the velocity by A (w1 - w0) cos(phase), which the
+    servo spreads over a few milliseconds as a vibrator does (differentiated without it, a 3-sample
+    spike). Left out altogether (the acceleration's amplitude switched alone) the velocity would jump
+    by up to 0.1 m/s and the displacement drift off, which no rig produces, and a DC blocker's
+    remainder of that imbalance reads as a low input for seconds."""
+    from scipy import signal
+
     freq = np.r_[np.full(int(t0 * FS) + 2, f0), np.full(int(t1 * FS) + 2, f1)]
     rng = np.random.default_rng(seed)
     ph = 2 * np.pi * np.cumsum(freq) / FS + rng.uniform(0, 2 * np.pi)
-    d = 1e-3 * np.sin(ph)
-    a = np.gradient(np.gradient(d, 1 / FS), 1 / FS)  # the acceleration of a continuous displacement
-    amp = (2 * np.pi * freq) ** 2 * 1e-3
+    w = 2 * np.pi * SERVO_HZ
+    b, a_den = signal.bilinear([w * w], [1.0, 2.0 * SERVO_DAMPING * w, w * w], FS)
+    d_set = amplitude_m * np.sin(ph)
+    d, _ = signal.lfilter(b, a_den, d_set, zi=signal.lfilter_zi(b, a_den) * d_set[0])
+    a = np.gradient(np.gradient(d, 1 / FS), 1 / FS)
+    amp = (2 * np.pi * freq) ** 2 * amplitude_m
     a = a + amp * (0.10 * np.sin(2 * ph + 1.0) + 0.05 * np.sin(3 * ph + 2.0))
-    a = a + rng.normal(0.0, 1.0, a.shape) * amp[-1] * math.sqrt(0.5 / 10 ** (SNR_DB / 10))
+    a = a + rng.normal(0.0, 1.0, a.shape) * amp[-1] * math.sqrt(0.5 / 10 ** (snr_db / 10))
     return a[2:-2]
+
+
+def _step_signal(f0: float, f1: float, t0: float, t1: float, seed: int) -> np.ndarray:
+    return step_acceleration(f0, f1, t0, t1, seed)
 
 
 def _step_case(name: str, f0: float, f1: float, t0: float, t1: float, seed: int) -> dict:

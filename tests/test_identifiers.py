@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from bench.estimators import step_acceleration
 from controller import zero_crossing
 from controller.identifier import ESTIMATORS, Identifier
 
@@ -158,14 +159,11 @@ def test_a_low_input_under_the_stuck_suspension_s_ringing_is_read(f0, f1, amplit
 
 
 def harmonic_step(f0, f1, t0, t1, seed, amplitude_m=1e-3, snr_db=20.0):
-    """The wheel-like acceleration of a phase-continuous displacement step f0 -> f1 at t0 (issue 11's
-    case): a 2nd harmonic of 10 % and a 3rd of 5 %, white noise at snr_db of the second step."""
-    rng = np.random.default_rng(seed)
-    freq = np.r_[np.full(int(t0 * FS), f0), np.full(int(t1 * FS), f1)]
-    phase = 2 * np.pi * np.cumsum(freq) / FS + rng.uniform(0, 2 * np.pi)
-    a = (2 * np.pi * freq) ** 2 * amplitude_m
-    x = -a * np.sin(phase) + a * (0.10 * np.sin(2 * phase + 1.0) + 0.05 * np.sin(3 * phase + 2.0))
-    return x + rng.normal(0.0, a[-1] * math.sqrt(0.5 / 10 ** (snr_db / 10)), x.shape)
+    """Issue 11's case: the acceleration of a phase-continuous displacement step f0 -> f1 at t0 through
+    a vibrator's servo, with a 2nd harmonic of 10 %, a 3rd of 5 % and white noise at snr_db of the
+    second step (bench.estimators.step_acceleration: the step's velocity change included, without
+    which the velocity would jump and the displacement drift off)."""
+    return step_acceleration(f0, f1, t0, t1, seed, amplitude_m, snr_db)
 
 
 log_frequency = st.floats(math.log(0.5), math.log(20.0)).map(math.exp)
