@@ -193,7 +193,8 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
     # the gate judges the fundamental's amplitude, smoothed by the bank and GATE_SMOOTH_SHARE: the sliding
     # RMS (the paper's amplitude, still returned) holds sensor noise and friction's harmonics and at
     # 0.8 Hz swings across a 0.02 m/s^2 gate within its 0.5 s window
-    valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and fundamental >= common[C_GATE]
+    # (fundamental > 0 also with no gate: a silent input has no frequency to act on)
+    valid = finite and common[C_FMIN] <= f <= common[C_FMAX] and fundamental > 0.0 and fundamental >= common[C_GATE]
     return f, amp, valid
 
 
@@ -222,13 +223,17 @@ class Identifier:
     def __init__(self, name: str, sample_rate_hz: float, f_min_hz: float = 0.4, f_max_hz: float = 25.0,
                  amplitude_window_s: float = 0.5, amplitude_gate_m_s2: float = 0.02,
                  road: tuple[float, ...] | None = None):
-        """`road`: the sprung and unsprung masses (kg), the tyre's stiffness (N/m) and optionally its
+        """`f_min_hz` .. `f_max_hz`: the range tracked; zero_crossing and sogi_fll span up to about 7
+        octaves (16 channels half an octave apart), the others about 9.6 (the bank's 32 bands).
+        `road`: the sprung and unsprung masses (kg), the tyre's stiffness (N/m) and optionally its
         damping (N s/m, else 0), for the zero-crossing counters to time the road's acceleration
         reconstructed from the tyre force (given the body acceleration too, see `estimate_step`)
         instead of the wheel's."""
         if name not in ESTIMATORS:
             raise ValueError(f"unknown identifier {name!r}; expected one of {sorted(ESTIMATORS)}")
-        if not 0.0 < f_min_hz < f_max_hz:
+        if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
+            raise ValueError(f"the sample rate must be a positive number of Hz, got {sample_rate_hz!r}")
+        if not (math.isfinite(f_max_hz) and 0.0 < f_min_hz < f_max_hz):
             raise ValueError(f"need 0 < f_min < f_max, got {f_min_hz} and {f_max_hz}")
         est = ESTIMATORS[name]
         self.name = name
@@ -237,10 +242,14 @@ class Identifier:
         problem = rate_problem(name, sample_rate_hz, f_max_hz)
         if problem:
             raise ValueError(problem)
-        self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
         wants_low = GUIDE_LOW_SLOTS[est.code] >= 0
-        bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
-                                          weight_low=3.0 if wants_low else None)
+        try:  # (the estimators' filter sets have fixed room: a range too wide is refused by name)
+            self.core_p, self.core_s = est.module.make(core_fs, f_min_hz, f_max_hz)
+            bank_p, bank_s = band_energy.make(sample_rate_hz, f_min_hz, f_max_hz,
+                                              weight_low=3.0 if wants_low else None)
+        except ValueError as exc:
+            raise ValueError(f"{name}: the range {f_min_hz:g}-{f_max_hz:g} Hz is too wide "
+                             f"({math.log2(f_max_hz / f_min_hz):.1f} octaves; {exc})") from None
         if road is not None and len(road) not in (3, 4):
             raise ValueError(f"road: (sprung kg, unsprung kg, tyre N/m[, tyre N s/m]), got {road!r}")
         mass, wheel_mass, kt, ct = (tuple(road) + (0.0,) * (4 - len(road))) if road is not None else (0.0,) * 4
@@ -271,7 +280,11 @@ class Identifier:
 
     def update(self, a_wheel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Estimates for each sample of the block: frequency (Hz), amplitude (m/s^2), valid."""
+        if a_wheel is None:
+            raise TypeError("update: a_wheel is None; expected a 1-D block of samples (m/s^2)")
         xs = np.ascontiguousarray(a_wheel, dtype=np.float64)
+        if xs.ndim != 1:
+            raise ValueError(f"update: expected a 1-D block of samples, got shape {xs.shape}")
         f = np.empty(xs.shape[0])
         a = np.empty(xs.shape[0])
         v = np.empty(xs.shape[0], dtype=np.bool_)

@@ -110,6 +110,35 @@ def test_unknown_identifier_and_bad_range():
         Identifier("sogi_fll", FS, f_min_hz=5.0, f_max_hz=2.0)
 
 
+@pytest.mark.parametrize(("name", "f_min", "f_max"), [("sogi_fll", 0.4, 440.0), ("zero_crossing", 0.1, 50.0),
+                                                      ("fft", 0.01, 25.0), ("sine_fit", 0.01, 25.0)])
+def test_a_range_too_wide_is_refused_by_the_identifier_s_name(name, f_min, f_max):
+    with pytest.raises(ValueError, match=rf"^{name}: the range .* Hz is too wide \(\d+\.\d octaves"):
+        Identifier(name, 2000.0, f_min_hz=f_min, f_max_hz=f_max)
+
+
+@pytest.mark.parametrize("fs", [0.0, -1000.0, math.nan, math.inf])
+def test_a_sample_rate_that_is_no_rate_is_refused(fs):
+    with pytest.raises(ValueError, match="sample rate must be a positive number"):
+        Identifier("zero_crossing", fs)
+
+
+def test_a_block_that_is_not_one_dimensional_is_refused():
+    idf = Identifier("sogi_fll", FS)
+    with pytest.raises(TypeError, match="a_wheel is None"):
+        idf.update(None)
+    with pytest.raises(ValueError, match="1-D block"):
+        idf.update(np.zeros((10, 2)))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_silent_input_is_never_valid_even_without_a_gate(name):
+    """With the gate at 0 an estimate is valid on any fundamental, but a silent wheel has none: the
+    recursive estimators' starting frequency (3.162 Hz) was given as valid for an all-zero input."""
+    _, _, valid = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(np.zeros(int(5 * FS)))
+    assert not valid.any()
+
+
 def test_zero_crossing_does_not_lock_onto_the_friction_harmonic():
     # the default sweep at minimum damping: around 3.5 to 4.5 Hz the wheel's acceleration carries a
     # 3rd harmonic (Coulomb friction, near the wheel mode) as strong as the input itself. The
