@@ -65,12 +65,12 @@ STEP_CHANGE = 0.1  # a reading this far off the FLL's is a step, no scatter
 GUIDE_AGREE = 1.4
 LOW_SAME = 1.05
 LOW_CONFIRM_PERIODS = 1.0
-# after a re-seed at a step the counter's next readings re-seed the FLL again, for up to this many
-# periods, until one agrees with the FLL within ACQUIRE_TOL (or the scatter's JITTER_TIMES where that
-# is more). The first reading after a step is often a transient's (4.14 Hz after 0.92 -> 4.23 Hz,
-# 2.2 % off): the next one, 1.8 % off, was under REACQUIRE and left to the FLL, which took 0.2 s
-# more (4 periods) to pull the last 2 %. Only a step's re-seed opens acquisition, so a noisy counter
-# cannot keep it open and make the output its own
+# after a re-seed at a step (a reading more than STEP_CHANGE off) each new reading of the counter
+# that differs from the FLL by more than ACQUIRE_TOL re-seeds it again, for this many periods. The
+# first reading after a step is often a transient's (4.14 Hz after 0.92 -> 4.23 Hz, 2.2 % off): the
+# next one, 1.8 % off, was under REACQUIRE and left to the FLL, which took 0.2 s more (4 periods) to
+# pull the last 2 %. Only a step opens acquisition and its re-seeds do not extend it, so a noisy
+# counter cannot keep it open and make the output its own (medians at 3 dB unchanged)
 ACQUIRE_PERIODS = 4.0
 ACQUIRE_TOL = 0.005
 HOLD_PERIODS = 1.0  # after a re-seed the FLL holds the counter's frequency while the SOGI settles
