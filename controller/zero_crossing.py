@@ -72,7 +72,7 @@ ROAD_BELOW_HZ = 10.0
 C_SIZE = 19
 # channel state field-major (S_CH + field * MAX_CHANNELS + channel): each field of every channel is
 # contiguous, so the per-sample loop over the channels runs in the machine's vector width (one
-# channel's fields contiguous kept it scalar: 4x slower)
+# channel's fields contiguous kept it scalar: the estimator took 1.8 x as long)
 N_STATE = S_CH + MAX_CHANNELS * C_SIZE
 DC_BLOCK = 0.5  # the input's DC blocker corner, times f_min: a sensor offset (tens of mm/s^2) is gone
 # within seconds, where a decaying remainder of it biases periods (3 % at 0.63 Hz with 0.1)
