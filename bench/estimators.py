@@ -131,12 +131,8 @@ def step_acceleration(f0: float, f1: float, t0: float, t1: float, seed: int, amp
     return a[2:-2]
 
 
-def _step_signal(f0: float, f1: float, t0: float, t1: float, seed: int) -> np.ndarray:
-    return step_acceleration(f0, f1, t0, t1, seed)
-
-
 def _step_case(name: str, f0: float, f1: float, t0: float, t1: float, seed: int) -> dict:
-    est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(_step_signal(f0, f1, t0, t1, seed))[0]
+    est = Identifier(name, FS, amplitude_gate_m_s2=0.0).update(step_acceleration(f0, f1, t0, t1, seed))[0]
     n0 = int(t0 * FS)
     err = np.abs(est[n0:] / f1 - 1.0)
     off = np.nonzero(~(err <= SETTLE_TOLERANCE))[0]

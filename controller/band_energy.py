@@ -96,14 +96,14 @@ def make(fs: float, f_min: float, f_max: float, weight: float = 2.0, weight_low:
         w0 = 2.0 * math.pi * f / fs
         alpha = math.sin(w0) / (2.0 * Q)
         a0 = 1.0 + alpha
-        p[P_BASE + PB_B0 * MAX_BANDS + k] = alpha / a0  # unit gain at the centre
-        p[P_BASE + PB_A1 * MAX_BANDS + k] = -2.0 * math.cos(w0) / a0
-        p[P_BASE + PB_A2 * MAX_BANDS + k] = (1.0 - alpha) / a0
-        p[P_BASE + PB_ALPHA * MAX_BANDS + k] = 1.0 - math.exp(-f / (SMOOTH_PERIODS * fs))
-        p[P_BASE + PB_FC * MAX_BANDS + k] = f
-        p[P_BASE + PB_W * MAX_BANDS + k] = (f / fc[0]) ** -weight
-        p[P_BASE + PB_W_LOW * MAX_BANDS + k] = (f / fc[0]) ** -(weight_low or 0.0)
-        p[P_BASE + PB_LOG_FC * MAX_BANDS + k] = math.log(f)
+        p[_p_at(PB_B0, k)] = alpha / a0  # unit gain at the centre
+        p[_p_at(PB_A1, k)] = -2.0 * math.cos(w0) / a0
+        p[_p_at(PB_A2, k)] = (1.0 - alpha) / a0
+        p[_p_at(PB_ALPHA, k)] = 1.0 - math.exp(-f / (SMOOTH_PERIODS * fs))
+        p[_p_at(PB_FC, k)] = f
+        p[_p_at(PB_W, k)] = (f / fc[0]) ** -weight
+        p[_p_at(PB_W_LOW, k)] = (f / fc[0]) ** -(weight_low or 0.0)
+        p[_p_at(PB_LOG_FC, k)] = math.log(f)
     s = np.zeros(S_BASE + SB_SIZE * MAX_BANDS)
     s[S_F] = np.nan
     s[S_F_LOW] = np.nan
@@ -121,21 +121,33 @@ def _biquad(s, i1, i2, b0, a1, a2, x):
 
 
 @njit(cache=True, inline="always")
+def _p_at(field, k):
+    """Where band k's parameter `field` lies."""
+    return P_BASE + field * MAX_BANDS + k
+
+
+@njit(cache=True, inline="always")
+def _s_at(field, k):
+    """Where band k's state `field` lies."""
+    return S_BASE + field * MAX_BANDS + k
+
+
+@njit(cache=True, inline="always")
 def _energy(s, k):
-    return s[S_BASE + SB_E * MAX_BANDS + k]
+    return s[_s_at(SB_E, k)]
 
 
 @njit(cache=True, error_model="numpy")
 def step(s, p, x):
     n = int(p[P_N_BANDS])
     for k in range(n):  # every band's field contiguous: vectorised
-        b0 = p[P_BASE + PB_B0 * MAX_BANDS + k]
-        a1 = p[P_BASE + PB_A1 * MAX_BANDS + k]
-        a2 = p[P_BASE + PB_A2 * MAX_BANDS + k]
-        y = _biquad(s, S_BASE + SB_Z1 * MAX_BANDS + k, S_BASE + SB_Z2 * MAX_BANDS + k, b0, a1, a2, x)
-        y = _biquad(s, S_BASE + SB_Z3 * MAX_BANDS + k, S_BASE + SB_Z4 * MAX_BANDS + k, b0, a1, a2, y)
-        e = S_BASE + SB_E * MAX_BANDS + k
-        s[e] += p[P_BASE + PB_ALPHA * MAX_BANDS + k] * (y * y - s[e])
+        b0 = p[_p_at(PB_B0, k)]
+        a1 = p[_p_at(PB_A1, k)]
+        a2 = p[_p_at(PB_A2, k)]
+        y = _biquad(s, _s_at(SB_Z1, k), _s_at(SB_Z2, k), b0, a1, a2, x)
+        y = _biquad(s, _s_at(SB_Z3, k), _s_at(SB_Z4, k), b0, a1, a2, y)
+        e = _s_at(SB_E, k)
+        s[e] += p[_p_at(PB_ALPHA, k)] * (y * y - s[e])
     # the outermost bands (a third of an octave beyond f_min and f_max) only shape the interpolation
     # at the ends of the range, and only a local maximum is an input: a velocity jump (a step down
     # from 20 Hz) leaves every band ringing, lowest longest, a slope falling from the lowest band
@@ -201,7 +213,7 @@ def _strongest_band(s, p, column):
 
 @njit(cache=True, inline="always")
 def _weighted(s, p, k, column):
-    return _energy(s, k) * p[P_BASE + column * MAX_BANDS + k]
+    return _energy(s, k) * p[_p_at(column, k)]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -209,7 +221,7 @@ def _interpolated(s, p, k, column):
     """The band's centre moved by a parabola through the logarithms of its and its neighbours'
     weighted energies."""
     n = int(p[P_N_BANDS])
-    lf = p[P_BASE + PB_LOG_FC * MAX_BANDS + k]
+    lf = p[_p_at(PB_LOG_FC, k)]
     delta = 0.0
     if 0 < k < n - 1:
         em = _weighted(s, p, k - 1, column)
@@ -231,9 +243,9 @@ def energy_at(s, p, f):
     band's power gain at f (two biquads of 1 / (1 + Q^2 (r - 1/r)^2) each, r = f / centre), which
     half-way between two centres is 0.68 (the amplitude read 18 % short)."""
     n = int(p[P_N_BANDS])
-    k = int(round(math.log2(f / p[P_BASE + PB_FC * MAX_BANDS]) * BANDS_PER_OCTAVE))
+    k = int(round(math.log2(f / p[_p_at(PB_FC, 0)]) * BANDS_PER_OCTAVE))
     k = min(max(k, 0), n - 1)
-    r = f / p[P_BASE + PB_FC * MAX_BANDS + k]
+    r = f / p[_p_at(PB_FC, k)]
     d = Q * (r - 1.0 / r)
     inv_gain = min(1.0 + d * d, 1.5)  # (beyond the bank's ends f is not this band's to correct)
     return _energy(s, k) * inv_gain * inv_gain
@@ -242,4 +254,4 @@ def energy_at(s, p, f):
 def energies(s: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The bands' mean squares (unweighted), for inspection."""
     n = int(p[P_N_BANDS])
-    return s[S_BASE + SB_E * MAX_BANDS:S_BASE + SB_E * MAX_BANDS + n].copy()
+    return s[_s_at(SB_E, 0):_s_at(SB_E, n)].copy()

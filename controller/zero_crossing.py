@@ -168,37 +168,35 @@ def _filter_and_arm(s, p, n_ch, n_road, x, x_road, t):
     dt = p[P_DT]
     hyst = p[P_HYST]
     timeout = p[P_TIMEOUT]
-    m = MAX_CHANNELS
     events = 0
     for c in range(n_ch):
         alpha = p[P_ALPHA + c]
-        k = S_CH + c
         y = x_road if c < n_road else x
-        y = s[k + C_LP1 * m] + alpha * (y - s[k + C_LP1 * m])
-        s[k + C_LP1 * m] = y
-        y = s[k + C_LP2 * m] + alpha * (y - s[k + C_LP2 * m])
-        s[k + C_LP2 * m] = y
-        y = s[k + C_LP3 * m] + alpha * (y - s[k + C_LP3 * m])
-        s[k + C_LP3 * m] = y
-        y = s[k + C_LP4 * m] + alpha * (y - s[k + C_LP4 * m])
-        s[k + C_LP4 * m] = y
+        y = s[_at(C_LP1, c)] + alpha * (y - s[_at(C_LP1, c)])
+        s[_at(C_LP1, c)] = y
+        y = s[_at(C_LP2, c)] + alpha * (y - s[_at(C_LP2, c)])
+        s[_at(C_LP2, c)] = y
+        y = s[_at(C_LP3, c)] + alpha * (y - s[_at(C_LP3, c)])
+        s[_at(C_LP3, c)] = y
+        y = s[_at(C_LP4, c)] + alpha * (y - s[_at(C_LP4, c)])
+        s[_at(C_LP4, c)] = y
         a = abs(y)
-        held = s[k + C_ENV * m] * s[k + C_DECAY * m]
+        held = s[_at(C_ENV, c)] * s[_at(C_DECAY, c)]
         env = a if a >= held else held
-        s[k + C_ENV * m] = env
+        s[_at(C_ENV, c)] = env
         band = hyst * env
-        prev = s[k + C_PREV * m]
-        armed = s[k + C_ARMED * m]
+        prev = s[_at(C_PREV, c)]
+        armed = s[_at(C_ARMED, c)]
         crossed = ((armed < 0.0) & (prev < 0.0) & (0.0 <= y)) | ((armed > 0.0) & (prev > 0.0) & (0.0 >= y))
         tc = t - dt + dt * prev / (prev - y)  # used only if it crossed (else it may be 0 / 0)
-        s[k + C_CROSS_T * m] = tc
+        s[_at(C_CROSS_T, c)] = tc
         armed = 0.0 if crossed else armed
         armed = -1.0 if y < -band else (1.0 if y > band else armed)
-        s[k + C_ARMED * m] = armed
-        s[k + C_PREV * m] = y
-        last_t = tc if crossed else s[k + C_LAST_T * m]
+        s[_at(C_ARMED, c)] = armed
+        s[_at(C_PREV, c)] = y
+        last_t = tc if crossed else s[_at(C_LAST_T, c)]
         timed_out = (last_t > 0.0) & (t - last_t > timeout)
-        s[k + C_CROSSED * m] = 1.0 if crossed else 0.0
+        s[_at(C_CROSSED, c)] = 1.0 if crossed else 0.0
         events += 1 if crossed | timed_out else 0
     return events > 0
 

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from bench.estimators import step_acceleration
-from controller import zero_crossing
+from controller import sogi_fll, zero_crossing
 from controller.identifier import ESTIMATORS, Identifier
 
 FS = 1000.0
@@ -235,7 +235,8 @@ def test_sogi_fll_takes_the_counter_s_readings_while_it_acquires(f0, ratio, seed
     t0, t1 = max(6.0, 8.0 / f0), max(8.0, 12.0 / f1)
     x = harmonic_step(f0, f1, t0, t1, seed)
     sogi, counter = _settle_s("sogi_fll", x, int(t0 * FS), f1), _settle_s("zero_crossing", x, int(t0 * FS), f1)
-    assert sogi <= counter + 1.0 / f1, f"sogi_fll settled {sogi:.3f} s, its counter {counter:.3f} s"
+    # (after its last re-seed the FLL holds the counter's reading for HOLD_PERIODS, then tracks)
+    assert sogi <= counter + sogi_fll.HOLD_PERIODS / f1, f"sogi_fll settled {sogi:.3f} s, its counter {counter:.3f} s"
     assert sogi <= max(3.0 / f1, 0.3)
 
 
