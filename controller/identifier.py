@@ -10,8 +10,9 @@ real time) or a block at a time (offline). Nothing here allocates per sample.
 Given the body's acceleration too (the closed loop's `estimate_step`) and the plant's masses and
 tyre (`Identifier(road=...)`), it reconstructs the road's acceleration from the tyre force, Newton on
 the two masses (M a_body + m a_wheel = k_t (h - z_wheel) + c_t (h' - z_wheel'), so h'' = a_wheel +
-((M a_body + m a_wheel) / (k_t + s c_t))'': dsp.road_acceleration), for the zero-crossing counters'
-low channels to time (see zero_crossing.ROAD_BELOW_HZ): whatever acts
+((M a_body + m a_wheel) / (k_t + s c_t))'': dsp.road_acceleration), for the zero-crossing counters
+to time (their channels above zero_crossing.ROAD_BELOW_HZ only while the tyre holds the road, see
+CONTACT_S): whatever acts
 between the masses (the damper, its friction, its switching) cancels in it, and so does the
 suspension's free response. The wheel's acceleration alone (`Identifier.update`, `rig identify` of a
 file without the body's channel) is timed as before.
@@ -55,8 +56,9 @@ D_COUNT, D_SUM, D_LAST_X, D_F, D_REFUSED, D_SINCE_FLUSH, D_X_PREV, D_HP, D_INPUT
 # the last finite body acceleration (held in place of one that is not, as the wheel's is), the
 # fundamental's acceleration amplitude smoothed for the gate (m/s^2, see GATE_SMOOTH_SHARE); then the
 # road's acceleration's reconstruction (dsp.road_acceleration, dsp.ROAD_STATE values), then the bank's
-D_LAST_BODY, D_FUNDAMENTAL = range(10, 12)
-D_ROAD = 12
+D_LAST_BODY, D_FUNDAMENTAL, D_LIFT_LEFT = range(10, 13)
+# D_LIFT_LEFT: samples left until the tyre counts as on the road again (see CONTACT_S)
+D_ROAD = 13
 D_BANK = D_ROAD + ROAD_STATE
 FLUSH_EVERY = 1024
 # common parameters: estimator code, decimation, f_min, f_max, amplitude gate, the bank's DC blocker
@@ -65,7 +67,9 @@ C_CODE, C_DECIMATION, C_FMIN, C_FMAX, C_GATE, C_HP = range(6)
 # the reconstruction's masses and tyre stiffness (k_t 0: none), its low-passes' smoothing, fs^2,
 # the tyre's delay c_t / k_t x fs; the sample period, the square of the bank's DC blocker's corner (Hz^2)
 C_M, C_MW, C_KT, C_ROAD_ALPHA, C_ROAD_FS2, C_ROAD_TAU_FS, C_DT, C_HP_CORNER2 = range(6, 14)
-C_BANK = 14
+# the dynamic tyre force that says the tyre left the road (N, negative of), CONTACT_S in samples
+C_LIFT_N, C_CONTACT_N, C_STAY_N = range(14, 17)
+C_BANK = 17
 # the gate judges the fundamental's amplitude through a one-pole low-pass at this share of the
 # estimate's frequency (about two thirds of a period): the band's energy is smoothed over half a
 # period only, and at low frequencies the stick/slip harmonics leaking into it add more, so a single
@@ -77,6 +81,19 @@ C_BANK = 14
 # its closing fell into the step's judged window: 2-3 switches in 23 of 26 628 cases)
 GATE_SMOOTH_SHARE = 0.25
 GATE_JUMP = 1.5
+# the road's acceleration is exact only while the tyre touches the road (where it leaves it the force
+# is clipped): the zero-crossing counters' channels above zero_crossing.ROAD_BELOW_HZ time it once no
+# sample's dynamic tyre force (M a_body + m a_wheel) has reached CONTACT_LIFT_SHARE of the static
+# load, (M + m) g, for CONTACT_S, and the wheel's otherwise. Leaving the road reads exactly -1 (both
+# masses in free fall); 0.97 leaves room for the accelerometers' offsets (0.3 % of the load at the
+# mock's 0.03-0.04 m/s^2) and stays above the deepest unloading on the road near the wheel mode at
+# 2 mm (0.91: there the switches' ringing is what the road removes). A second, not a period: the
+# flag changes the signal that the upper channels filter, and their crossings across a change are
+# off by the two signals' phase difference (15 Hz at 4 mm, lifting only at minimum: -19 % once)
+CONTACT_S = 1.0
+CONTACT_LIFT_SHARE = 0.97
+CONTACT_STAY_SHARE = 0.9
+GRAVITY_M_S2 = 9.81  # (standard gravity: the load's scale, not a measurement)
 
 
 # where each estimator reads the bank's coarse frequency, and (-1: does not) its steeper opinion, by
@@ -128,6 +145,11 @@ def _road_acceleration(common, disp, x, a_body):
         if not math.isfinite(a_body):
             return math.nan
     force = common[C_M] * a_body + common[C_MW] * x
+    lifted = disp[D_LIFT_LEFT] > 0.0
+    if force <= -common[C_LIFT_N] or (lifted and force <= -common[C_STAY_N]):
+        disp[D_LIFT_LEFT] = common[C_CONTACT_N]
+    elif disp[D_LIFT_LEFT] > 0.0:
+        disp[D_LIFT_LEFT] -= 1.0
     return road_acceleration(disp, D_ROAD, common[C_ROAD_ALPHA], common[C_ROAD_FS2], common[C_ROAD_TAU_FS], kt,
                              force, x)
 
@@ -169,6 +191,8 @@ def estimate_step(common, core_s, core_p, disp, amp_s, amp_p, x, a_body):
             core_s[GUIDE_LOW_SLOTS[code]] = low if low > 0.0 else 0.0
         if ROAD_SLOTS[code] >= 0:
             core_s[ROAD_SLOTS[code]] = road
+            core_s[ROAD_SLOTS[code] + zero_crossing.S_ROAD_ALL - zero_crossing.S_ROAD] = (
+                1.0 if disp[D_LIFT_LEFT] == 0.0 else 0.0)
         disp[D_F] = _core_step(code, core_s, core_p, disp[D_SUM] / disp[D_COUNT])
         disp[D_SUM] = 0.0
         disp[D_COUNT] = 0.0
@@ -257,7 +281,9 @@ class Identifier:
         head = [est.code, est.decimation, f_min_hz, f_max_hz, amplitude_gate_m_s2,
                 highpass_pole(dc_corner, sample_rate_hz), mass, wheel_mass, kt,
                 1.0 - math.exp(-2.0 * math.pi * ROAD_CORNER_HZ / sample_rate_hz), sample_rate_hz**2,
-                ct / kt * sample_rate_hz if kt > 0.0 else 0.0, 1.0 / sample_rate_hz, dc_corner**2]
+                ct / kt * sample_rate_hz if kt > 0.0 else 0.0, 1.0 / sample_rate_hz, dc_corner**2,
+                CONTACT_LIFT_SHARE * (mass + wheel_mass) * GRAVITY_M_S2, round(CONTACT_S * sample_rate_hz),
+                CONTACT_STAY_SHARE * (mass + wheel_mass) * GRAVITY_M_S2]
         self.common = np.concatenate([np.array(head, dtype=float), bank_p])
         self.disp = np.concatenate([np.zeros(D_BANK), bank_s])
         self.disp[D_F] = np.nan

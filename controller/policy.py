@@ -86,6 +86,15 @@ GATE_CLOSE_MAX_S = 1.0
 # 0.44 % above the point at 1.1708 Hz and the setting below it was 4.5 % worse for the whole step);
 # later decisions on the same input take the whole margin
 FIRST_DECISION_SHARE = 0.5
+# ... and no more than DECISION_SCATTER times the readings' own scatter about the mean (rms over about
+# a period: the mean's lag behind converging readings counts in it), but at least DECISION_FLOOR (and
+# without a settled hysteresis, the old policy, not at all): where the readings are that calm the mean is known far
+# better than the share's margin, and near a steep crossover the margin is where the wrong setting is
+# kept (comfort at 2 mm: the point at 13.444 Hz, fixed minimum 5.3 % better at 13.416 Hz; after
+# 2.912 -> 13.416 Hz the readings held within 0.002 % of their mean, and maximum damping taken on the
+# step's first readings was kept on a mean 0.23 % below the point, inside the 0.25 % margin)
+DECISION_SCATTER = 3.0
+DECISION_FLOOR = 0.001
 # a narrow decision is taken again once the mean has held within half the settled margin of one
 # value for this long (see `decide`):
 # the readings' beat after a switch (2-3 %, down to 0.2 Hz) moves it by more than that in any 3 s,
@@ -192,8 +201,8 @@ ANSWER_PERIODS = WINDOW_PERIODS
 # parameters: header, then MAX_SETS sets of (amplitude, number of points, first setting, log of the
 # amplitude, points, per-point hysteresis)
 (P_MODE, P_N_SETS, P_HYST, P_DWELL, P_GATE, P_GATE_HYST, P_WIDTH, P_DT, P_LEAK, P_HP,
- P_DERIV_ALPHA, P_SETTLED_HYST) = range(12)
-P_SETS = 12
+ P_DERIV_ALPHA, P_SETTLED_HYST, P_DECISION_FLOOR) = range(13)
+P_SETS = 13
 Q_AMPLITUDE, Q_N_POINTS, Q_FIRST, Q_LOG_AMPLITUDE = range(4)
 Q_POINTS = 4
 Q_POINT_HYST = Q_POINTS + MAX_POINTS
@@ -211,7 +220,8 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_STARTED, S_FROZEN_UNTIL, S_F_AT_SWITCH, S_SET, S_LOG_AMP, S_F_MEAN, S_STEADY_SINCE, S_SET_CHOSEN,
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
- S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD, S_NARROW_FREED) = range(38)
+ S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD, S_NARROW_FREED,
+ S_F_SCATTER) = range(39)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -224,7 +234,9 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # S_SWITCH_ON_READ: 1 if the last switch was made on this input's own points; S_AMP_HELD: 1 while this
 # input's points are held (both above AMP_WAIT_PERIODS)
 # S_NARROW_FREED: 1 once the mean has been calm for CALM_S since the last narrow decision (see CALM_S)
-S_WORK = 38
+# S_F_SCATTER: the running mean square of the readings' deviation from S_F_MEAN (over about a period; see
+# DECISION_SCATTER)
+S_WORK = 39
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -319,6 +331,8 @@ def make(mode: str, sample_rate_hz: float, points_hz: list[float], first_setting
     p[P_WIDTH] = smooth_width
     # without one, the settled estimate is held to the same margin as any other (the old policy)
     p[P_SETTLED_HYST] = hysteresis if settled_hysteresis is None else min(settled_hysteresis, hysteresis)
+    # (and no margin sized by the readings' scatter: see DECISION_SCATTER)
+    p[P_DECISION_FLOOR] = math.inf if settled_hysteresis is None else DECISION_FLOOR
     p[P_DT] = 1.0 / sample_rate_hz
     p[P_LEAK] = math.exp(-2.0 * math.pi * 0.1 / sample_rate_hz)  # body-velocity integrator corner 0.1 Hz
     p[P_HP] = highpass_pole(0.1, sample_rate_hz)
@@ -621,12 +635,14 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                     s[S_PREV_LOG_AMP] = math.nan
                 s[S_F_MEAN] = f
                 s[S_F_LAG] = f
+                s[S_F_SCATTER] = 0.0
                 s[S_STEADY_SINCE] = t
                 s[S_TIGHT_SINCE] = t
             else:
                 # the plain mean of the readings so far, then a running mean of the last periods
                 span = min(t - s[S_STEADY_SINCE] + dt, MEAN_PERIODS / f)
                 s[S_F_MEAN] = mean + dt / span * (f - mean)
+                s[S_F_SCATTER] += min(1.0, 2.0 * dt / span) * ((f - s[S_F_MEAN]) ** 2 - s[S_F_SCATTER])
                 # the mean a period ago, roughly, and at least STEADY_MIN_S ago: above 3.3 Hz the
                 # readings converge over more than a period after a step (13.69 -> 13.54 -> 13.34 Hz in
                 # 0.8 s into 13.339 Hz), a drift of 0.3 % a period that a period's lag passed as calm
@@ -732,13 +748,23 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 f_band = s[S_F_MEAN]
                 h_cap = p[P_SETTLED_HYST]
                 if first_after_step or tight:
-                    h_cap *= FIRST_DECISION_SHARE
+                    h_cap = min(h_cap * FIRST_DECISION_SHARE, max(
+                        p[P_DECISION_FLOOR], DECISION_SCATTER * math.sqrt(s[S_F_SCATTER]) / s[S_F_MEAN]))
+            was = band
             while not waiting and band < n and f_band > s[q + Q_POINTS + band] * (
                     1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):
                 band += 1
             while not waiting and band > 0 and f_band < s[q + Q_POINTS + band - 1] * (
                     1.0 - min(s[q + Q_POINT_HYST + band - 1], h_cap)):
                 band -= 1
+            if h_cap == 1.0 and band != was and band != _band_without_hysteresis(s, q, f_band):
+                # the reading has passed a point by the margin into a band it is not in, stopped within
+                # the next point's margin: that says nothing of the next point, and the command's
+                # side of it is kept rather than switched to the band passed through (after 0.948 ->
+                # 13.374 Hz at 2 mm the band of the step's first reading, 16.5 Hz, met the readings at
+                # 13.37 Hz out of the freeze, 0.5 % below the point at 13.447 Hz: the band below took
+                # the narrow maximum band above it for 2.2 s, where minimum, the command, was right)
+                band = _band_keeping_the_setting(s, q, f_band, s[S_U])
             s[S_BAND] = band
         u = s[S_U]
         target = u if holding else (_setting(s, q, band) if gate_open else 0.0)

@@ -25,11 +25,13 @@ tracking low-pass that follows its own estimate follows it up onto a harmonic an
   the bank's coarse opinion, held still since the last crossing, confirms it within CONFIRM; no
   crossing for 1 / f_min resets;
 - where the identifier is given the body's acceleration and the plant's masses and tyre, the
-  channels below ROAD_BELOW_HZ time the road's acceleration it reconstructs from the tyre force
+  channels time the road's acceleration it reconstructs from the tyre force
   (`identifier._road_acceleration`, written into S_ROAD before each step) instead of the wheel's: in
   it the suspension's free response after a step or a switch cancels, which in the wheel's
   acceleration beats with an input near the body mode and moves the crossings by a few percent for
-  seconds; the channels above, near the wheel mode, time the wheel's (the paper's);
+  seconds, and near the wheel mode rings after every switch of the damper; the channels above
+  ROAD_BELOW_HZ only while the tyre holds the road (S_ROAD_ALL, see identifier.CONTACT_S), the
+  wheel's (the paper's) otherwise;
 - the output is the chosen channel's frequency while it agrees with the coarse opinion within a
   factor AGREE and a crossing renewed it within STALE_PERIODS, and the coarse opinion otherwise (a
   harmonic, an octave error or the old input's period after a step cannot pass), NaN while neither
@@ -53,19 +55,30 @@ P_ALPHA = 12  # one per channel, up to MAX_CHANNELS
 MAX_CHANNELS = 16
 N_PARAMS = P_ALPHA + MAX_CHANNELS
 # state: header (the two guides are the identifier's bank's opinions), then channels of C_SIZE
-S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW, S_ROAD, S_ROAD_PREV, S_ROAD_HP = range(10)
+(S_N, S_X_PREV, S_HP, S_CHOSEN, S_COARSE, S_GUIDE, S_GUIDE_LOW, S_ROAD, S_ROAD_PREV, S_ROAD_HP, S_ROAD_ALL,
+ S_N_ROAD_WAS, S_HOLD_UNTIL, S_OUT) = range(14)
 # S_ROAD: the road's acceleration as the identifier reconstructs it from the tyre force (NaN: none;
 # every channel then times the wheel's acceleration, x), written by the identifier before each step;
-# S_ROAD_PREV, S_ROAD_HP: its DC blocker
-S_CH = 10
+# S_ROAD_PREV, S_ROAD_HP: its DC blocker; S_ROAD_ALL: 1 while every channel may time it (the tyre on
+# the road, written by the identifier), 0: only those below ROAD_BELOW_HZ; S_N_ROAD_WAS: how many
+# channels timed the road the sample before, S_HOLD_UNTIL: the output is held (S_OUT, the last one)
+# until then after that number changed (see SIGNAL_HOLD_PERIODS)
+S_CH = 14
 # the channels whose corners lie below this time the road's acceleration where it is given: in it the
 # body's free response cancels (Newton on the two masses), which in the wheel's acceleration beats with
 # an input near the body mode for seconds after a step (15.03 -> 1.732 Hz at 2 mm: readings 1.725-1.778
-# Hz for 2 s, the road's within 0.1 % from 1.2 s); above, the wheel's, the paper's: near the wheel
-# mode, where the tyre's load swings most, a first reconstruction (its derivative 14 % off) read worse
-# than the wheel (comfort's narrow band at 13.4-14.5 Hz and 2 mm held the wrong setting for 2.5 s in
-# 26 of 13 368 cases); the exact one has not been tried there
+# Hz for 2 s, the road's within 0.1 % from 1.2 s). The channels above, near the wheel mode, time it
+# only while the tyre holds the road (S_ROAD_ALL): there it leaves the road at a few millimetres, its
+# force is clipped, and the road rebuilt from it read 5-6 % low (14 Hz, 5 mm, minimum damping), where
+# the wheel's acceleration reads within 0.2 %; on the road the wheel's rings after each switch of the
+# damper (13.4 Hz at 1.5 mm switched every 0.9 s: -9.9 % to +3.0 %, the road's within 0.05 %)
 ROAD_BELOW_HZ = 10.0
+# a channel whose signal changes (road <-> wheel) keeps its low-passes' history of the other for a
+# while, and the crossings across the change are off by the signals' phase difference (14.485 Hz at
+# 2 mm, the tyre leaving the road at minimum damping only: 11.86 and 17.37 Hz, each read as a reason
+# to switch, and each switch changed the signal again: 8 switches in a step). The output is held
+# at the last one for this many periods of it: the four poles' transient is gone within a period
+SIGNAL_HOLD_PERIODS = 3.0
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
  C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT, C_COARSE_AT) = range(19)
 # C_COARSE_AT: the coarse opinion at the channel's last crossing (see CONFIRM)
@@ -264,7 +277,11 @@ def step(s, p, x):
     t = n / p[P_FS]
     hp = dc_block(s, S_X_PREV, S_HP, p[P_HP], x)
     road = s[S_ROAD]
-    n_road = int(p[P_N_ROAD]) if math.isfinite(road) else 0
+    n_road = (int(p[P_N_CH]) if s[S_ROAD_ALL] != 0.0 else int(p[P_N_ROAD])) if math.isfinite(road) else 0
+    if n_road != s[S_N_ROAD_WAS]:
+        s[S_N_ROAD_WAS] = n_road
+        last = s[S_OUT]
+        s[S_HOLD_UNTIL] = t + SIGNAL_HOLD_PERIODS / last if last > 0.0 else t
     hp_road = dc_block(s, S_ROAD_PREV, S_ROAD_HP, p[P_HP], road if n_road > 0 else 0.0)
     coarse = s[S_GUIDE]
     n_ch = int(p[P_N_CH])
@@ -298,7 +315,11 @@ def step(s, p, x):
     fine = _channel_frequency(s, p, chosen)
     # a period no crossing has renewed for STALE_PERIODS of it is the old input's, not a reading
     stale = t - s[_at(C_PERIOD_AT, chosen)] > STALE_PERIODS / fine if fine > 0.0 else True
+    out = coarse if coarse > 0.0 else np.nan
     if fine > 0.0 and not (stale and coarse > 0.0):
         if not coarse > 0.0 or within_factor(fine, coarse, AGREE):
-            return fine
-    return coarse if coarse > 0.0 else np.nan
+            out = fine
+    if t < s[S_HOLD_UNTIL]:
+        return s[S_OUT]
+    s[S_OUT] = out
+    return out

@@ -347,6 +347,58 @@ def test_at_minimum_damping_the_closed_loop_s_readings_are_the_road_s_under_stic
     assert np.all(np.abs(last / f - 1.0) <= config.controller.settled_hysteresis), (np.nanmin(last), np.nanmax(last))
 
 
+def _wheel_mode_readings(f, amplitude_mm, switch_s):
+    """The closed loop's identifier (body acceleration and the plant's masses given) on the plant at a
+    steady sine, the damper switched every switch_s (0: held at minimum): its readings from 2 s on,
+    and the least dynamic tyre force over the static load (-1: the tyre left the road)."""
+    from hil.plant import Plant
+    from rig import robustness as rb
+    from rig.config import load_config
+    from rig.strategies import make_damping
+
+    config = load_config(None)
+    cfg = rb._stepped(config, [f], amplitude_mm * 1e-3, 8.0, 2.0)
+    plant = Plant(cfg.plant, FS)
+    t = np.arange(int(8.0 * FS)) / FS
+    setpoint = amplitude_mm * 1e-3 * np.sin(2 * np.pi * f * t) * np.minimum(t / 0.5, 1.0)
+    u = (np.floor(t / switch_s) % 2).astype(float) if switch_s > 0 else np.zeros(t.size)
+    out = plant.step(setpoint, u)
+    col = {name: i for i, name in enumerate(Plant.outputs)}
+    a_body, a_wheel = out[:, col["a_body"]], out[:, col["a_wheel"]]
+    readings = make_damping(cfg, "adaptive", "comfort").update_block(t, a_wheel, a_body, out[:, col["defl_susp"]])[1]
+    mass = cfg.plant.sprung_mass_kg + cfg.plant.unsprung_mass_kg
+    force = cfg.plant.sprung_mass_kg * a_body + cfg.plant.unsprung_mass_kg * a_wheel
+    late = slice(int(2.0 * FS), None)
+    return readings[late], float(np.min(force[late]) / (mass * cfg.plant.gravity_m_s2))
+
+
+@settings(max_examples=8, deadline=None)
+@given(f=st.floats(10.5, 15.0), amplitude_mm=st.floats(0.8, 1.5), switch_s=st.floats(0.5, 1.2))
+def test_near_the_wheel_mode_the_readings_do_not_answer_the_damper_s_switches(f, amplitude_mm, switch_s):
+    """Each switch of the damper near the wheel mode sets the wheel ringing, lightly damped at
+    minimum, and the crossings of the wheel's acceleration read it (at 13.4 Hz and 1.5 mm, switched
+    every 0.9 s: -9.9 % to +3.0 %; after 2.912 -> 13.416 Hz at 2 mm, comfort, +2 % for 0.7 s after
+    each switch to minimum, read as a reason to switch back). With the tyre on the road the
+    counters time the road's acceleration there too, in which the ringing cancels: every reading
+    within the settled decisions' margin of the input, whatever the damper does."""
+    readings, lift = _wheel_mode_readings(f, amplitude_mm, switch_s)
+    assert lift > -0.9  # (the tyre stays on the road: drawn where it does)
+    assert np.all(np.abs(readings / f - 1.0) <= 0.005), (np.nanmin(readings), np.nanmax(readings))
+
+
+@settings(max_examples=6, deadline=None)
+@given(f=st.floats(13.0, 15.0), amplitude_mm=st.floats(3.0, 5.0))
+def test_where_the_tyre_leaves_the_road_its_readings_are_the_wheel_s(f, amplitude_mm):
+    """Where the tyre leaves the road its force is clipped and the road's acceleration rebuilt from
+    it is not the road's: timed, it read 5-6 % low at 14 Hz and 5 mm (a steady response at minimum
+    damping). The counters then time the wheel's acceleration in every channel above
+    zero_crossing.ROAD_BELOW_HZ, until the tyre has held the road for identifier.CONTACT_S: within
+    the identifier's 1 % of the input."""
+    readings, lift = _wheel_mode_readings(f, amplitude_mm, 0.0)
+    assert lift <= -0.999  # (drawn where it leaves the road)
+    assert np.all(np.abs(readings / f - 1.0) <= 0.01), (np.nanmin(readings), np.nanmax(readings))
+
+
 def test_a_lost_body_acceleration_sample_does_not_upset_the_road_s_readings():
     """A body acceleration that is not finite is held at the last one that was, as the wheel's is: a
     NaN there switched every channel to the wheel's acceleration for that sample."""

@@ -636,3 +636,37 @@ def test_an_input_s_amplitude_steps_at_one_frequency_each_move_the_setting(f, ho
     for k, right in enumerate((1.0, 0.0, 1.0, 0.0)):
         late = [u for step, since, u in us if step == k and since >= 1.5]
         assert late and all(u == right for u in late), f"amplitude step {k} at {k * hold_s:.1f} s not followed"
+
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), off=st.floats(0.0015, 0.005), below=st.booleans(),
+       overshoot=st.floats(0.035, 0.06), converge_s=st.floats(0.02, 0.06), scatter=st.floats(0.0, 0.0002),
+       seed=st.integers(0, 2**31 - 1))
+def test_an_input_settling_near_a_point_gets_its_side_after_a_transient_across_it(point, off, below, overshoot,
+                                                                                converge_s, scatter, seed):
+    # after 2.912 -> 13.416 Hz at 2 mm (comfort), 0.23 % below the point at 13.444 Hz where minimum
+    # damping is 5.3 % better, the step's first readings passed 13.77 Hz (maximum, on the wide
+    # margin) and the mean then held within 0.002 % of 13.416 Hz, inside the first decision's margin
+    # (0.25 %): maximum was kept for the whole step. Required: an input that settles 0.15-0.5 % from
+    # a point, its readings within 3 sigma + 0.1 % of it, whose step's first readings cross the point
+    # beyond the wide margin (converging in 0.02-0.06 s), has its own side's setting from 1 s + 2
+    # periods after the step to the end, in at most two switches
+    assume(off > policy.DECISION_FLOOR + policy.DECISION_SCATTER * scatter)
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    side = -1.0 if below else 1.0
+    before = run(p, s, _readings(rng, point * (1.0 + side * 0.5), 4.0, 0.0, scatter))
+    f_to = point * (1.0 + side * off)
+    t = np.arange(int(8.0 * FS)) / FS
+    t_read = np.floor(t * 2.0 * f_to) / (2.0 * f_to)  # a new reading every half period, held
+    start = point * (1.0 - side * overshoot)
+    noise = rng.standard_normal(t_read.size)[np.round(t_read * 2.0 * f_to).astype(int)]
+    readings = (f_to + (start - f_to) * np.exp(-t_read / converge_s)) * (1.0 + scatter * noise)
+    after = run(p, s, readings, t0=4.0)
+    expected = 1.0 if below else 0.0  # max below the point, min above
+    assert before[-1] == expected
+    judged = after[int((1.0 + 2.0 / f_to) * FS):]
+    assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
+    assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) <= 2
