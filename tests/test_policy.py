@@ -670,3 +670,29 @@ def test_an_input_settling_near_a_point_gets_its_side_after_a_transient_across_i
     judged = after[int((1.0 + 2.0 / f_to) * FS):]
     assert np.all(judged == expected), (np.nonzero(judged != expected)[0][-1] / FS)
     assert np.count_nonzero(np.diff(np.concatenate([before[-1:], after]))) <= 2
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(1.0, 15.0), ratio=st.floats(1.05, 1.12), share=st.floats(0.2, 0.9),
+       above=st.floats(0.04, 0.2), first_s=st.floats(0.1, 0.5), scatter=st.floats(0.0, 0.0002),
+       seed=st.integers(0, 2**31 - 1))
+def test_readings_passing_a_narrow_band_do_not_switch_into_it(point, ratio, share, above, first_s, scatter, seed):
+    # comfort at 2 mm: minimum below 13.447 Hz, maximum up to 14.3 Hz, minimum above. After 0.948 ->
+    # 13.374 Hz the step's first reading, 16.5 Hz, took the band above (minimum, the command), the
+    # readings out of the freeze came at 13.37 Hz, 0.5 % below the lower point (inside its margin),
+    # and the wide margin moved one band down, into the maximum band, where neither the input nor the
+    # readings were: maximum for 2.2 s, where minimum was right. Required: readings that jump from
+    # beyond a narrow band to within the margin of its far point, on the command's side of it, do
+    # not switch the damper at all
+    rng = np.random.default_rng(seed)
+    upper = point * ratio
+    p, s = policy.make("adaptive", FS, [point, upper], "min", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    before = run(p, s, _readings(rng, point * 0.7, 4.0, 0.0, scatter))
+    assert before[-1] == 0.0
+    margin = min(0.03, 0.25 * math.log(ratio))  # the lower point's (a quarter of the narrow band)
+    f_to = point * (1.0 - share * margin)
+    readings = np.concatenate([_readings(rng, upper * (1.0 + above), first_s, 0.0, scatter),
+                               _readings(rng, f_to, 6.0, 0.0, scatter)])
+    after = run(p, s, readings, t0=4.0)
+    assert np.all(after == 0.0), (np.nonzero(after != 0.0)[0][0] / FS)
