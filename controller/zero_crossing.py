@@ -76,8 +76,9 @@ ROAD_BELOW_HZ = 10.0
 # a channel whose signal changes (road <-> wheel) keeps its low-passes' history of the other for a
 # while, and the crossings across the change are off by the signals' phase difference (14.485 Hz at
 # 2 mm, the tyre leaving the road at minimum damping only: 11.86 and 17.37 Hz, each read as a reason
-# to switch, and each switch changed the signal again: 8 switches in a step). The output is held
-# at the last one for this many periods of it: the four poles' transient is gone within a period
+# to switch, and each switch changed the signal again: 8 switches in a step). Where the channel read
+# is one of them the output is held at the last one for this many periods of it: the four poles'
+# transient is gone within a period
 SIGNAL_HOLD_PERIODS = 3.0
 (C_LP1, C_LP2, C_LP3, C_LP4, C_PREV, C_ARMED, C_LAST_T, C_LAST_HALF, C_LAST_RAW, C_PERIOD, C_ENV, C_HALF3,
  C_HALF4, C_DECAY, C_FREQ, C_CROSS_T, C_CROSSED, C_PERIOD_AT, C_COARSE_AT) = range(19)
@@ -279,9 +280,12 @@ def step(s, p, x):
     road = s[S_ROAD]
     n_road = (int(p[P_N_CH]) if s[S_ROAD_ALL] != 0.0 else int(p[P_N_ROAD])) if math.isfinite(road) else 0
     if n_road != s[S_N_ROAD_WAS]:
+        # (only where the channel read is one whose signal changed: the others read as before)
+        changed = int(s[S_CHOSEN]) >= min(n_road, int(s[S_N_ROAD_WAS]))
         s[S_N_ROAD_WAS] = n_road
         last = s[S_OUT]
-        s[S_HOLD_UNTIL] = t + SIGNAL_HOLD_PERIODS / last if last > 0.0 else t
+        if changed and last > 0.0:
+            s[S_HOLD_UNTIL] = t + SIGNAL_HOLD_PERIODS / last
     hp_road = dc_block(s, S_ROAD_PREV, S_ROAD_HP, p[P_HP], road if n_road > 0 else 0.0)
     coarse = s[S_GUIDE]
     n_ch = int(p[P_N_CH])
