@@ -86,9 +86,12 @@ GATE_CLOSE_MAX_S = 1.0
 # 0.44 % above the point at 1.1708 Hz and the setting below it was 4.5 % worse for the whole step);
 # later decisions on the same input take the whole margin
 FIRST_DECISION_SHARE = 0.5
-# ... and no more than DECISION_SCATTER times the readings' own scatter about the mean (rms over about
-# a period: the mean's lag behind converging readings counts in it), but at least DECISION_FLOOR (and
-# without a settled hysteresis, the old policy, not at all): where the readings are that calm the mean is known far
+# ... (as does a decision on a very calm mean, TIGHT_CALM_S) and no more than DECISION_SCATTER times
+# the readings' own scatter about the mean (rms over about a period: the mean's lag behind converging
+# readings counts in it), but at least DECISION_FLOOR (without a settled hysteresis, the old policy:
+# not at all). It is evaluated again each sample until a decision switches, so it narrows as the
+# readings calm (at 1.755 Hz, on the 2 mm safety point, it switched 7 s into a step where both
+# settings are within 0.4 %). Where the readings are that calm the mean is known far
 # better than the share's margin, and near a steep crossover the margin is where the wrong setting is
 # kept (comfort at 2 mm: the point at 13.444 Hz, fixed minimum 5.3 % better at 13.416 Hz; after
 # 2.912 -> 13.416 Hz the readings held within 0.002 % of their mean, and maximum damping taken on the
