@@ -89,7 +89,9 @@ GATE_JUMP = 1.5
 # mock's 0.03-0.04 m/s^2) and stays above the deepest unloading on the road near the wheel mode at
 # 2 mm (0.91: there the switches' ringing is what the road removes). A second, not a period: the
 # flag changes the signal that the upper channels filter, and their crossings across a change are
-# off by the two signals' phase difference (15 Hz at 4 mm, lifting only at minimum: -19 % once)
+# off by the two signals' phase difference (15 Hz at 4 mm, lifting only at minimum: -19 % once).
+# Once lifted, a force beyond CONTACT_STAY_SHARE keeps it lifted: an input unloading the tyre to about
+# 0.97 each cycle would otherwise change the signal every second (14.485 Hz at 2 mm at minimum)
 CONTACT_S = 1.0
 CONTACT_LIFT_SHARE = 0.97
 CONTACT_STAY_SHARE = 0.9
@@ -148,7 +150,7 @@ def _road_acceleration(common, disp, x, a_body):
     lifted = disp[D_LIFT_LEFT] > 0.0
     if force <= -common[C_LIFT_N] or (lifted and force <= -common[C_STAY_N]):
         disp[D_LIFT_LEFT] = common[C_CONTACT_N]
-    elif disp[D_LIFT_LEFT] > 0.0:
+    elif lifted:
         disp[D_LIFT_LEFT] -= 1.0
     return road_acceleration(disp, D_ROAD, common[C_ROAD_ALPHA], common[C_ROAD_FS2], common[C_ROAD_TAU_FS], kt,
                              force, x)
