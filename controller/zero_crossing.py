@@ -280,8 +280,10 @@ def step(s, p, x):
     road = s[S_ROAD]
     n_road = (int(p[P_N_CH]) if s[S_ROAD_ALL] != 0.0 else int(p[P_N_ROAD])) if math.isfinite(road) else 0
     if n_road != s[S_N_ROAD_WAS]:
-        # (only where the channel read is one whose signal changed: the others read as before)
-        changed = int(s[S_CHOSEN]) >= min(n_road, int(s[S_N_ROAD_WAS]))
+        # (only where the channel read is one whose signal changed, those from the smaller count up to
+        # the larger: the others read as before)
+        was = int(s[S_N_ROAD_WAS])
+        changed = min(n_road, was) <= int(s[S_CHOSEN]) < max(n_road, was)
         s[S_N_ROAD_WAS] = n_road
         last = s[S_OUT]
         if changed and last > 0.0:

@@ -486,3 +486,55 @@ def test_zero_crossing_takes_a_first_period_the_bank_confirms(f, bias):
     # falling 10 % a half period from 1.2 f: within CONFIRM of f at the third crossing, not still
     moving = _first_period_s(f, f * 1.2, 0.1)
     assert at <= 2.0 / f < min(beyond, moving)
+
+
+def _zero_crossing_through_a_road_change(f0, f1, road_from_nan, n_road_all, seconds=3.0, t_step=2.0):
+    """zero_crossing alone, its coarse opinion the input's frequency, a sine of wheel acceleration
+    stepping f0 -> f1 at t_step, where the road's signal also appears (or goes: road_from_nan False),
+    timed by every channel (n_road_all) or by those below ROAD_BELOW_HZ; the road is a sine at 1.3 Hz."""
+    p, s = zero_crossing.make(FS, 0.5, 20.0)
+    n = int(seconds * FS)
+    t = np.arange(n) / FS
+    f = np.where(t < t_step, f0, f1)
+    x = np.sin(2 * np.pi * np.cumsum(f) / FS)
+    road = np.sin(2 * np.pi * 1.3 * t)
+    out = np.empty(n)
+    for i in range(n):
+        has_road = (t[i] >= t_step) == road_from_nan
+        s[zero_crossing.S_ROAD] = road[i] if has_road else np.nan
+        s[zero_crossing.S_ROAD_ALL] = 1.0 if n_road_all else 0.0
+        s[zero_crossing.S_GUIDE] = f[i]
+        out[i] = zero_crossing.step(s, p, x[i])
+    return out
+
+
+@settings(max_examples=15, deadline=None)
+@given(f0=st.floats(11.0, 18.0), ratio=st.floats(1.05, 1.2), up=st.booleans(), road_from_nan=st.booleans())
+def test_zero_crossing_reads_on_where_its_channel_s_signal_did_not_change(f0, ratio, up, road_from_nan):
+    """Above ROAD_BELOW_HZ a channel times the wheel's acceleration whether or not the road is given to
+    those below: the road appearing or going then changes nothing it reads, and it must follow a step
+    at that moment as it would without (it was held for 3 periods)."""
+    f1 = f0 * ratio if up else f0 / ratio
+    with_change = _zero_crossing_through_a_road_change(f0, f1, road_from_nan, False)
+    # the reference: the same input with no road at all
+    p, s = zero_crossing.make(FS, 0.5, 20.0)
+    t = np.arange(with_change.size) / FS
+    f = np.where(t < 2.0, f0, f1)
+    x = np.sin(2 * np.pi * np.cumsum(f) / FS)
+    ref = np.empty(with_change.size)
+    for i in range(ref.size):
+        s[zero_crossing.S_GUIDE] = f[i]
+        ref[i] = zero_crossing.step(s, p, x[i])
+    np.testing.assert_array_equal(with_change, ref)
+    assert abs(ref[-1] / f1 - 1.0) < 0.01
+
+
+@settings(max_examples=10, deadline=None)
+@given(f0=st.floats(11.0, 18.0), ratio=st.floats(1.05, 1.2), road_from_nan=st.booleans())
+def test_zero_crossing_holds_its_reading_where_its_channel_s_signal_changed(f0, ratio, road_from_nan):
+    """The counterpart: where the tyre's contact moves the channel read from the wheel's acceleration
+    to the road's (or back), its reading is held for SIGNAL_HOLD_PERIODS of the last one."""
+    out = _zero_crossing_through_a_road_change(f0, f0 * ratio, road_from_nan, True)
+    i = int(2.0 * FS)
+    held = out[i:i + int(0.9 * zero_crossing.SIGNAL_HOLD_PERIODS / f0 * FS)]
+    assert np.all(held == out[i - 1])
