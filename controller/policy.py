@@ -768,6 +768,12 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp):
                 # 13.37 Hz out of the freeze, 0.5 % below the point at 13.447 Hz: the band below took
                 # the narrow maximum band above it for 2.2 s, where minimum, the command, was right)
                 band = _band_keeping_the_setting(s, q, f_band, s[S_U])
+            if not waiting and _setting(s, q, band) != s[S_U]:
+                # a margin keeps the command, it never makes a switch: a band held through its margin
+                # whose setting is not the command's, with f_band in one whose setting is, is left
+                plain = _band_without_hysteresis(s, q, f_band)
+                if _setting(s, q, plain) == s[S_U]:
+                    band = plain
             s[S_BAND] = band
         u = s[S_U]
         target = u if holding else (_setting(s, q, band) if gate_open else 0.0)
