@@ -643,6 +643,8 @@ def test_an_input_s_amplitude_steps_at_one_frequency_each_move_the_setting(f, ho
 # the point is decided 2 ms after the judged window opens (the mean lags the last readings)
 @pytest.mark.xfail(strict=True, reason="known miss: the first decision 2 ms late at 4 Hz, converge_s 0.055 s")
 @settings(max_examples=40, deadline=None)
+# (the known miss drawn in CI, so that draws outside CI, which may not find it, keep the failure)
+@example(point=4.0, off=0.001953125, below=False, overshoot=0.046875, converge_s=0.0546875, scatter=0.0, seed=0)
 @given(point=st.floats(0.8, 15.0), off=st.floats(0.0015, 0.005), below=st.booleans(),
        overshoot=st.floats(0.035, 0.06), converge_s=st.floats(0.02, 0.06), scatter=st.floats(0.0, 0.0002),
        seed=st.integers(0, 2**31 - 1))
@@ -699,3 +701,61 @@ def test_readings_passing_a_narrow_band_do_not_switch_into_it(point, ratio, shar
                                _readings(rng, f_to, 6.0, 0.0, scatter)])
     after = run(p, s, readings, t0=4.0)
     assert np.all(after == 0.0), (np.nonzero(after != 0.0)[0][0] / FS)
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(1.0, 15.0), ratio=st.floats(1.05, 1.12), middle=st.floats(0.3, 0.7),
+       above=st.floats(0.04, 0.2), first_s=st.floats(0.1, 0.5), off=st.floats(0.0001, 0.0009),
+       scatter_share=st.floats(0.0, 0.25), seed=st.integers(0, 2**31 - 1))
+def test_a_margin_keeps_the_command_and_never_makes_a_switch(point, ratio, middle, above, first_s, off, scatter_share,
+                                                             seed):
+    # comfort at 2 mm: minimum below 13.447 Hz, maximum up to 14.3 Hz, minimum above. After 0.884 ->
+    # 13.43 Hz (maximum before) the step's first readings, above 14.3 Hz, switched to minimum and froze
+    # the band; out of the freeze the readings came 0.12 % below the point at 13.447 Hz, inside the
+    # margin a decision on their mean takes, and the band, moved down into the maximum band and held
+    # there by that margin, switched to maximum for 0.9 s where minimum, the command, was right.
+    # Required: readings that settle within a point's margin on the side whose setting the command is
+    # (the readings' scatter within a quarter of their distance to it) do not switch the damper away from it
+    rng = np.random.default_rng(seed)
+    scatter = scatter_share * off
+    upper = point * ratio
+    p, s = policy.make("adaptive", FS, [point, upper], "min", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    before = run(p, s, _readings(rng, point * ratio ** middle, 4.0, 0.0, scatter))
+    assert before[-1] == 1.0  # the narrow band's maximum
+    f_to = point * (1.0 - off)  # minimum's side of the point, within any margin of it
+    readings = np.concatenate([_readings(rng, upper * (1.0 + above), first_s, 0.0, scatter),
+                               _readings(rng, f_to, 6.0, 0.0, scatter)])
+    after = run(p, s, readings, t0=4.0)
+    assert after[int(first_s * FS) - 1] == 0.0  # the first readings' minimum
+    back = np.nonzero(after[int(first_s * FS):] != 0.0)[0]
+    assert back.size == 0, (back[0] / FS + first_s)
+
+
+@settings(max_examples=40, deadline=None)
+@given(point=st.floats(0.8, 15.0), off=st.floats(0.0011, 0.0017), below=st.booleans(),
+       early=st.floats(0.0006, 0.0008), calm_at=st.floats(2.5, 4.0), late=st.floats(0.0, 0.00003),
+       seed=st.integers(0, 2**31 - 1))
+def test_an_input_a_hair_from_a_point_is_not_switched_late_in_the_step(point, off, below, early, calm_at, late,
+                                                                       seed):
+    # safety at 1 mm, 3.312 -> 2.258 Hz, 0.16 % below the point: the margin a decision on the mean
+    # takes after a step, sized by the readings' scatter, kept the setting for 6 s, then narrowed with
+    # the calming readings and switched to maximum 6.7 s into the step, where the two settings' gains
+    # differ by less than the switch's transient costs (the step's gain 6 % above the better fixed
+    # setting's). Required: an input that is within that margin of a point 2 s after the step is not
+    # switched later than that. The readings alternate by +-0.06-0.08 % (half periods unequal, as an
+    # offset in the acceleration makes them) until 2.5-4 s into the step, then calm
+    rng = np.random.default_rng(seed)
+    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
+                       settled_hysteresis=0.005)
+    side = -1.0 if below else 1.0  # where the input settles
+    before = run(p, s, _readings(rng, point * (1.0 - side * 0.3), 4.0, 0.0, 0.0))
+    f_to = point * (1.0 + side * off)
+    t = np.arange(int(8.0 * FS)) / FS
+    half = np.floor(t * 2.0 * f_to)  # each reading's half period
+    alternating = np.where(half % 2 == 0, 1.0, -1.0) * np.where(t < calm_at, early, 0.0)
+    noise = rng.standard_normal(half.size)[half.astype(int)]
+    after = run(p, s, f_to * (1.0 + alternating + late * noise), t0=4.0)
+    assert 3.0 * early > off  # (within the margin the readings' scatter sizes)
+    judged = np.concatenate([before[-1:], after])[int(2.5 * FS):]
+    assert np.count_nonzero(np.diff(judged)) == 0, (np.nonzero(np.diff(judged))[0][0] / FS + 2.5)
