@@ -68,7 +68,8 @@ def step(state, params, t, a_wheel, a_body, defl_susp):
     if disp[D_INPUT_AMP] > 0.0 and math.isfinite(f):
         # the fundamental's (the bank's band at the estimate, see identifier.estimate_step)
         gate_amp = disp[D_INPUT_AMP] * (2.0 * math.pi * f) ** 2
-    u = policy.decide(pol_s, pol_p, t, f, gate_amp, valid, a_body, defl_susp, input_amp)
+    u = policy.decide(pol_s, pol_p, t, f, gate_amp, valid, a_body, defl_susp, input_amp,
+                      in_s[input_amplitude.S_RAW_LAST])
     return u, f, amp, valid
 
 
