@@ -193,13 +193,15 @@ AMP_CONFIRM_PERIODS = 2.0
 # point (1.952 Hz) took maximum 1.7 s after the step, the new input's first reading (2.0 mm: minimum)
 # came 0.5 s later, and the freeze held maximum 0.5 s more
 AMP_WAIT_PERIODS = 4.0
-# ... unless the lock-in's unchecked reading (its last sample's, `input_amp_raw`) is this far from the
+# ... unless the lock-in's unchecked reading (its last sample's, `input_amp_raw`) is this many times the
 # points' amplitude: then a decision the sets disagree on waits for the new input's first reading as
 # a session's first does. The vibrator gives 2.8 mm at 20 Hz for 5 mm: after 19.996 -> 1.709 Hz the
 # 2.8 mm set's point took maximum 1.66 s after the step, the unchecked reading then 4.96 mm, and the
 # first reading (5.0 mm: minimum) came 0.9 s later, 0.4 s into the judged window. The unchecked
 # reading rings with the modes after a step (the checked one within 15 %, see
-# controller.input_amplitude), so only a larger difference is evidence
+# controller.input_amplitude), so only a larger difference is evidence; and it is one way only:
+# the lock-in's window fills over two periods after the estimate moves, so every new input's unchecked
+# reading rises from below towards its amplitude, and one below the points' says nothing
 AMP_EVIDENCE = 1.25
 LOG_AMP_EVIDENCE = math.log(AMP_EVIDENCE)
 # new points that would take back a switch made on this input's own points (a reading of it had come
@@ -760,7 +762,7 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, input_amp_raw=0
             # (and after a step, while the lock-in's unchecked reading says the new input's amplitude
             # is another: see AMP_EVIDENCE)
             other_amp = (s[S_SET_CHOSEN] != 0.0 and s[S_READ_SINCE_STEP] == 0.0 and input_amp_raw > 0.0
-                         and abs(math.log(input_amp_raw) - s[S_WORK_LOG_AMP]) > LOG_AMP_EVIDENCE)
+                         and math.log(input_amp_raw) - s[S_WORK_LOG_AMP] > LOG_AMP_EVIDENCE)
             waiting = (steady and (s[S_SET_CHOSEN] == 0.0 or other_amp) and p[P_N_SETS] >= 2.0
                        and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
                        and not _sets_agree(p, s[S_F_MEAN]))
