@@ -44,10 +44,12 @@ Skyhook / groundhook (two-state): from velocities estimated from measured signal
 velocity by leaky integration of the body acceleration, the relative velocity by a filtered
 derivative of the suspension deflection, the wheel velocity as their sum.
 
-Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m) -> u`,
-one sample at a time; `amplitude` is what the gate judges (the wheel acceleration's fundamental, m/s^2),
-`input_amplitude_m` the input's displacement amplitude for the schedule (m), 0 while there is no
-reading of it. The settled decisions take the identifier's mean: where the plant's masses and tyre
+Kernel: `decide(state, params, t, f, amplitude, valid, a_body, defl_susp, input_amplitude_m,
+input_amplitude_raw_m=0) -> u`, one sample at a time; `amplitude` is what the gate judges (the wheel
+acceleration's fundamental, m/s^2), `input_amplitude_m` the input's displacement amplitude for the
+schedule (m), 0 while there is no reading of it, `input_amplitude_raw_m` the lock-in's last sample's
+reading before its checks (m, 0 if unknown), which only holds a decision (see AMP_EVIDENCE).
+The settled decisions take the identifier's mean: where the plant's masses and tyre
 are known its low channels time the road's acceleration (controller.zero_crossing), in which the
 wheel's own ringing cancels (the lock-in's frequency, taken for the mean before that, read up to 1 %
 off in its first readings after a step: 1.654 Hz for 1.668 Hz at 5 mm, across the point at 1.646 Hz,
