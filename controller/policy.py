@@ -99,12 +99,6 @@ FIRST_DECISION_SHARE = 0.5
 # 2.912 -> 13.416 Hz the readings held within 0.002 % of their mean, and maximum damping taken on the
 # step's first readings was kept on a mean 0.23 % below the point, inside the 0.25 % margin)
 DECISION_SCATTER = 3.0
-# the scatter-sized margin follows the readings' scatter for NARROW_S after a step and narrows no
-# further after that: a decision not taken by then is one within a hair of a point, where the two
-# settings' gains differ less than a late switch's transient costs (3.312 -> 2.258 Hz at 1 mm: maximum,
-# 0.16 % below the point, taken 6.7 s into the step once the margin had narrowed with the readings'
-# scatter, left the step's gain 6 % above the better fixed setting's)
-NARROW_S = 2.0
 DECISION_FLOOR = 0.001
 # a narrow decision is taken again once the mean has held within half the settled margin of one
 # value for this long (see `decide`):
@@ -243,7 +237,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
  S_F_NARROW, S_F_STEP, S_STEP_AT, S_NARROW_AT, S_GATE_LOW_SINCE, S_F_LAG, S_CALM_REF, S_CALM_SINCE,
  S_TIGHT_SINCE, S_WORK_LOG_AMP, S_PREV_LOG_AMP, S_REBUILT_AT, S_RETAKEN_AT, S_AMP_MEAN, S_AMP_COUNT,
  S_AMP_OFF_SIDE, S_AMP_OFF_SINCE, S_READ_SINCE_STEP, S_SWITCH_ON_READ, S_AMP_HELD, S_NARROW_FREED,
- S_F_SCATTER, S_NARROWEST, S_NARROWEST_FOR) = range(41)
+ S_F_SCATTER) = range(39)
 # then the points in force, laid out as a set of the parameters (Q_*), and the log amplitude they
 # were built at (S_WORK_LOG_AMP, NaN before the first reading)
 # S_PREV_LOG_AMP, S_REBUILT_AT: the log amplitude the points were built at before the last
@@ -258,9 +252,7 @@ N_PARAMS = P_PAIRS + (MAX_SETS - 1) * PAIR_SIZE
 # S_NARROW_FREED: 1 once the mean has been calm for CALM_S since the last narrow decision (see CALM_S)
 # S_F_SCATTER: the running mean square of the readings' deviation from S_F_MEAN (over about a period; see
 # DECISION_SCATTER)
-# S_NARROWEST: the scatter-sized margin as it was NARROW_S after the step at S_NARROWEST_FOR (its
-# floor from then on)
-S_WORK = 41
+S_WORK = 39
 N_STATE = S_WORK + SET_SIZE
 
 
@@ -778,12 +770,6 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, input_amp_raw=0
                 if first_after_step or tight:
                     h_cap = min(h_cap * FIRST_DECISION_SHARE, max(
                         p[P_DECISION_FLOOR], DECISION_SCATTER * math.sqrt(s[S_F_SCATTER]) / s[S_F_MEAN]))
-                    # (narrowing with the scatter only for NARROW_S after the step: see NARROW_S)
-                    if t - s[S_STEP_AT] <= NARROW_S or s[S_NARROWEST_FOR] != s[S_STEP_AT]:
-                        s[S_NARROWEST] = h_cap
-                        s[S_NARROWEST_FOR] = s[S_STEP_AT]
-                    else:
-                        h_cap = max(h_cap, s[S_NARROWEST])
             was = band
             while not waiting and band < n and f_band > s[q + Q_POINTS + band] * (
                     1.0 + min(s[q + Q_POINT_HYST + band], h_cap)):

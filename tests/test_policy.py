@@ -767,32 +767,3 @@ def test_a_margin_keeps_the_command_and_never_makes_a_switch(point, ratio, middl
     assert after[int(first_s * FS) - 1] == 0.0  # the first readings' minimum
     back = np.nonzero(after[int(first_s * FS):] != 0.0)[0]
     assert back.size == 0, (back[0] / FS + first_s)
-
-
-@settings(max_examples=40, deadline=None)
-@given(point=st.floats(0.8, 15.0), off=st.floats(0.0011, 0.0017), below=st.booleans(),
-       early=st.floats(0.0006, 0.0008), calm_at=st.floats(2.5, 4.0), late=st.floats(0.0, 0.00003),
-       seed=st.integers(0, 2**31 - 1))
-def test_an_input_a_hair_from_a_point_is_not_switched_late_in_the_step(point, off, below, early, calm_at, late,
-                                                                       seed):
-    # safety at 1 mm, 3.312 -> 2.258 Hz, 0.16 % below the point: the margin a decision on the mean
-    # takes after a step, sized by the readings' scatter, kept the setting for 6 s, then narrowed with
-    # the calming readings and switched to maximum 6.7 s into the step, where the two settings' gains
-    # differ by less than the switch's transient costs (the step's gain 6 % above the better fixed
-    # setting's). Required: an input that is within that margin of a point 2 s after the step is not
-    # switched later than that. The readings alternate by +-0.06-0.08 % (half periods unequal, as an
-    # offset in the acceleration makes them) until 2.5-4 s into the step, then calm
-    rng = np.random.default_rng(seed)
-    p, s = policy.make("adaptive", FS, [point], "max", hysteresis=0.03, dwell_s=0.2, gate_m_s2=0.0,
-                       settled_hysteresis=0.005)
-    side = -1.0 if below else 1.0  # where the input settles
-    before = run(p, s, _readings(rng, point * (1.0 - side * 0.3), 4.0, 0.0, 0.0))
-    f_to = point * (1.0 + side * off)
-    t = np.arange(int(8.0 * FS)) / FS
-    half = np.floor(t * 2.0 * f_to)  # each reading's half period
-    alternating = np.where(half % 2 == 0, 1.0, -1.0) * np.where(t < calm_at, early, 0.0)
-    noise = rng.standard_normal(half.size)[half.astype(int)]
-    after = run(p, s, f_to * (1.0 + alternating + late * noise), t0=4.0)
-    assert 3.0 * early > off  # (within the margin the readings' scatter sizes)
-    judged = np.concatenate([before[-1:], after])[int(2.5 * FS):]
-    assert np.count_nonzero(np.diff(judged)) == 0, (np.nonzero(np.diff(judged))[0][0] / FS + 2.5)
