@@ -190,8 +190,11 @@ AMP_CONFIRM_PERIODS = 2.0
 # came 0.5 s later, and the freeze held maximum 0.5 s more
 AMP_WAIT_PERIODS = 4.0
 # ... unless the lock-in's unchecked reading (its last sample's, `input_amp_raw`) is this many times the
-# points' amplitude: then a decision the sets disagree on waits for the new input's first reading as
-# a session's first does. The vibrator gives 2.8 mm at 20 Hz for 5 mm: after 19.996 -> 1.709 Hz the
+# points' amplitude and the calibrated set nearest it takes the other setting at the mean: then the
+# decision waits for the new input's first reading as a session's first does (only where that set
+# disagrees: after 17.653 -> 1.625 Hz at 5 mm, 3.6 mm read at 17.7 Hz, both sets take maximum, and
+# waiting for the reading, 2.5 s after the step, held minimum 0.3 s into the judged window).
+# The vibrator gives 2.8 mm at 20 Hz for 5 mm: after 19.996 -> 1.709 Hz the
 # 2.8 mm set's point took maximum 1.66 s after the step, the unchecked reading then 4.96 mm, and the
 # first reading (5.0 mm: minimum) came 0.9 s later, 0.4 s into the judged window. The unchecked
 # reading rings with the modes after a step (the checked one within 15 %, see
@@ -425,6 +428,17 @@ def _sets_agree(p, f):
         if _setting(p, q, _band_without_hysteresis(p, q, f)) != first:
             return False
     return True
+
+
+@njit(cache=True)
+def _nearest_set_setting(p, log_amp, f):
+    """The setting at f of the calibrated set whose amplitude is nearest log_amp (in logarithm)."""
+    best = P_SETS
+    for k in range(1, int(p[P_N_SETS])):
+        q = P_SETS + SET_SIZE * k
+        if abs(p[q + Q_LOG_AMPLITUDE] - log_amp) < abs(p[best + Q_LOG_AMPLITUDE] - log_amp):
+            best = q
+    return _setting(p, best, _band_without_hysteresis(p, best, f))
 
 
 @njit(cache=True, inline="always")
@@ -756,7 +770,9 @@ def decide(s, p, t, f, amp, valid, a_body, defl_susp, input_amp, input_amp_raw=0
             # (and after a step, while the lock-in's unchecked reading says the new input's amplitude
             # is another: see AMP_EVIDENCE)
             other_amp = (s[S_SET_CHOSEN] != 0.0 and s[S_READ_SINCE_STEP] == 0.0 and input_amp_raw > 0.0
-                         and math.log(input_amp_raw) - s[S_WORK_LOG_AMP] > LOG_AMP_EVIDENCE)
+                         and math.log(input_amp_raw) - s[S_WORK_LOG_AMP] > LOG_AMP_EVIDENCE
+                         and _nearest_set_setting(p, math.log(input_amp_raw), s[S_F_MEAN]) != _setting(
+                             s, q, _band_without_hysteresis(s, q, s[S_F_MEAN])))
             waiting = (steady and (s[S_SET_CHOSEN] == 0.0 or other_amp) and p[P_N_SETS] >= 2.0
                        and (t - s[S_STEADY_SINCE]) * s[S_F_MEAN] < AMP_WAIT_PERIODS
                        and not _sets_agree(p, s[S_F_MEAN]))

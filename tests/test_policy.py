@@ -615,20 +615,22 @@ def test_after_a_step_the_new_input_s_first_reading_moves_the_points_also_while_
     assert sum(1 for (_, a), (_, b) in zip(us, us[1:], strict=False) if a != b) <= 2
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(f=st.floats(2.33, 2.39), reading_periods=st.floats(1.5, 3.5), reading=st.sampled_from([0.001, 0.002, 0.005]),
-       rise_periods=st.floats(0.2, 0.8), ripple=st.floats(0.0, 0.1), phase=st.floats(0.0, 2.0 * math.pi))
+       rise_periods=st.floats(0.2, 0.8), ripple=st.floats(0.0, 0.1), phase=st.floats(0.0, 2.0 * math.pi),
+       middle_agrees=st.booleans())
 def test_after_a_step_an_unchecked_reading_well_above_the_points_amplitude_holds_their_decision(
-        f, reading_periods, reading, rise_periods, ripple, phase):
+        f, reading_periods, reading, rise_periods, ripple, phase, middle_agrees):
     # 19.996 -> 1.709 Hz at 5 mm (safety): the vibrator gave 2.8 mm at 20 Hz, that reading's point took
     # maximum damping 1.66 s after the step, the lock-in's unchecked reading then 4.96 mm, and the new
     # input's first reading (5.0 mm, minimum) came 0.9 s later, 0.4 s into the judged window.
     # Required: after a step, while the lock-in's unchecked reading (rising from nothing to the new
     # input's amplitude within 0.2-0.8 periods of the readings holding steady, rippled by up to 10 %)
-    # is more than AMP_EVIDENCE times the points' amplitude, a decision the sets disagree on waits for
-    # the new input's first reading; one rising to the points' amplitude does not hold the old
-    # points' decision (as in the test above)
-    schedule = [(0.001, [2.4], "max"), (0.002, [2.0], "max"), (0.005, [1.6], "max")]
+    # is more than AMP_EVIDENCE times the points' amplitude and the calibrated set nearest it takes
+    # the other setting, the decision waits for the new input's first reading; one rising to the
+    # points' amplitude, or whose nearest set agrees with the points in force (17.653 -> 1.625 Hz at
+    # 5 mm, 3.6 mm read at 17.7 Hz: both maximum), does not hold the old points' decision
+    schedule = [(0.001, [2.4], "max"), (0.002, [2.5 if middle_agrees else 2.0], "max"), (0.005, [1.6], "max")]
     dwell_s = 0.2
     p, s = policy.make("adaptive", FS, [], "max", hysteresis=0.03, dwell_s=dwell_s, gate_m_s2=0.0,
                        schedule=schedule, settled_hysteresis=0.005)
@@ -645,10 +647,11 @@ def test_after_a_step_an_unchecked_reading_well_above_the_points_amplitude_holds
         amp = reading if t >= first_reading else 0.0
         us.append((t, policy.decide(s, p, t, f, 1.0, True, 0.0, 0.0, amp, raw)))
         t += 1.0 / FS
-    if reading == 0.001:  # the old input's amplitude: its points decide (maximum) and stay right
+    if reading == 0.001 or (reading == 0.002 and middle_agrees):
+        # the old points decide (maximum) and stay right
         assert [u for tu, u in us if tu < first_reading][-1] == 1.0
         assert all(u == 1.0 for tu, u in us if tu >= first_reading)
-    else:  # another: minimum throughout, no switch
+    else:  # another setting: minimum throughout, no switch
         assert all(u == 0.0 for _, u in us), next(tu - step for tu, u in us if u != 0.0)
 
 
