@@ -8,8 +8,10 @@ command — behind one call, used the same way in lockstep, in real time and off
 Parameters of `update`, one sample at a time:
     t          the sample's time (s) on the sample clock (the board's in real time), for the policy's
                dwell time; never the wall clock
-    a_wheel    the measured wheel acceleration (m/s^2): all the identifier reads
-    a_body     the measured body acceleration (m/s^2): skyhook and groundhook only
+    a_wheel    the measured wheel acceleration (m/s^2): the identifier's and the lock-in's signal
+    a_body     the measured body acceleration (m/s^2): with a_wheel and the plant's masses and tyre
+               the road's acceleration for the identifier and the lock-in (controller.dsp), and
+               skyhook's and groundhook's body velocity
     defl_susp  the measured suspension deflection (m): skyhook and groundhook only
 Returns a Decision:
     u             the damping command for the next sample, 0 = minimum .. 1 = maximum

@@ -834,9 +834,13 @@ def cmd_report(args) -> int:
 
     path = Path(args.path)
     out = Path(args.out) if args.out else (path / "report" if path.is_dir() else path.with_name(path.stem + "-report"))
-    if path.is_dir():
-        if not (path / "gains.csv").exists() or not (path / "min.h5").exists():
-            raise UsageError(f"{path}: not a study directory (needs gains.csv and min.h5 from rig study)")
+    study = path.is_dir() and (path / "gains.csv").exists() and (path / "min.h5").exists()
+    if path.is_dir() and not study:
+        if not (path / "session.h5").exists():
+            raise UsageError(f"{path}: not a study directory (needs gains.csv and min.h5 from rig study) nor a "
+                             "run's (needs session.h5 from rig run)")
+        path = path / "session.h5"  # a `rig run --out DIR`: its session, the report in DIR/report
+    if study:
         with open_session(path / "min.h5") as f:
             config = session_config(f, path / "min.h5")
         lp = linearised(config.plant)

@@ -68,6 +68,14 @@ def test_report_of_a_session(tmp_path, capsys):
     assert metrics["weighted_rms_m_s2"] > 0 and metrics["vdv_m_s1_75"] > 0
     assert metrics["switches"] >= 1
     assert "weighted_rms_m_s2" in (tmp_path / "r" / "report.md").read_text()
+    # a `rig run --out DIR` directory: its session.h5, the report in DIR/report
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    h5.rename(run_dir / "session.h5")
+    assert main(["report", str(run_dir)]) == 0
+    capsys.readouterr()
+    again = json.loads((run_dir / "report" / "metrics.json").read_text())
+    assert (again["weighted_rms_m_s2"], again["switches"]) == (metrics["weighted_rms_m_s2"], metrics["switches"])
 
 
 @pytest.mark.timeout(420)
@@ -83,4 +91,4 @@ def test_report_of_a_study(short_study, capsys):
 def test_report_refuses_what_it_cannot_read(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["report", str(tmp_path / "empty")]) == 2
-    assert "not a study directory" in capsys.readouterr().err
+    assert "not a study directory" in capsys.readouterr().err  # nor a run's
