@@ -412,8 +412,10 @@ def cmd_sim(args) -> int:
                   f"of samples, on a bump stop {100 * summary.bump_stop_fraction:.2f} %, "
                   f"suspension stuck by friction {100 * summary.stuck_fraction:.1f} %")
     if summary.setpoint_beyond_vibrator:
+        a, b = summary.beyond_from_to_s
         console.print(f"[yellow]warning:[/] {summary.setpoint_beyond_vibrator} samples of the profile asked more "
-                      "stroke or speed than the vibrator has; it followed within its limits")
+                      f"stroke or speed than the vibrator has (between {a:.3f} and {b:.3f} s); it followed within "
+                      "its limits")
     console.print(f"wrote {summary.path}")
     return 0
 

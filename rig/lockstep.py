@@ -75,6 +75,7 @@ class SimSummary:
     setpoint_beyond_vibrator: int  # samples whose set-point asks more stroke or speed than the vibrator has
     mean_command: float  # time average of u
     switches: int  # band switches of the policy (closed loops)
+    beyond_from_to_s: tuple[float, float] = (math.nan, math.nan)  # the first and last of those samples (s)
 
 
 class SessionTally:
@@ -88,6 +89,8 @@ class SessionTally:
         self.vibrator = config.plant.vibrator
         self.gaps = (config.plant.bump_stops.compression_gap_m, config.plant.bump_stops.rebound_gap_m)
         self.lifted = self.bumped = self.stuck = self.beyond = 0
+        self.beyond_from_to_s = (math.nan, math.nan)
+        self.samples_seen = 0
         self.command_sum = 0.0
         self.previous_setpoint = 0.0
 
@@ -100,7 +103,12 @@ class SessionTally:
         self.stuck += int(np.count_nonzero(cols["stuck"]))
         speed = np.abs(np.diff(setpoint_m, prepend=self.previous_setpoint)) * self.fs
         too_far = np.abs(setpoint_m) > self.vibrator.stroke_m
-        self.beyond += int(np.count_nonzero(too_far | (speed > self.vibrator.velocity_limit_m_s)))
+        beyond = np.flatnonzero(too_far | (speed > self.vibrator.velocity_limit_m_s))
+        self.beyond += int(beyond.size)
+        if beyond.size:
+            first, last = ((self.samples_seen + beyond[[0, -1]]) / self.fs).tolist()
+            self.beyond_from_to_s = (first if self.beyond == beyond.size else self.beyond_from_to_s[0], last)
+        self.samples_seen += len(setpoint_m)
         if len(setpoint_m):
             self.previous_setpoint = float(setpoint_m[-1])
 
@@ -116,7 +124,8 @@ class SessionTally:
             peak={name: stats.peak[name] for name in SIGNAL_COLUMNS} if n_total else {},
             dynamic_tyre_load_rms_n=stats.std("tyre_force_n"), lift_off_fraction=share(self.lifted),
             bump_stop_fraction=share(self.bumped), stuck_fraction=share(self.stuck),
-            setpoint_beyond_vibrator=self.beyond, mean_command=share(self.command_sum), switches=switches)
+            setpoint_beyond_vibrator=self.beyond, mean_command=share(self.command_sum), switches=switches,
+            beyond_from_to_s=self.beyond_from_to_s)
 
 
 def run_lockstep(config: Config, out_path: str | Path, damping: DampingController,
@@ -168,8 +177,9 @@ def run_lockstep(config: Config, out_path: str | Path, damping: DampingControlle
                          "diverged (try more plant.substeps)")
             raise FloatingPointError("plant integration diverged; the session file keeps what came before")
         if tally.beyond:
+            a, b = tally.beyond_from_to_s
             writer.event(n_total / fs, "warning", "profile", f"{tally.beyond} samples asked more stroke or speed "
-                         "than the vibrator has; it followed within its limits")
+                         f"than the vibrator has (between {a:.3f} and {b:.3f} s); it followed within its limits")
         writer.event(n_total / fs, "info", "lockstep", f"session finished: {n_total} samples")
     return tally.summary(Path(out_path), n_total, damping.switches)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import re
 import tomllib
 
 import numpy as np
@@ -135,7 +136,11 @@ def test_a_profile_beyond_the_vibrator_is_reported(tmp_path, capsys):
     assert main(["sim", "--set", "profile.limit_to_vibrator=false", "--set", "profile.amplitudes_m=[0.08,0.08]",
                  "--set", "sensors.noise_std=[0,0,0,0,0]", "--set", "sensors.offset=[0,0,0,0,0]",
                  "--set", "sensors.resolution=[0,0,0,0,0]", "--duration", "5", "--out", str(out)]) == 0
-    assert "asked more stroke or speed" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "asked more stroke or speed" in printed
+    # ... and when (the profile's two 0.08 m steps: from its first samples on, within the session)
+    a, b = map(float, re.search(r"between ([0-9.]+) and ([0-9.]+) s", printed).groups())
+    assert 0.0 <= a <= b <= 5.0
     with open_session(out) as f:
         levels = [e["level"].decode() for e in f["events"][()]]
         assert "warning" in levels
