@@ -90,7 +90,6 @@ class SessionTally:
         self.gaps = (config.plant.bump_stops.compression_gap_m, config.plant.bump_stops.rebound_gap_m)
         self.lifted = self.bumped = self.stuck = self.beyond = 0
         self.beyond_from_to_s = (math.nan, math.nan)
-        self.samples_seen = 0
         self.command_sum = 0.0
         self.previous_setpoint = 0.0
 
@@ -106,9 +105,10 @@ class SessionTally:
         beyond = np.flatnonzero(too_far | (speed > self.vibrator.velocity_limit_m_s))
         self.beyond += int(beyond.size)
         if beyond.size:
-            first, last = ((self.samples_seen + beyond[[0, -1]]) / self.fs).tolist()
-            self.beyond_from_to_s = (first if self.beyond == beyond.size else self.beyond_from_to_s[0], last)
-        self.samples_seen += len(setpoint_m)
+            # (the block's first sample: the samples stats has taken in before it)
+            first, last = ((self.stats.n - len(setpoint_m) + beyond[[0, -1]]) / self.fs).tolist()
+            earlier = self.beyond_from_to_s[0]
+            self.beyond_from_to_s = (first if math.isnan(earlier) else earlier, last)
         if len(setpoint_m):
             self.previous_setpoint = float(setpoint_m[-1])
 
