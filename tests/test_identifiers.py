@@ -488,10 +488,12 @@ def test_zero_crossing_takes_a_first_period_the_bank_confirms(f, bias):
     assert at <= 2.0 / f < min(beyond, moving)
 
 
-def _zero_crossing_through_a_road_change(f0, f1, road_from_nan, n_road_all, seconds=3.0, t_step=2.0):
+def _zero_crossing_through_a_road_change(f0, f1, road_from_nan, n_road_all, seconds=3.0, t_step=2.0,
+                                         with_road=True):
     """zero_crossing alone, its coarse opinion the input's frequency, a sine of wheel acceleration
     stepping f0 -> f1 at t_step, where the road's signal also appears (or goes: road_from_nan False),
-    timed by every channel (n_road_all) or by those below ROAD_BELOW_HZ; the road is a sine at 1.3 Hz."""
+    timed by every channel (n_road_all) or by those below ROAD_BELOW_HZ; the road is a sine at 1.3 Hz
+    (with_road False: never given)."""
     p, s = zero_crossing.make(FS, 0.5, 20.0)
     n = int(seconds * FS)
     t = np.arange(n) / FS
@@ -500,7 +502,7 @@ def _zero_crossing_through_a_road_change(f0, f1, road_from_nan, n_road_all, seco
     road = np.sin(2 * np.pi * 1.3 * t)
     out = np.empty(n)
     for i in range(n):
-        has_road = (t[i] >= t_step) == road_from_nan
+        has_road = with_road and (t[i] >= t_step) == road_from_nan
         s[zero_crossing.S_ROAD] = road[i] if has_road else np.nan
         s[zero_crossing.S_ROAD_ALL] = 1.0 if n_road_all else 0.0
         s[zero_crossing.S_GUIDE] = f[i]
@@ -516,15 +518,7 @@ def test_zero_crossing_reads_on_where_its_channel_s_signal_did_not_change(f0, ra
     at that moment as it would without (it was held for 3 periods)."""
     f1 = f0 * ratio if up else f0 / ratio
     with_change = _zero_crossing_through_a_road_change(f0, f1, road_from_nan, False)
-    # the reference: the same input with no road at all
-    p, s = zero_crossing.make(FS, 0.5, 20.0)
-    t = np.arange(with_change.size) / FS
-    f = np.where(t < 2.0, f0, f1)
-    x = np.sin(2 * np.pi * np.cumsum(f) / FS)
-    ref = np.empty(with_change.size)
-    for i in range(ref.size):
-        s[zero_crossing.S_GUIDE] = f[i]
-        ref[i] = zero_crossing.step(s, p, x[i])
+    ref = _zero_crossing_through_a_road_change(f0, f1, road_from_nan, False, with_road=False)  # no road at all
     np.testing.assert_array_equal(with_change, ref)
     assert abs(ref[-1] / f1 - 1.0) < 0.01
 
